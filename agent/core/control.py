@@ -1,0 +1,161 @@
+"""Control laws: from what an agent senses to its command (thesis Eqs. 3.2, 3.3, 4.18, 5.18-5.21).
+
+A law combines a steering term (:mod:`agent.core.steering`) with the pairwise terms
+(:mod:`agent.core.pairwise`). It is written once, over rows: ``command(t, pos, vel, f_pair)``
+takes (M, 3) arrays and returns (M, n_input). The two entry points only differ in where the
+pair forces come from:
+
+* :func:`swarm_command`: every agent at once from the true state (the batch simulator);
+* :func:`agent_command`: one agent from its own state and the neighbours it sensed (the
+  agent process). It equals that agent's row of :func:`swarm_command` exactly.
+
+Laws:
+
+* :class:`SecondOrder` (Eqs. 3.2, 5.1; 4.18 with the alignment term): a force [N],
+  u = -grad U^S - grad U^R - sigma v.
+* :class:`FirstOrder` (Eqs. 3.3, 3.53): a velocity [m/s], v = -grad U^S - grad U^R
+  (a Hopf steering field enters as the field itself).
+* :class:`SpeedHeading` (Eqs. 5.18-5.21): the first-order field evaluated with the steering
+  centre moving at u_c along x (x_n = x - u_c t), plus u_c, turned into a desired speed
+  V_d = min(|v_d|, V_max) [m/s] and heading psi_d = atan2(v_dy, v_dx) [rad].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.core.pairwise import PairParams, pair_force_agent, pair_force_swarm
+from agent.core.steering import SteeringTerm
+from swarm_protocol.validate import check_finite, check_nonnegative, check_positive_or_inf
+
+Array = NDArray[np.float64]
+
+__all__ = ["FirstOrder", "Law", "SecondOrder", "SpeedHeading", "agent_command", "swarm_command"]
+
+
+@dataclass(frozen=True)
+class SecondOrder:
+    """u_i = -grad_i U^S - grad_i U^R - sigma v_i [N] (Eqs. 3.2, 5.1, 5.2).
+
+    ``sigma`` [kg/s] >= 0; with the alignment term of ``pair`` (Co > 0) and sigma = 0 this
+    is Eq. 4.18's rotating swarm.
+    """
+
+    steering: SteeringTerm
+    pair: PairParams
+    sigma: float
+    n_input: ClassVar[int] = 3
+
+    def __post_init__(self) -> None:
+        check_nonnegative("sigma", self.sigma)
+
+    def command(self, t: float, pos: Array, vel: Array, f_pair: Array) -> Array:
+        return self.steering.force(t, pos) + f_pair - self.sigma * vel
+
+
+@dataclass(frozen=True)
+class FirstOrder:
+    """v_i = -grad_i U^S - grad_i U^R [m/s] (Eq. 3.3); a Hopf field enters as itself (3.53).
+
+    ``v_max`` [m/s] caps the commanded speed (inf: uncapped, as in the thesis).
+    """
+
+    steering: SteeringTerm
+    pair: PairParams
+    v_max: float = math.inf
+    n_input: ClassVar[int] = 3
+
+    def __post_init__(self) -> None:
+        check_positive_or_inf("v_max", self.v_max)
+
+    def command(self, t: float, pos: Array, vel: Array, f_pair: Array) -> Array:
+        v = self.steering.force(t, pos) + f_pair
+        if math.isfinite(self.v_max):
+            speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+            scale = np.minimum(1.0, np.divide(self.v_max, speed, out=np.ones_like(speed),
+                                              where=speed > 0.0))
+            v = v * scale[:, None]
+        return v
+
+
+@dataclass(frozen=True)
+class SpeedHeading:
+    """Speed and heading guidance, Eqs. 5.18-5.21 -> (V_d [m/s], psi_d [rad]), (M, 2).
+
+    ``u_c`` [m/s] is the forward drift along +x: the steering potential is evaluated at
+    x_n = x - u_c t (Eqs. 5.18-5.19) and u_c is added to the desired x velocity.
+    ``V_max`` [m/s] caps V_d (Section 5.4: 3 m/s).
+    """
+
+    steering: SteeringTerm
+    pair: PairParams
+    u_c: float = 0.0
+    V_max: float = math.inf
+    n_input: ClassVar[int] = 2
+
+    def __post_init__(self) -> None:
+        check_finite("u_c", self.u_c)
+        check_positive_or_inf("V_max", self.V_max)
+
+    def desired_velocity(self, t: float, pos: Array, f_pair: Array) -> Array:
+        """(xdot_d, ydot_d, 0) of Eqs. 5.18-5.19, (M, 3) [m/s]."""
+        xn = pos.copy()
+        xn[:, 0] -= self.u_c * t
+        v = self.steering.force(t, xn) + f_pair
+        v[:, 0] += self.u_c
+        v[:, 2] = 0.0
+        return v
+
+    def command(self, t: float, pos: Array, vel: Array, f_pair: Array) -> Array:
+        v = self.desired_velocity(t, pos, f_pair)
+        V = np.minimum(np.hypot(v[:, 0], v[:, 1]), self.V_max)  # Eq. 5.20
+        psi = np.arctan2(v[:, 1], v[:, 0])  # Eq. 5.21, in the right quadrant
+        return np.column_stack([V, psi])
+
+
+Law = SecondOrder | FirstOrder | SpeedHeading
+
+
+def swarm_command(
+    law: Law,
+    t: float,
+    pos: Array,
+    vel: Array,
+    neighbours: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
+) -> Array:
+    """Every agent's command from the true state: pos, vel (N, 3) -> (N, n_input).
+
+    ``neighbours``: CSR lists within Z_r (required in effect when Z_r is finite: without
+    them the dense kernel still applies the cut-off, at O(N^2) cost).
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    vel = np.asarray(vel, dtype=np.float64)
+    f_pair = pair_force_swarm(pos, vel, law.pair, neighbours)
+    return law.command(t, pos, vel, f_pair)
+
+
+def agent_command(
+    law: Law,
+    t: float,
+    own_id: int,
+    own_pos: Array,
+    own_vel: Array,
+    nbr_ids: NDArray[np.integer],
+    nbr_pos: Array,
+    nbr_vel: Array | None,
+) -> Array:
+    """One agent's command from its state (3,) and its sensed neighbours: ids (K,)
+    ascending, positions and velocities (K, 3) in that order.
+
+    Returns (n_input,). Equal to the agent's row of :func:`swarm_command`.
+    """
+    own_pos = np.asarray(own_pos, dtype=np.float64).reshape(1, 3)
+    own_vel = np.asarray(own_vel, dtype=np.float64).reshape(1, 3)
+    f_pair = pair_force_agent(own_id, own_pos[0], own_vel[0], nbr_ids, nbr_pos, nbr_vel,
+                              law.pair)
+    return law.command(t, own_pos, own_vel, f_pair.reshape(1, 3))[0]

@@ -1,0 +1,1 @@
+"""The ground station (console, missions, MAVLink, telemetry): built in a later issue."""

@@ -1,0 +1,1 @@
+"""The application layer: the ``swarm`` command, the batch simulator and the benchmarks."""

@@ -1,0 +1,174 @@
+"""The batch simulator: the whole swarm in one process, the reference for the distributed run.
+
+Two integration modes (DESIGN.md section 4):
+
+* ``rk4``: sampled control, as on a real vehicle. Every control period ``control_dt`` each
+  agent's command is computed from the state at that tick (the world's neighbour search,
+  then the agent's law: the same arithmetic as one agent computing from its neighbour
+  list), saturated to the actuator limit, and held while RK4 integrates
+  ``control_dt / dt`` steps.
+* ``dopri5``: the law evaluated continuously inside the right-hand side, integrated by the
+  adaptive Dormand-Prince pair (the thesis's ode45 runs).
+
+This module holds the loop only; laws, dynamics, integrators and metrics are the pure cores.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.core.control import Law, swarm_command
+from swarm_protocol.validate import (
+    ParameterError,
+    check_choice,
+    check_positive,
+    check_positive_or_inf,
+)
+from world.core.dynamics import Model
+from world.core.integrate import dopri5, rk4_step
+from world.core.neighbours import neighbours_within
+
+Array = NDArray[np.float64]
+
+__all__ = ["SimConfig", "SimResult", "saturate", "simulate"]
+
+
+def saturate(u: Array, u_max: float) -> Array:
+    """Scale each row of u (N, k) down to norm <= u_max (an actuator limit; inf = none)."""
+    if not math.isfinite(u_max):
+        return u
+    norm = np.sqrt(np.einsum("ij,ij->i", u, u))
+    scale = np.minimum(1.0, np.divide(u_max, norm, out=np.ones_like(norm), where=norm > 0))
+    return u * scale[:, None]
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """What one batch run needs (a scenario compiles into this).
+
+    ``method`` "rk4" or "dopri5"; ``dt`` [s] the RK4 step (rk4) or the output sampling
+    (dopri5); ``control_dt`` [s] the control period, a whole multiple of dt (rk4);
+    ``sample_dt`` [s] how often the trajectory is kept; ``u_max`` the actuator limit on
+    |u| (force [N] or speed command [m/s]; speed/heading commands are not saturated here:
+    their limits are in the vehicle model); ``rtol``/``atol`` for dopri5.
+    """
+
+    law: Law
+    model: Model
+    model_params: object
+    t_end: float
+    method: str = "rk4"
+    dt: float = 0.01
+    control_dt: float | None = None
+    sample_dt: float = 0.1
+    u_max: float = math.inf
+    rtol: float = 1e-8
+    atol: float = 1e-10
+
+    def __post_init__(self) -> None:
+        check_choice("integration.method", self.method, ("rk4", "dopri5"))
+        check_positive("t_end", self.t_end)
+        check_positive("integration.dt", self.dt)
+        check_positive("integration.sample_dt", self.sample_dt)
+        check_positive_or_inf("u_max", self.u_max)
+        if self.control_dt is not None:
+            check_positive("control.dt", self.control_dt)
+            ratio = self.control_dt / self.dt
+            if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+                raise ParameterError(
+                    "control.dt",
+                    f"must be a whole multiple of integration.dt = {self.dt}, "
+                    f"got {self.control_dt}",
+                )
+
+    @property
+    def substeps(self) -> int:
+        return 1 if self.control_dt is None else round(self.control_dt / self.dt)
+
+
+@dataclass
+class SimResult:
+    """Sampled trajectory: ``t`` (M,), ``x`` (M, N, n_state), ``u`` (M, N, n_input) the
+    command in force at each sample (rk4) or evaluated there (dopri5)."""
+
+    t: Array
+    x: Array
+    u: Array
+    model: Model
+    stats: dict = field(default_factory=dict)
+
+    def positions(self) -> Array:
+        """(M, N, 3) [m]."""
+        return np.stack([self.model.positions(x) for x in self.x])
+
+
+def _velocities(model: Model, x: Array, u_last: Array) -> Array:
+    if model.velocities is not None:
+        return model.velocities(x)
+    return u_last  # first-order: the velocity is the command
+
+
+def _command(cfg: SimConfig, t: float, x: Array, u_last: Array) -> Array:
+    pos = cfg.model.positions(x)
+    vel = _velocities(cfg.model, x, u_last)
+    nbrs = neighbours_within(pos, cfg.law.pair.Zr) if math.isfinite(cfg.law.pair.Zr) else None
+    u = swarm_command(cfg.law, t, pos, vel, nbrs)
+    return u if u.shape[1] == 2 else saturate(u, cfg.u_max)
+
+
+def simulate(
+    cfg: SimConfig,
+    x0: Array,
+    t0: float = 0.0,
+    progress: Callable[[float], None] | None = None,
+) -> SimResult:
+    """Integrate the swarm from state x0 (N, n_state) at t0 to cfg.t_end."""
+    x = np.array(x0, dtype=np.float64, copy=True)
+    if x.ndim != 2 or x.shape[1] != cfg.model.n_state:
+        raise ValueError(f"state must be (N, {cfg.model.n_state}), got {x.shape}")
+    n = x.shape[0]
+    u_last = np.zeros((n, cfg.law.n_input))
+    f, p = cfg.model.f, cfg.model_params
+    n_samples = math.floor((cfg.t_end - t0) / cfg.sample_dt + 1e-9) + 1
+    ts = t0 + cfg.sample_dt * np.arange(n_samples)
+    xs = np.empty((n_samples, *x.shape))
+    us = np.empty((n_samples, n, cfg.law.n_input))
+
+    if cfg.method == "rk4":
+        h = cfg.dt
+        n_steps = round((cfg.t_end - t0) / h)
+        k_sample, every = 0, cfg.substeps
+        u = u_last
+        for step in range(n_steps + 1):
+            t = t0 + step * h
+            if step % every == 0 and step < n_steps:
+                u = _command(cfg, t, x, u)
+            while k_sample < n_samples and ts[k_sample] <= t + 0.5 * h:
+                xs[k_sample], us[k_sample] = x, u
+                k_sample += 1
+            if step == n_steps:
+                break
+            x = rk4_step(f, t, x, u, p, h)
+            if progress is not None and step % 100 == 0:
+                progress(t)
+        return SimResult(ts[:k_sample], xs[:k_sample], us[:k_sample], cfg.model,
+                         {"steps": n_steps})
+
+    # dopri5: the law inside the right-hand side
+    state = {"u": u_last}
+
+    def rhs(t: float, y: Array) -> Array:
+        u = _command(cfg, t, y, state["u"])
+        state["u"] = u
+        return f(t, y, u, p)
+
+    res = dopri5(rhs, t0, x, cfg.t_end, rtol=cfg.rtol, atol=cfg.atol, t_eval=ts)
+    for k in range(n_samples):
+        us[k] = _command(cfg, ts[k], res.x[k], state["u"])
+    return SimResult(ts, res.x, us, cfg.model,
+                     {"nfev": res.nfev, "steps": res.n_steps, "rejected": res.n_rejected})

@@ -1,0 +1,1 @@
+"""Dynamics, integrators and neighbour search, pure (see :mod:`agent.core` for the rules)."""

@@ -1,0 +1,182 @@
+"""Vehicle dynamics, one signature for every model: ``f(t, x, u, params) -> dx/dt``.
+
+``x`` is the swarm state, shape (N, n_state), one row per agent; ``u`` the commands held
+over the step, shape (N, n_input); SI units; time passed in. Every model also says how to
+read positions and velocities from its state and how to build a state from them, so one
+integrator and one set of tests serve all of them.
+
+Models (thesis equations):
+
+* ``point_mass``: second order, Eqs. 3.1-3.2: state [x y z vx vy vz], input force [N],
+  m dv/dt = u.
+* ``first_order``: velocity field, Eq. 3.3: state [x y z], input velocity [m/s].
+* ``speed_heading``: a vehicle commanded in speed and heading, Eqs. 5.22-5.23: state
+  [x y z V psi] (V [m/s], psi [rad] from +x towards +y), input [V_d, psi_d]; first-order
+  lags with inverse time constants lambda_v, lambda_psi [1/s], rate-limited to
+  |dV/dt| <= Vdot_max [m/s^2] and |dpsi/dt| <= psidot_max [rad/s]; moves in the x-y plane.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm_protocol.validate import check_choice, check_positive, check_positive_or_inf
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "MODELS",
+    "FirstOrder",
+    "Model",
+    "PointMass",
+    "SpeedHeading",
+    "first_order",
+    "get_model",
+    "point_mass",
+    "speed_heading",
+    "wrap_angle",
+]
+
+
+def wrap_angle(a: Array) -> Array:
+    """Angle difference wrapped into [-pi, pi) [rad]."""
+    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+# --------------------------------------------------------------------------------------
+# parameters
+
+
+@dataclass(frozen=True)
+class PointMass:
+    """``m`` mass [kg]."""
+
+    m: float
+
+    def __post_init__(self) -> None:
+        check_positive("m", self.m)
+
+
+@dataclass(frozen=True)
+class FirstOrder:
+    """No parameters: the commanded velocity is the velocity."""
+
+
+@dataclass(frozen=True)
+class SpeedHeading:
+    """Speed/heading vehicle of Section 5.4 (Table 5.3: lambda_v = lambda_psi = 0.5 1/s,
+    V_max = 3 m/s, Vdot_max = 0.981 m/s^2, psidot_max = 90 deg/s)."""
+
+    lambda_v: float
+    lambda_psi: float
+    Vdot_max: float = math.inf
+    psidot_max: float = math.inf
+
+    def __post_init__(self) -> None:
+        check_positive("lambda_v", self.lambda_v)
+        check_positive("lambda_psi", self.lambda_psi)
+        check_positive_or_inf("Vdot_max", self.Vdot_max)
+        check_positive_or_inf("psidot_max", self.psidot_max)
+
+
+# --------------------------------------------------------------------------------------
+# right-hand sides
+
+
+def point_mass(t: float, x: Array, u: Array, p: PointMass) -> Array:
+    """Eqs. 3.1-3.2: d/dt [pos, vel] = [vel, u / m]. x (N, 6), u (N, 3) [N]."""
+    dx = np.empty_like(x)
+    dx[:, :3] = x[:, 3:]
+    dx[:, 3:] = u / p.m
+    return dx
+
+
+def first_order(t: float, x: Array, u: Array, p: FirstOrder) -> Array:
+    """Eq. 3.3: d/dt pos = u. x (N, 3), u (N, 3) [m/s]."""
+    return np.array(u, dtype=np.float64, copy=True)
+
+
+def speed_heading(t: float, x: Array, u: Array, p: SpeedHeading) -> Array:
+    """Eq. 5.23 with its rate limits. x (N, 5) [x y z V psi], u (N, 2) [V_d, psi_d].
+
+    The heading error is wrapped into [-pi, pi) so the vehicle turns the short way
+    (Eq. 5.23 writes psi - psi_d; with headings from atan2 this is what it means).
+    """
+    V, psi = x[:, 3], x[:, 4]
+    dx = np.zeros_like(x)
+    dx[:, 0] = V * np.cos(psi)
+    dx[:, 1] = V * np.sin(psi)
+    dx[:, 3] = np.clip(-p.lambda_v * (V - u[:, 0]), -p.Vdot_max, p.Vdot_max)
+    dx[:, 4] = np.clip(-p.lambda_psi * wrap_angle(psi - u[:, 1]), -p.psidot_max, p.psidot_max)
+    return dx
+
+
+# --------------------------------------------------------------------------------------
+# state layout per model
+
+
+def _pm_state(pos: Array, vel: Array) -> Array:
+    return np.concatenate([pos, vel], axis=1)
+
+
+def _fo_state(pos: Array, vel: Array) -> Array:
+    return np.array(pos, dtype=np.float64, copy=True)
+
+
+def _sh_state(pos: Array, vel: Array) -> Array:
+    V = np.hypot(vel[:, 0], vel[:, 1])
+    psi = np.arctan2(vel[:, 1], vel[:, 0])
+    return np.column_stack([pos, V, psi])
+
+
+def _sh_velocity(x: Array) -> Array:
+    v = np.zeros((x.shape[0], 3))
+    v[:, 0] = x[:, 3] * np.cos(x[:, 4])
+    v[:, 1] = x[:, 3] * np.sin(x[:, 4])
+    return v
+
+
+@dataclass(frozen=True)
+class Model:
+    """A dynamics model: its right-hand side and its state layout."""
+
+    name: str
+    f: Callable[[float, Array, Array, Any], Array]
+    params: type
+    n_state: int
+    n_input: int
+    #: (N, n_state) -> (N, 3) [m]
+    positions: Callable[[Array], Array]
+    #: (N, n_state) -> (N, 3) [m/s]; for first_order the velocity is the last command,
+    #: which the state does not hold: the simulator keeps it
+    velocities: Callable[[Array], Array] | None
+    #: (pos (N,3), vel (N,3)) -> (N, n_state)
+    make_state: Callable[[Array, Array], Array]
+    equations: str
+
+
+MODELS: Mapping[str, Model] = {
+    "point_mass": Model(
+        "point_mass", point_mass, PointMass, 6, 3,
+        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "3.1-3.2",
+    ),
+    "first_order": Model(
+        "first_order", first_order, FirstOrder, 3, 3,
+        lambda x: x[:, :3], None, _fo_state, "3.3",
+    ),
+    "speed_heading": Model(
+        "speed_heading", speed_heading, SpeedHeading, 5, 2,
+        lambda x: x[:, :3], _sh_velocity, _sh_state, "5.22-5.23",
+    ),
+}
+
+
+def get_model(name: str) -> Model:
+    """The model called ``name`` (``dynamics.model`` in a scenario)."""
+    return MODELS[check_choice("model", name, MODELS)]
