@@ -100,6 +100,8 @@ class SimResult:
     x: Array
     u: Array
     model: Model
+    x_end: Array
+    u_end: Array
     stats: dict = field(default_factory=dict)
 
     def positions(self) -> Array:
@@ -126,13 +128,20 @@ def simulate(
     x0: Array,
     t0: float = 0.0,
     progress: Callable[[float], None] | None = None,
+    monitor: Callable[[float, Array, Array], None] | None = None,
+    u0: Array | None = None,
 ) -> SimResult:
-    """Integrate the swarm from state x0 (N, n_state) at t0 to cfg.t_end."""
+    """Integrate the swarm from state x0 (N, n_state) at t0 to cfg.t_end.
+
+    ``monitor(t, x, u)`` is called at every control tick (rk4) or output sample (dopri5)
+    with the state and the command then in force; ``u0`` is the previous command (for a
+    first-order model, whose state does not hold its velocity).
+    """
     x = np.array(x0, dtype=np.float64, copy=True)
     if x.ndim != 2 or x.shape[1] != cfg.model.n_state:
         raise ValueError(f"state must be (N, {cfg.model.n_state}), got {x.shape}")
     n = x.shape[0]
-    u_last = np.zeros((n, cfg.law.n_input))
+    u_last = np.zeros((n, cfg.law.n_input)) if u0 is None else np.asarray(u0, dtype=float)
     f, p = cfg.model.f, cfg.model_params
     n_samples = math.floor((cfg.t_end - t0) / cfg.sample_dt + 1e-9) + 1
     ts = t0 + cfg.sample_dt * np.arange(n_samples)
@@ -148,6 +157,8 @@ def simulate(
             t = t0 + step * h
             if step % every == 0 and step < n_steps:
                 u = _command(cfg, t, x, u)
+                if monitor is not None:
+                    monitor(t, x, u)
             while k_sample < n_samples and ts[k_sample] <= t + 0.5 * h:
                 xs[k_sample], us[k_sample] = x, u
                 k_sample += 1
@@ -156,7 +167,7 @@ def simulate(
             x = rk4_step(f, t, x, u, p, h)
             if progress is not None and step % 100 == 0:
                 progress(t)
-        return SimResult(ts[:k_sample], xs[:k_sample], us[:k_sample], cfg.model,
+        return SimResult(ts[:k_sample], xs[:k_sample], us[:k_sample], cfg.model, x, u,
                          {"steps": n_steps})
 
     # dopri5: the law inside the right-hand side
@@ -170,5 +181,8 @@ def simulate(
     res = dopri5(rhs, t0, x, cfg.t_end, rtol=cfg.rtol, atol=cfg.atol, t_eval=ts)
     for k in range(n_samples):
         us[k] = _command(cfg, ts[k], res.x[k], state["u"])
-    return SimResult(ts, res.x, us, cfg.model,
+        if monitor is not None:
+            monitor(ts[k], res.x[k], us[k])
+    u_end = _command(cfg, cfg.t_end, res.x_end, state["u"])
+    return SimResult(ts, res.x, us, cfg.model, res.x_end, u_end,
                      {"nfev": res.nfev, "steps": res.n_steps, "rejected": res.n_rejected})

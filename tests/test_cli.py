@@ -1,17 +1,23 @@
-"""The ``swarm`` command as a user runs it (a real subprocess through the console script)."""
+"""``swarm sim`` as a user runs it: a real subprocess through the console script.
+
+The result contract (DESIGN.md section 9), every ``--set`` reaching the run, ``--list``,
+``--plot``, ``--out``, and one test per class of bad input, each checking that the message
+is one line naming the file, the line and the key, with a non-zero exit and no run.
+"""
 
 import json
 import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 
-def swarm(*args, timeout=600):
+def swarm(*args, timeout=600, cwd=None):
     exe = shutil.which("swarm")
-    cmd = [exe, *args] if exe else [sys.executable, "-m", "swarm.cli", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    cmd = [exe, *args] if exe else [sys.executable, "-m", "swarm", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=cwd)
 
 
 def test_help_lists_the_verbs():
@@ -19,19 +25,174 @@ def test_help_lists_the_verbs():
     assert proc.returncode == 0
     for verb in ("sim", "bench"):
         assert verb in proc.stdout
+    proc = swarm("sim", "--help")
+    for flag in ("--set", "--json", "--plot", "--out", "--list"):
+        assert flag in proc.stdout
 
 
-@pytest.mark.parametrize("method", ["rk4", "dopri5"])
-def test_sim_default_ring_reaches_the_predicted_radius(method):
-    """The embedded default, Fig. 4.14 (n = 50, mu = -5, r = 10): mean radius within 1 %
-    of r, in the plane, energy non-increasing."""
-    proc = swarm("sim", "--method", method, "--json")
+def test_list_prints_every_scenario_name_first():
+    import scenarios
+    from swarm_protocol.scenario import list_scenarios
+
+    proc = swarm("sim", "--list")
+    assert proc.returncode == 0
+    names = [line.split()[0] for line in proc.stdout.splitlines()]
+    assert names == [p.stem for p in list_scenarios(scenarios.folder())]
+    assert "fig4_14_ring" in names and len(names) >= 35
+
+
+def test_json_contract_and_overrides_reach_the_run(tmp_path):
+    """The contract's keys, and each --set visible in the result: n, t_end, the steering
+    parameters (the predicted ring moves to r +- sqrt(mu)), the integrator."""
+    proc = swarm("sim", "fig4_32_pitchfork", "--json", "--set", "agents.n=12",
+                 "--set", "t_end=30.0", "--set", "steering.r=3.0", "--set", "steering.mu=1.0",
+                 "--set", "schedule[1].t=25.0")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
-    assert out["predicted_radius"] == [10.0]
-    assert abs(out["mean_radius"] - 10.0) < 0.1
-    assert out["energy_nonincreasing"]
-    assert out["min_separation"] > 0.5
+    assert {"scenario", "n", "t_end", "final", "metrics", "stages"} <= set(out)
+    assert {"positions", "velocities"} <= set(out["final"])
+    assert {"min_separation", "max_control_force", "force_bound", "energy_nonincreasing",
+            "collisions"} <= set(out["metrics"])
+    assert out["n"] == 12 and out["t_end"] == 30.0
+    assert np.asarray(out["final"]["positions"]).shape == (12, 3)
+    assert [s["t0"] for s in out["stages"]] == [0.0, 20.0, 25.0]
+    predicted = sorted(p["location"] for p in out["stages"][0]["pattern"]["predicted"])
+    assert predicted == pytest.approx([2.0, 4.0])
+    for s in out["stages"]:
+        assert {"pattern", "min_separation", "x_min", "max_control_force", "force_bound",
+                "energy_nonincreasing", "collisions"} <= set(s)
+
+
+def test_default_run_is_the_fig4_14_ring_and_prints_a_summary():
+    proc = swarm("sim", "--set", "t_end=60.0")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("fig4_14_ring: Ring formation")
+    assert "ring 10 m: 50 agents at 10.0" in proc.stdout
+
+
+def test_dopri5_is_chosen_in_the_scenario():
+    proc = swarm("sim", "fig4_13_triangle", "--json", "--set", "integration.method=dopri5",
+                 "--set", "t_end=20.0")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    r = np.hypot(*np.asarray(out["final"]["positions"])[:, :2].T)
+    np.testing.assert_allclose(r, 2.0, atol=0.01)
+
+
+def test_plot_and_out(tmp_path):
+    png, out = tmp_path / "ring.png", tmp_path / "run"
+    proc = swarm("sim", "fig5_14_failure", "--plot", str(png), "--out", str(out),
+                 "--set", "t_end=80.0")
+    assert proc.returncode == 0, proc.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    data = np.load(out / "trajectory.npz")
+    assert data["positions"].shape[1:] == (30, 3)
+    assert np.isnan(data["positions"][-1]).sum() == 10 * 3  # ten agents failed at 60 s
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["n"] == 20 and metrics["events"][0]["event"] == "remove"
+
+
+# ------------------------------------------------------------------------------ bad input
+
+GOOD = """title = "test"
+t_end = 2.0
+
+[agents]
+n = 4
+
+[dynamics]
+sigma = 2.0
+
+[steering]
+kind = "pitchfork_ring"
+mu = -5.0
+r = 2.0
+
+[repulsion]
+Cr = 1.0
+Lr = 0.5
+"""
+
+
+@pytest.mark.parametrize(
+    ("edit", "where", "message"),
+    [
+        # unknown key: a typo never falls back to a default
+        (("Lr = 0.5", "Lr = 0.5\nZrr = 3.0"), ":18: repulsion.Zrr: unknown key", "known: "),
+        (("mu = -5.0", "muu = -5.0"), ":12: steering.muu: not a parameter", "known: alpha"),
+        # wrong type
+        (("n = 4", 'n = "four"'), ":5: agents.n: must be a whole number", "'four'"),
+        (("Cr = 1.0", "Cr = [1.0]"), ":16: repulsion.Cr: must be a number", "[1.0]"),
+        # missing value
+        (('kind = "pitchfork_ring"\n', ""), ":10: steering.kind: missing (required)", ""),
+        (("Lr = 0.5\n", ""), ":15: repulsion.Lr: missing (required)", ""),
+        # out of range
+        (("Lr = 0.5", "Lr = -0.5"), ":17: repulsion.Lr: must be > 0", "-0.5"),
+        (("t_end = 2.0", "t_end = -1.0"), ":2: t_end: must be > 0", ""),
+        (("sigma = 2.0", "sigma = -2.0"), ":8: dynamics.sigma: must be >= 0", ""),
+        # unknown names
+        (('kind = "pitchfork_ring"', 'kind = "pitchfork_rnig"'), ":11: steering.kind: unknown",
+         "known: "),
+        # TOML syntax
+        (("mu = -5.0", "mu = = -5.0"), ":12: toml:", ""),
+    ],
+)
+def test_bad_scenario_names_file_line_and_key(tmp_path, edit, where, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(GOOD.replace(*edit))
+    proc = swarm("sim", str(path))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith(f"swarm sim: {path}{where}"), lines[0]
+    assert message in lines[0]
+    assert proc.stdout == ""  # nothing ran
+
+
+def test_good_scenario_runs(tmp_path):
+    path = tmp_path / "good.toml"
+    path.write_text(GOOD)
+    proc = swarm("sim", str(path), "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["n"] == 4
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("steering.mu=nan", "--set: steering.mu: must be a number, got nan"),
+        ("steering.mu=abc", "--set: steering.mu: must be a number, got 'abc'"),
+        ("repulsion.Lrr=1", "--set: repulsion.Lrr: unknown key"),
+        ("agents.n=0", "--set: agents.n: must be >= 1"),
+        ("integration.method=euler", "--set: integration.method: unknown value 'euler'"),
+        ("mu", "--set: mu: expected dotted.key=value"),
+        ("schedule[5].t=3", "--set: schedule[5].t: there is no schedule[5]"),
+    ],
+)
+def test_bad_override_names_the_key(override, message):
+    proc = swarm("sim", "fig4_14_ring", "--set", override)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"swarm sim: {message}" or proc.stderr.strip().startswith(
+        f"swarm sim: {message}"), proc.stderr
+    assert proc.stdout == ""
+
+
+def test_schedule_value_error_points_at_the_schedule_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(GOOD + "\n[[schedule]]\nt = 1.0\nsteering.r = -3.0\n")
+    proc = swarm("sim", str(path))
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith(f"swarm sim: {path}:21: schedule[0].steering.r: "
+                                          "must be >= 0"), proc.stderr
+
+
+def test_unknown_scenario_and_verb():
+    proc = swarm("sim", "fig4_14_rign")
+    assert proc.returncode == 2
+    assert "no scenario of that name; did you mean" in proc.stderr or "see swarm sim" in \
+        proc.stderr
+    proc = swarm("fly")
+    assert proc.returncode == 2 and "invalid choice: 'fly'" in proc.stderr
 
 
 def test_bench_forces_json_has_the_named_figures():
@@ -43,9 +204,3 @@ def test_bench_forces_json_has_the_named_figures():
         for fig in out[case].values():
             for key in ("pairs_per_s", "speedup_vs_numpy", "ns_per_agent_step"):
                 assert fig[key] > 0
-
-
-def test_unknown_verb_is_one_line_and_exit_2():
-    proc = swarm("fly")
-    assert proc.returncode == 2
-    assert "invalid choice: 'fly'" in proc.stderr

@@ -79,7 +79,7 @@ def _kink_radius(term, x):
     if geometry == "ring":
         return np.hypot(x[:, 0], x[:, 1])
     if geometry == "sphere":
-        return np.linalg.norm(x, axis=1)
+        return np.hypot(np.hypot(x[:, 0], x[:, 1]), x[:, 2])  # as the code: no underflow
     return np.full(x.shape[0], np.inf)
 
 

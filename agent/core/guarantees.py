@@ -12,7 +12,9 @@ What a user can compute *before* flying a swarm (what makes it "verifiable"):
 * :func:`energy`: the total effective energy E of Eq. 3.52 (non-increasing for sigma > 0).
 * :func:`force_bound`: the analytic actuator-force bound of Eqs. 5.9-5.16.
 * :func:`x_min_second_order` (5.13), :func:`x_min_first_order` (5.26),
-  :func:`turning_radius` (5.24): minimum-separation estimates and their conditions.
+  :func:`turning_radius` (5.24): minimum-separation estimates and their conditions, and
+  :func:`x_min_static`, the separation a steady steering push achieves, and
+  :func:`x_min_head_on`, 5.13 for two moving agents (two cases that 5.13 omits).
 
 Scale separation (Section 3.2.1) is assumed wherever the thesis assumes it: the equilibria
 and spectra are of the steering potential alone.
@@ -67,7 +69,9 @@ __all__ = [
     "steering_force_sup",
     "turning_radius",
     "x_min_first_order",
+    "x_min_head_on",
     "x_min_second_order",
+    "x_min_static",
 ]
 
 
@@ -132,20 +136,28 @@ def _is_min_1d(profile, s: float, k: float) -> bool:
 
 
 def _radial_set(term: _Radial, roots_s: list[float]) -> list[Equilibrium]:
+    """Equilibrium radii R = r + s >= 0 of a radial potential, with their curvatures.
+
+    A ring's plane term with zero curvature (Cz = 0: a planar vehicle) leaves z neutral and
+    is left out. When the potential falls towards the axis (dU/ds > 0 at rho = 0, possible
+    when r < sqrt(mu)), the axis / centre attracts: it is listed as radius 0 ("cone": the
+    potential has a kink there, so no curvature), as Fig. 4.15's inner agents show.
+    """
     out = []
+    kz = float(term.d2plane(np.array([0.0]))[0]) if term.geometry == "ring" else None
     for s in roots_s:
         R = term.r + s
         if R < 0.0 or (R == 0.0 and term.r > 0.0):
-            continue  # not a radius (the origin is a cone point, not a smooth equilibrium)
+            continue  # not a radius (the origin is a cone point, see below)
         k = float(term.d2profile(np.array([s]))[0])
         stable = _is_min_1d(term.profile, s, k)
-        if term.geometry == "ring":
-            kz = float(term.d2plane(np.array([0.0]))[0])
-            curv: tuple[float, ...] = (k, kz)
-            stable = stable and kz > 0.0
-        else:
-            curv = (k,)
+        curv: tuple[float, ...] = (k,) if not kz else (k, kz)
+        if kz is not None and kz < 0:
+            stable = False
         out.append(Equilibrium(term.geometry, float(R), curv, _radial_word(k), stable))
+    if term.r > 0.0 and float(term.dprofile(np.array([-term.r]))[0]) > 0.0:
+        curv = (math.inf,) if not kz else (math.inf, kz)
+        out.insert(0, Equilibrium(term.geometry, 0.0, curv, "cone", kz is None or kz >= 0))
     return out
 
 
@@ -254,11 +266,17 @@ def _(term: Hopf) -> list[Equilibrium]:
 
 @equilibria.register
 def _(term: Quadratic) -> list[Equilibrium]:
-    w = term.weights
-    k = tuple(term.alpha * wi for wi in w if wi > 0)
-    kind = {3: "point", 2: "line", 1: "plane", 0: "origin"}[len(k)]
-    loc = tuple(float(c) for c in term.centre(0.0))
-    return [Equilibrium(kind, loc, k, "minimum", True)]
+    """A point (4.1), a line along x (4.2) or the x-y plane (4.3); a tracking attractor
+    (3.15, xi or zeta != 0) moves, so it has no static equilibrium (an empty list)."""
+    if term.xi or term.zeta:
+        return []
+    on = tuple(w > 0 for w in term.weights)
+    kind = {(True, True, True): "point", (False, True, True): "line",
+            (False, False, True): "plane"}.get(on)
+    if kind is None:
+        return []
+    k = tuple(term.alpha * w for w in term.weights if w > 0)
+    return [Equilibrium(kind, (0.0, 0.0, 0.0), k, "minimum", True)]
 
 
 @equilibria.register
@@ -444,6 +462,20 @@ def x_min_second_order(Cr: float, Lr: float, m: float, V_m: float) -> float:
     return Lr * math.log(2.0 * Cr / (m * V_m * V_m)) if Cr > 0 else -math.inf
 
 
+def x_min_head_on(Cr: float, Lr: float, m: float, V_m: float) -> float:
+    """Eq. 5.11-5.13 for two agents closing head-on, each at V_m: the relative motion has
+    reduced mass m/2 and speed 2 V_m, so X = Lr ln(Cr / (m V_m^2)) [m].
+
+    Eq. 5.13 assumes one agent meets a stationary one; in a swarm both move, and the
+    closest approach can be Lr ln 2 nearer (Table 5.1's agents: 2.3 m, not 3 m).
+    """
+    check_nonnegative("Cr", Cr)
+    check_positive("Lr", Lr)
+    check_positive("m", m)
+    check_positive("V_m", V_m)
+    return Lr * math.log(Cr / (m * V_m * V_m)) if Cr > 0 else -math.inf
+
+
 def x_min_first_order(Cr: float, Lr: float, V_max: float) -> float:
     """Eq. 5.26: X_min = Lr ln(Cr / (V_max Lr)) [m] (a first-order agent at V_max meeting
     repulsion only); it must exceed 2 R_turning (Section 5.4)."""
@@ -451,6 +483,23 @@ def x_min_first_order(Cr: float, Lr: float, V_max: float) -> float:
     check_positive("Lr", Lr)
     check_positive("V_max", V_max)
     return Lr * math.log(Cr / (V_max * Lr)) if Cr > 0 else -math.inf
+
+
+def x_min_static(Cr: float, Lr: float, F: float) -> float:
+    """Where a steady push F [N, or m/s for a first-order law] towards a neighbour is held
+    by the repulsion alone: (Cr/Lr) exp(-d/Lr) = F, so d = Lr ln(Cr / (Lr F)) [m].
+
+    Eq. 5.13 counts only the kinetic energy of an approach; the steering potential can press
+    two agents closer (e.g. Table 5.1's double ring, Ch = 0.1 N: 2.3 m against 5.13's 3 m).
+    The smaller of the two is the closer estimate of the closest approach.
+    """
+    check_nonnegative("Cr", Cr)
+    check_positive("Lr", Lr)
+    if math.isnan(F) or F < 0:
+        raise ParameterError("F", f"must be >= 0, got {F!r}")
+    if Cr == 0 or math.isinf(F):
+        return -math.inf  # nothing holds an unbounded push
+    return math.inf if F == 0 else Lr * math.log(Cr / (Lr * F))
 
 
 def turning_radius(V_max: float, psidot_max: float) -> float:

@@ -98,9 +98,14 @@ def _cylindrical(x: Array) -> tuple[Array, Array]:
     return rho, _unit(radial, rho)
 
 
+def _radius(x: Array) -> Array:
+    """|x| [m], shape (N,), by hypot (no underflow to 0 for tiny, non-zero x)."""
+    return np.hypot(np.hypot(x[:, 0], x[:, 1]), x[:, 2])
+
+
 def _spherical(x: Array) -> tuple[Array, Array]:
     """|x| [m], shape (N,), and the unit vector x/|x| (N, 3)."""
-    R = np.sqrt(np.einsum("ij,ij->i", x, x))
+    R = _radius(x)
     return R, _unit(x, R)
 
 
@@ -150,8 +155,7 @@ class _Radial:
         if self.geometry == "ring":
             rho = np.hypot(x[:, 0], x[:, 1])
             return self.profile(rho - self.r) + self.plane(x[:, 2])
-        R = np.sqrt(np.einsum("ij,ij->i", x, x))
-        return self.profile(R - self.r)
+        return self.profile(_radius(x) - self.r)
 
     def force(self, t: float, x: Array) -> Array:
         x = _as_positions(x)
@@ -667,31 +671,40 @@ def dcm(phi: float, theta: float) -> Array:
 
 @dataclass(frozen=True)
 class Rotated:
-    """A term evaluated in the rotated frame x' = DCM x (Eq. 4.16): U(x) = U_term(DCM x).
+    """A term placed and oriented: U(x) = U_term(DCM (x - centre)) (Eq. 4.16, x' = DCM x).
 
-    The pattern then lies in the plane that the DCM maps onto the x'-y' plane (Fig. 4.27).
-    ``phi``, ``theta`` [rad]. Force: DCM^T f_term(DCM x).
+    The pattern then lies in the plane that the DCM maps onto the x'-y' plane (Fig. 4.27),
+    about ``centre`` [m]. ``phi``, ``theta`` [rad]. Force: DCM^T f_term(DCM (x - centre)).
     """
 
     term: SteeringTerm
-    phi: float
-    theta: float
+    phi: float = 0.0
+    theta: float = 0.0
+    centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
     matrix: Array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         m = dcm(self.phi, self.theta)
         m.setflags(write=False)
         object.__setattr__(self, "matrix", m)
+        if len(self.centre) != 3:
+            raise ParameterError("centre", f"must have 3 entries, got {self.centre!r}")
+        c = tuple(check_finite(f"centre[{i}]", v) for i, v in enumerate(self.centre))
+        object.__setattr__(self, "centre", c)
 
     @property
     def is_gradient(self) -> bool:  # type: ignore[override]
         return self.term.is_gradient
 
+    def to_local(self, x: Array) -> Array:
+        """Positions in the pattern's frame, DCM (x - centre), (N, 3) [m]."""
+        return (_as_positions(x) - np.asarray(self.centre)) @ self.matrix.T
+
     def potential(self, t, x):
-        return self.term.potential(t, _as_positions(x) @ self.matrix.T)
+        return self.term.potential(t, self.to_local(x))
 
     def force(self, t, x):
-        return self.term.force(t, _as_positions(x) @ self.matrix.T) @ self.matrix
+        return self.term.force(t, self.to_local(x)) @ self.matrix
 
 
 @dataclass(frozen=True)

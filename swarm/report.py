@@ -1,0 +1,75 @@
+"""What ``swarm sim`` prints and saves: the human summary, ``--out DIR``."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from swarm.run import RunResult
+
+
+def _fmt(v, unit: str = "", digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{digits}g}{unit}"
+
+
+def _pattern_text(p: dict | None) -> str:
+    if not p:
+        return "no predicted equilibrium"
+    parts = []
+    for g in p["groups"]:
+        if "mean_radius" in g:
+            parts.append(f"{g['kind']} {g['location']:.3g} m: {g['count']} agents at "
+                         f"{g['mean_radius']:.3f} m")
+        else:
+            loc = ", ".join(f"{v:.3g}" for v in np.ravel(g["location"]))
+            parts.append(f"{g['kind']} ({loc}): {g['count']} agents")
+    return "; ".join(parts) + f"; pattern error {p['pattern_error']:.3g} m"
+
+
+def human_summary(result: RunResult, wall_s: float) -> str:
+    sc = result.scenario
+    integ = sc["integration"]
+    lines = [
+        f"{sc.name}: {sc['']['title']}",
+        f"  {sc['agents']['n']} agents, {sc['dynamics']['model']}, {integ['method']} "
+        f"dt = {integ['dt']:g} s, 0 -> {sc.t_end:g} s sim in {wall_s:.1f} s wall "
+        f"({sc.t_end / max(wall_s, 1e-9):.0f}x real time)",
+    ]
+    for ev in result.events:
+        lines.append(f"  t = {ev['t']:g} s: {ev['event']} agents {ev['ids']}")
+    for s in result.stages:
+        params = ", ".join(f"{k}={v:g}" for k, v in s["steering"].items()
+                           if isinstance(v, int | float) and not isinstance(v, bool)
+                           and k not in ("phi_deg", "theta_deg"))
+        lines.append(f"  stage {s['index']} [{s['t0']:g}, {s['t1']:g}] s, "
+                     f"{s['steering']['kind']} {params}, {s['n']} agents")
+        lines.append(f"    {_pattern_text(s['pattern'])}")
+        energy = {None: "no claim", True: "non-increasing", False: "ROSE"}[
+            s["energy_nonincreasing"]]
+        lines.append(
+            f"    min separation {_fmt(s['min_separation'], ' m')} (X_min 5.13 "
+            f"{_fmt(s['x_min'], ' m')}, head-on {_fmt(s['x_min_head_on'], ' m')}, static "
+            f"{_fmt(s['x_min_static'], ' m')}), max command {_fmt(s['max_control_force'])} (bound "
+            f"{_fmt(s['force_bound'])}), energy {energy}, collisions {s['collisions']}")
+    return "\n".join(lines)
+
+
+def save_run(result: RunResult, out: str) -> None:
+    """DIR/trajectory.npz (t (M,), ids (M, N_max), positions (M, N_max, 3), NaN-padded when
+    the swarm changes size) and DIR/metrics.json (the --json result)."""
+    d = Path(out)
+    d.mkdir(parents=True, exist_ok=True)
+    M = len(result.t)
+    n_max = max(p.shape[0] for p in result.positions)
+    pos = np.full((M, n_max, 3), np.nan)
+    ids = np.full((M, n_max), -1, dtype=np.int64)
+    for k, (p, i) in enumerate(zip(result.positions, result.ids, strict=True)):
+        pos[k, : p.shape[0]] = p
+        ids[k, : i.shape[0]] = i
+    np.savez_compressed(d / "trajectory.npz", t=np.asarray(result.t), ids=ids, positions=pos)
+    (d / "metrics.json").write_text(json.dumps(result.to_json(), indent=1))

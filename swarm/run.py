@@ -1,0 +1,397 @@
+"""Run a scenario in the batch simulator: schedule, faults, and the metrics of every stage.
+
+Everything is built before anything runs (every stage's law, the model, the initial
+state), so a bad value stops the run with its ``FILE:LINE: key: reason`` before the first
+step. Then the run goes segment by segment: a segment ends at a schedule change (a new
+stage, new parameters for every agent at once, the thesis's reconfigurations) or at a
+fault (agents removed, agents added).
+
+Per stage (an interval of the schedule) the metrics are:
+
+* ``pattern``: the predicted stable equilibria of the steering potential, the agents'
+  RMS distance from the nearest one at the end of the stage (``pattern_error`` [m]) and
+  the groups the agents fell into (count and mean radius or position);
+* ``min_separation`` [m] over the stage (every control tick) against ``x_min``, the
+  thesis's estimate (Eq. 5.13, or 5.26 for a speed/heading vehicle) at the largest speed
+  seen in the stage, ``x_min_head_on`` (two agents closing at that speed) and
+  ``x_min_static`` (where the steering force's supremum is held by the repulsion), the two
+  cases 5.13 leaves out;
+* ``max_control_force`` (|u|, [N] or [m/s]) against ``force_bound``, Eq. 5.16 with the
+  stage's largest speed and smallest separation;
+* ``energy_nonincreasing``: E(t) (Eq. 3.52) sampled through the stage never rose, where
+  the thesis says it must not (a second-order law with dissipation and a fixed gradient
+  steering field); None where it makes no such claim;
+* ``collisions``: distinct pairs that came closer than ``safety.d_collision``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from agent.core.build import build_law, pattern_term
+from agent.core.guarantees import (
+    energy,
+    equilibria,
+    force_bound,
+    steering_force_sup,
+    x_min_first_order,
+    x_min_head_on,
+    x_min_second_order,
+    x_min_static,
+)
+from agent.core.steering import Rotated, SteeringTerm
+from swarm.sim import SimConfig, simulate
+from swarm_protocol.scenario import Scenario, ScenarioError, Stage, stages
+from swarm_protocol.validate import ParameterError
+from world.core.build import build_model, initial_state
+from world.core.neighbours import neighbours_within
+
+Array = NDArray[np.float64]
+
+__all__ = ["RunResult", "ScenarioError", "pattern_metrics", "run_scenario"]
+
+
+# --------------------------------------------------------------------------------------
+# pattern error
+
+
+def _local(term: SteeringTerm, pos: Array) -> tuple[SteeringTerm, Array]:
+    if isinstance(term, Rotated):
+        return term.term, term.to_local(pos)
+    return term, pos
+
+
+def _distance_to(eq, p: Array) -> Array:
+    """Distance of each row of p (N, 3) [m, pattern frame] from an equilibrium set."""
+    rho = np.hypot(p[:, 0], p[:, 1])
+    if eq.kind in ("ring", "limit_cycle"):
+        return np.hypot(rho - eq.location, p[:, 2])
+    if eq.kind == "sphere":
+        return np.abs(np.linalg.norm(p, axis=1) - eq.location)
+    if eq.kind in ("point", "origin"):
+        return np.linalg.norm(p - np.asarray(eq.location), axis=1)
+    if eq.kind == "line":  # along x at (y, z)
+        return np.hypot(p[:, 1] - eq.location[0], p[:, 2] - eq.location[1])
+    if eq.kind == "plane":
+        return np.abs(p[:, 2] - eq.location[2])
+    raise AssertionError(eq.kind)  # pragma: no cover
+
+
+def pattern_metrics(term: SteeringTerm, pos: Array) -> dict[str, Any] | None:
+    """Predicted stable equilibria, RMS distance from the nearest, and the groups."""
+    base, p = _local(term, pos)
+    try:
+        stable = [e for e in equilibria(base) if e.stable]
+    except ParameterError:
+        return None
+    if not stable or pos.shape[0] == 0:
+        return None
+    D = np.stack([_distance_to(e, p) for e in stable], axis=1)
+    nearest = np.argmin(D, axis=1)
+    groups = []
+    for k, e in enumerate(stable):
+        members = p[nearest == k]
+        if members.shape[0] == 0:
+            continue
+        g: dict[str, Any] = {"kind": e.kind, "location": e.location, "count": len(members)}
+        if e.kind in ("ring", "limit_cycle"):
+            g["mean_radius"] = float(np.hypot(members[:, 0], members[:, 1]).mean())
+        elif e.kind == "sphere":
+            g["mean_radius"] = float(np.linalg.norm(members, axis=1).mean())
+        else:
+            g["mean_position"] = members.mean(axis=0).tolist()
+        groups.append(g)
+    return {
+        "predicted": [{"kind": e.kind, "location": e.location} for e in stable],
+        "pattern_error": float(np.sqrt(np.mean(D[np.arange(len(p)), nearest] ** 2))),
+        "groups": groups,
+    }
+
+
+# --------------------------------------------------------------------------------------
+# the run
+
+
+@dataclass
+class _StageAcc:
+    """What the monitor gathers through a stage."""
+
+    max_force: float = 0.0
+    min_sep: float = math.inf
+    max_speed: float = 0.0
+    collided: set = field(default_factory=set)
+    energies: list = field(default_factory=list)  # one list per segment (faults change E)
+
+
+@dataclass
+class RunResult:
+    """A finished run: samples (ragged when the swarm changes size) and the stage metrics."""
+
+    scenario: Scenario
+    t: list[float]
+    positions: list[Array]
+    ids: list[NDArray[np.int64]]
+    commands: list[Array]
+    final_state: Array
+    final_ids: NDArray[np.int64]
+    stages: list[dict]
+    events: list[dict]
+    model_name: str
+    final_velocities: Array
+
+    def metrics(self) -> dict[str, Any]:
+        """Whole-run metrics: the worst of the stages."""
+        st = self.stages
+        e = [s["energy_nonincreasing"] for s in st if s["energy_nonincreasing"] is not None]
+        return {
+            "min_separation": min(s["min_separation"] for s in st),
+            "max_control_force": max(s["max_control_force"] for s in st),
+            "force_bound": max(s["force_bound"] for s in st),
+            "energy_nonincreasing": all(e) if e else None,
+            "collisions": sum(s["collisions"] for s in st),
+        }
+
+    def to_json(self) -> dict[str, Any]:
+        """The result contract of DESIGN.md section 9."""
+        return {
+            "scenario": self.scenario.name,
+            "reproduces": self.scenario[""]["reproduces"],
+            "n": int(self.final_ids.size),
+            "t_end": self.scenario.t_end,
+            "final": {
+                "ids": self.final_ids.tolist(),
+                "positions": self.positions[-1].tolist(),
+                "velocities": self.final_velocities.tolist(),
+            },
+            "metrics": _finite(self.metrics()),
+            "stages": [_finite(s) for s in self.stages],
+            "events": self.events,
+        }
+
+
+def _finite(obj):
+    """JSON has no inf: infinite figures become None."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def _aligned(sc: Scenario, key: str, t: float, period: float) -> None:
+    k = t / period
+    if abs(k - round(k)) > 1e-6:
+        raise sc.error(key, f"must be a multiple of the control period {period:g} s, got {t:g}")
+
+
+def _energy_claim(model_name: str, law, stage_kind: str) -> bool:
+    """Where the thesis says E(t) must not rise (Eqs. 3.7, 3.52, 4.20)."""
+    dissipative = getattr(law, "sigma", 0.0) > 0 or law.pair.has_alignment
+    return (model_name == "point_mass" and law.steering.is_gradient and dissipative
+            and stage_kind != "track")
+
+
+def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) -> RunResult:
+    """Run a validated scenario to t_end (see the module docstring)."""
+    # ---- build everything first: nothing runs on a bad value
+    try:
+        model, mparams = build_model(sc["dynamics"])
+    except ParameterError as exc:
+        raise sc.error(exc.key, exc.reason) from None
+    plan: list[tuple[Stage, Any]] = []
+    for stage in stages(sc):
+        tables = dict(stage.tables)
+        try:
+            law = build_law(model.name, tables)
+        except ParameterError as exc:
+            key = exc.key
+            table = key.split(".", 1)[0]
+            changed = stage.index > 0 and table in sc["schedule"][stage.index - 1]
+            raise sc.error(f"{stage.key_prefix}{key}" if changed else key, exc.reason) from None
+        plan.append((stage, law))
+    integ = sc["integration"]
+    period = sc["control"]["dt"] or integ["dt"]
+    if integ["method"] == "rk4":
+        for i, e in enumerate(sc["schedule"]):
+            _aligned(sc, f"schedule[{i}].t", e["t"], period)
+        for i, f in enumerate(sc["faults"]):
+            _aligned(sc, f"faults[{i}].t", f["t"], period)
+        _aligned(sc, "t_end", sc.t_end, period)
+
+    rng = np.random.default_rng(sc["agents"]["seed"])
+    n0 = sc["agents"]["n"]
+    x = initial_state(sc["agents"], model, n0, rng)
+    ids = np.arange(n0, dtype=np.int64)
+    next_id = n0
+    u_prev = np.zeros((n0, plan[0][1].n_input))
+    faults = sorted(enumerate(sc["faults"]), key=lambda f: f[1]["t"])
+    events: list[dict] = []
+    t_s: list[float] = []
+    pos_s: list[Array] = []
+    id_s: list[NDArray[np.int64]] = []
+    u_s: list[Array] = []
+    stage_out: list[dict] = []
+
+    for stage, law in plan:
+        acc = _StageAcc()
+        claim = _energy_claim(model.name, law, stage.tables["steering"]["kind"])
+        d_col = sc["safety"]["d_collision"]
+        m = sc["dynamics"]["m"]
+
+        live = {"ids": ids}
+        every = max(1, round(integ["sample_dt"] / period))
+        ticks = [0]
+
+        def monitor(t, xs, u, acc=acc, law=law, claim=claim, d_col=d_col, m=m, live=live,
+                    ticks=ticks, every=every):
+            pos = model.positions(xs)
+            vel = model.velocities(xs) if model.velocities is not None else u
+            if u.shape[1] == 3:
+                acc.max_force = max(acc.max_force, float(np.sqrt((u * u).sum(1)).max()))
+            else:  # speed/heading: the commanded speed V_d
+                acc.max_force = max(acc.max_force, float(u[:, 0].max()))
+            acc.max_speed = max(acc.max_speed, float(np.sqrt((vel * vel).sum(1)).max()))
+            if pos.shape[0] > 1:
+                dist, _ = cKDTree(pos).query(pos, k=2)
+                sep = float(dist[:, 1].min())
+                acc.min_sep = min(acc.min_sep, sep)
+                if sep < d_col:
+                    nb = neighbours_within(pos, d_col) if d_col > 0 else None
+                    if nb is not None:
+                        for i in range(pos.shape[0]):
+                            for j in nb.of(i):
+                                if i < j:
+                                    acc.collided.add((int(live["ids"][i]), int(live["ids"][j])))
+            if claim and (integ["method"] == "dopri5" or ticks[0] % every == 0):
+                acc.energies[-1].append(energy(t, pos, vel, m, law.steering, law.pair))
+            ticks[0] += 1
+
+        # segments of this stage, split at faults
+        t = stage.t0
+        cuts = [f for f in faults if stage.t0 <= f[1]["t"] < stage.t1]
+        bounds = [f[1]["t"] for f in cuts] + [stage.t1]
+        for k, t_next in enumerate(bounds):
+            if t_next > t:
+                live["ids"] = ids
+                acc.energies.append([])
+                cfg = SimConfig(law=law, model=model, model_params=mparams, t_end=t_next,
+                                method=integ["method"], dt=integ["dt"],
+                                control_dt=sc["control"]["dt"], sample_dt=integ["sample_dt"],
+                                u_max=sc["actuator"]["u_max"], rtol=integ["rtol"],
+                                atol=integ["atol"])
+                res = simulate(cfg, x, t0=t, progress=progress, monitor=monitor, u0=u_prev)
+                for tk, xk, uk in zip(res.t, res.x, res.u, strict=True):
+                    if t_s and abs(tk - t_s[-1]) < 1e-9:
+                        continue
+                    t_s.append(float(tk))
+                    pos_s.append(model.positions(xk).copy())
+                    id_s.append(ids.copy())
+                    u_s.append(uk.copy())
+                x, u_prev, t = res.x_end, res.u_end, t_next
+                if not t_s or abs(t_s[-1] - t) > 1e-9:
+                    t_s.append(t)
+                    pos_s.append(model.positions(x).copy())
+                    id_s.append(ids.copy())
+                    u_s.append(u_prev.copy())
+            if k < len(cuts):
+                fi, f = cuts[k]
+                x, ids, u_prev, next_id, ev = _apply_fault(sc, fi, f, x, ids, u_prev, next_id,
+                                                           model, rng)
+                events.append(ev)
+
+        pos_end = model.positions(x)
+        vel_end = model.velocities(x) if model.velocities is not None else u_prev
+        stage_out.append(_stage_metrics(sc, stage, law, model.name, pos_end, vel_end, acc))
+
+    vel_final = model.velocities(x) if model.velocities is not None else u_prev
+    return RunResult(sc, t_s, pos_s, id_s, u_s, x, ids, stage_out, events, model.name,
+                     np.asarray(vel_final))
+
+
+def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng):
+    key = f"faults[{fi}]"
+    if f["add"] is not None:
+        new = initial_state(sc["agents"], model, f["add"], rng)
+        new_ids = np.arange(next_id, next_id + f["add"], dtype=np.int64)
+        ev = {"t": f["t"], "event": "add", "ids": new_ids.tolist()}
+        return (np.concatenate([x, new]), np.concatenate([ids, new_ids]),
+                np.concatenate([u_prev, np.zeros((f["add"], u_prev.shape[1]))]),
+                next_id + f["add"], ev)
+    if f["ids"] is not None:
+        gone = np.asarray(f["ids"], dtype=np.int64)
+        unknown = sorted(set(gone.tolist()) - set(ids.tolist()))
+        if unknown:
+            raise sc.error(f"{key}.ids", f"no live agent with id {unknown[0]} at t = {f['t']:g}")
+    else:
+        if f["remove"] >= ids.size:
+            raise sc.error(f"{key}.remove", f"cannot remove {f['remove']} of {ids.size} agents")
+        gone = np.sort(rng.choice(ids, size=f["remove"], replace=False))
+    keep = ~np.isin(ids, gone)
+    ev = {"t": f["t"], "event": "remove", "ids": gone.tolist()}
+    return x[keep], ids[keep], u_prev[keep], next_id, ev
+
+
+def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Array,
+                   acc: _StageAcc) -> dict[str, Any]:
+    pair = law.pair
+    V = acc.max_speed
+    x_head_on = None
+    if model_name == "speed_heading":
+        x_min = x_min_first_order(pair.Cr, pair.Lr, V) if pair.Cr > 0 and V > 0 else None
+    elif model_name == "point_mass":
+        x_min = (x_min_second_order(pair.Cr, pair.Lr, sc["dynamics"]["m"], V)
+                 if pair.Cr > 0 and V > 0 else None)
+        x_head_on = (x_min_head_on(pair.Cr, pair.Lr, sc["dynamics"]["m"], V)
+                     if pair.Cr > 0 and V > 0 else None)
+    else:
+        x_min = x_min_first_order(pair.Cr, pair.Lr, V) if pair.Cr > 0 and V > 0 else None
+    sigma = getattr(law, "sigma", 0.0)
+    sep = acc.min_sep
+    fb = force_bound(law.steering, pair, sigma, V, sep if math.isfinite(sep) else 0.0)
+    u_c = stage.tables["dynamics"].get("u_c", 0.0) if model_name == "speed_heading" else 0.0
+    if model_name == "point_mass":
+        fb_total = fb.total  # Eq. 5.16 [N]
+    else:  # a velocity command [m/s]: no damping term, the drift u_c, capped by V_max
+        fb_total = min(fb.steering + fb.repulsion + abs(u_c), sc["dynamics"]["V_max"])
+    x_static = x_min_static(pair.Cr, pair.Lr, fb.steering) if pair.Cr > 0 else None
+    term = pattern_term(law.steering)
+    # a speed/heading swarm's pattern travels at u_c along x (Eqs. 5.18-5.19)
+    shifted = pos - np.array([u_c * stage.t1, 0.0, 0.0])
+    segments = [np.asarray(e) for e in acc.energies if len(e) > 1]
+    E = np.concatenate(segments) if segments else np.zeros(0)
+    nonincreasing = None
+    if segments:
+        # a pair crossing Zr makes the truncated potential (5.17) jump by Cr e^(-Zr/Lr)
+        jump = pair.Cr * math.exp(-pair.Zr / pair.Lr) if math.isfinite(pair.Zr) else 0.0
+        tol = 1e-9 * max(1.0, float(np.abs(E).max())) + pos.shape[0] * jump
+        nonincreasing = bool(all(np.all(np.diff(e) <= tol) for e in segments))
+    return {
+        "index": stage.index,
+        "t0": stage.t0,
+        "t1": stage.t1,
+        "n": int(pos.shape[0]),
+        "steering": {k: v for k, v in stage.tables["steering"].items()},
+        "pattern": pattern_metrics(term, shifted),
+        "min_separation": sep,
+        "x_min": x_min,
+        "x_min_head_on": x_head_on,
+        "x_min_static": x_static,
+        "max_speed": V,
+        "max_control_force": acc.max_force,
+        "force_bound": fb_total,
+        "steering_force_sup": steering_force_sup(law.steering),
+        "energy_nonincreasing": nonincreasing,
+        "energy_start": float(E[0]) if E.size else None,
+        "energy_end": float(E[-1]) if E.size else None,
+        "collisions": len(acc.collided),
+    }
+

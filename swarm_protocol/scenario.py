@@ -1,0 +1,533 @@
+"""Scenario files: the schema, the loader, ``--set`` overrides and their error messages.
+
+A scenario is a TOML file (data, never code) in ``scenarios/`` named after the thesis figure
+or table it reproduces. The same file configures the batch simulator and the distributed
+runtime. Keys are the thesis's symbols, values are SI unless the key's name says otherwise
+(``phi_deg``, ``psidot_max_deg``). Defaults live here and only here.
+
+Every problem is reported as ``FILE:LINE: key: reason`` (or ``--set key: reason``) through
+:class:`ScenarioError`, and nothing runs: an unknown key, a wrong type, a missing value and
+an out-of-range value are all errors; a typo never falls back to a default.
+
+Layout (see ``scenarios/README.md`` for the full key list)::
+
+    title, reproduces, t_end
+    [agents]       n, seed, init, spread, centre, velocity_spread, speed, planar, min_spacing
+    [dynamics]     model, m, sigma, lambda_v, lambda_psi, Vdot_max, psidot_max_deg, V_max, u_c
+    [steering]     kind, <the kind's parameters>, centre, phi_deg, theta_deg
+    [walls]        Ac, Lc, x, y, z
+    [[obstacles]]  centre, C_ob, L_ob
+    [repulsion]    Cr, Lr, Zr          [attraction] Ca, La          [alignment] Co, Lo
+    [actuator]     u_max
+    [integration]  method, dt, sample_dt, rtol, atol          [control] dt
+    [safety]       d_collision
+    [[schedule]]   t, then changes to steering/walls/obstacles/repulsion/attraction/alignment
+                   and dynamics.sigma, dynamics.u_c, dynamics.V_max
+    [[faults]]     t, and remove = k (or ids = [...]) or add = k
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "LAW_TABLES",
+    "Scenario",
+    "ScenarioError",
+    "Stage",
+    "apply_overrides",
+    "find_scenario",
+    "list_scenarios",
+    "load_scenario",
+    "parse_scenario",
+]
+
+
+class ScenarioError(ValueError):
+    """A bad scenario: ``where`` is ``FILE:LINE`` or ``--set``; ``key`` the dotted key."""
+
+    def __init__(self, where: str, key: str, reason: str):
+        self.where, self.key, self.reason = where, key, reason
+        super().__init__(f"{where}: {key}: {reason}")
+
+
+# --------------------------------------------------------------------------------------
+# the schema: table -> key -> (type, default); REQUIRED marks a key without default
+
+REQUIRED = object()
+VEC3 = "vec3"  # three numbers
+VEC3_OR_NUMBER = "vec3|number"
+PAIR = "pair"  # two numbers (wall bounds)
+NUMBER = "number"
+INF = math.inf
+
+SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
+    "": {
+        "title": (str, ""),
+        "reproduces": (str, ""),
+        "notes": (str, ""),
+        "t_end": (NUMBER, REQUIRED),
+    },
+    "agents": {
+        "n": (int, REQUIRED),
+        "seed": (int, 0),
+        "init": (str, "randn"),  # randn: normal about centre; uniform: box centre +- spread
+        "spread": (VEC3_OR_NUMBER, 1.0),  # [m] std (randn) or half-width (uniform) per axis
+        "centre": (VEC3, (0.0, 0.0, 0.0)),  # [m]
+        "velocity_spread": (NUMBER, 1.0),  # [m/s] std of each initial velocity component
+        "speed": (NUMBER, None),  # [m/s] if given: every agent's initial speed, random heading
+        "planar": (bool, False),  # z = 0 and vz = 0 initially
+        "min_spacing": (NUMBER, 0.0),  # [m] no two agents start closer than this
+    },
+    "dynamics": {
+        "model": (str, "point_mass"),
+        "m": (NUMBER, 1.0),  # [kg]
+        "sigma": (NUMBER, 0.0),  # [kg/s] dissipation of the second-order law
+        "lambda_v": (NUMBER, 0.5),  # [1/s] speed/heading vehicle (Table 5.3)
+        "lambda_psi": (NUMBER, 0.5),  # [1/s]
+        "Vdot_max": (NUMBER, INF),  # [m/s^2]
+        "psidot_max_deg": (NUMBER, INF),  # [deg/s]
+        "V_max": (NUMBER, INF),  # [m/s] cap on the commanded speed (first order, guidance)
+        "u_c": (NUMBER, 0.0),  # [m/s] forward drift of the speed/heading guidance (5.18)
+    },
+    "steering": {  # plus the parameters of the kind (checked when the law is built)
+        "kind": (str, REQUIRED),
+        "centre": (VEC3, (0.0, 0.0, 0.0)),  # [m] where the pattern is centred
+        "phi_deg": (NUMBER, 0.0),  # orientation, Eqs. 4.13-4.16 [deg]
+        "theta_deg": (NUMBER, 0.0),
+    },
+    "walls": {"Ac": (NUMBER, REQUIRED), "Lc": (NUMBER, REQUIRED), "x": (PAIR, None),
+              "y": (PAIR, None), "z": (PAIR, None)},
+    "obstacles": {"centre": (VEC3, REQUIRED), "C_ob": (NUMBER, REQUIRED),
+                  "L_ob": (NUMBER, REQUIRED)},
+    "repulsion": {"Cr": (NUMBER, REQUIRED), "Lr": (NUMBER, REQUIRED), "Zr": (NUMBER, INF)},
+    "attraction": {"Ca": (NUMBER, 0.0), "La": (NUMBER, 1.0)},
+    "alignment": {"Co": (NUMBER, 0.0), "Lo": (NUMBER, 1.0)},
+    "actuator": {"u_max": (NUMBER, INF)},  # [N] (second order) or [m/s] (first order)
+    "integration": {"method": (str, "rk4"), "dt": (NUMBER, 0.01), "sample_dt": (NUMBER, 0.1),
+                    "rtol": (NUMBER, 1e-8), "atol": (NUMBER, 1e-10)},
+    "control": {"dt": (NUMBER, None)},  # [s] control period; default: integration.dt
+    "safety": {"d_collision": (NUMBER, 0.05)},  # [m] closer than this is a collision
+    "schedule": {"t": (NUMBER, REQUIRED)},  # plus changes (LAW_TABLES)
+    "faults": {"t": (NUMBER, REQUIRED), "remove": (int, None), "ids": (list, None),
+               "add": (int, None)},
+}
+#: tables whose contents a schedule entry may change (the law, not the vehicles)
+LAW_TABLES = ("steering", "walls", "obstacles", "repulsion", "attraction", "alignment")
+SCHEDULE_DYNAMICS = ("sigma", "u_c", "V_max")
+ARRAY_TABLES = ("obstacles", "schedule", "faults")
+OPEN_TABLES = ("steering",)  # may hold the kind's own parameters
+
+
+# --------------------------------------------------------------------------------------
+# line numbers: where each dotted key is written
+
+
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-\"' ]+?)\s*\]\]?\s*(#.*)?$")
+_KEY = re.compile(r"^\s*([A-Za-z0-9_.\-\"']+)\s*=")
+
+
+def _locate(text: str) -> dict[str, int]:
+    """Dotted key (``schedule[1].steering.mu``) -> 1-based line where it is written."""
+    lines: dict[str, int] = {}
+    prefix = ""
+    counts: dict[str, int] = {}
+    for no, line in enumerate(text.splitlines(), start=1):
+        h = _HEADER.match(line)
+        if h:
+            name = h.group(2).replace('"', "").replace("'", "").strip()
+            if h.group(1) == "[[":
+                counts[name] = counts.get(name, -1) + 1
+                prefix = f"{name}[{counts[name]}]"
+            else:
+                prefix = name
+            lines.setdefault(prefix, no)
+            continue
+        k = _KEY.match(line)
+        if k:
+            key = k.group(1).replace('"', "").replace("'", "")
+            full = f"{prefix}.{key}" if prefix else key
+            lines.setdefault(full, no)
+            parts = full.split(".")
+            for i in range(1, len(parts)):  # dotted keys also locate their parents
+                lines.setdefault(".".join(parts[:i]), no)
+    return lines
+
+
+# --------------------------------------------------------------------------------------
+# the typed result
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: plain data (tables as dicts of checked, converted values).
+
+    ``source`` the file (or "<string>"), ``lines`` dotted key -> line, for error messages
+    raised later (when the law is built from ``steering``): use :meth:`error`.
+    """
+
+    name: str
+    source: str
+    data: Mapping[str, Any]
+    lines: Mapping[str, int] = field(repr=False, compare=False)
+    overridden: frozenset[str] = field(default=frozenset(), repr=False, compare=False)
+
+    def __getitem__(self, table: str) -> Any:
+        return self.data[table]
+
+    @property
+    def t_end(self) -> float:
+        return self.data[""]["t_end"]
+
+    def where(self, key: str) -> str:
+        if key in self.overridden:
+            return "--set"
+        line = self.lines.get(key)
+        while line is None and "." in key:
+            key = key.rsplit(".", 1)[0]
+            line = self.lines.get(key)
+        return f"{self.source}:{line}" if line else self.source
+
+    def error(self, key: str, reason: str) -> ScenarioError:
+        return ScenarioError(self.where(key), key, reason)
+
+
+# --------------------------------------------------------------------------------------
+# conversion and checks
+
+
+def _type_error(fail, key: str, expected: str, value: Any) -> None:
+    fail(key, f"must be {expected}, got {value!r}")
+
+
+def _convert(fail, key: str, kind: Any, value: Any) -> Any:
+    if kind is NUMBER:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            _type_error(fail, key, "a number", value)
+        if isinstance(value, float) and math.isnan(value):
+            fail(key, "must be a number, got nan")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            _type_error(fail, key, "a whole number", value)
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            _type_error(fail, key, "a string", value)
+        return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            _type_error(fail, key, "true or false", value)
+        return value
+    if kind is list:
+        if not isinstance(value, list):
+            _type_error(fail, key, "a list", value)
+        return value
+    if kind in (VEC3, PAIR, VEC3_OR_NUMBER):
+        n = 2 if kind is PAIR else 3
+        if kind is VEC3_OR_NUMBER and isinstance(value, int | float) and not isinstance(
+            value, bool
+        ):
+            value = [value] * 3
+        if not isinstance(value, list) or len(value) != n:
+            _type_error(fail, key, f"a list of {n} numbers", value)
+        return tuple(_convert(fail, f"{key}[{i}]", NUMBER, v) for i, v in enumerate(value))
+    raise AssertionError(kind)  # pragma: no cover
+
+
+def _check_table(fail, name: str, raw: Any, schema: Mapping[str, tuple[Any, Any]],
+                 open_keys: bool = False) -> dict[str, Any]:
+    if not isinstance(raw, dict):
+        fail(name, f"must be a table, got {raw!r}")
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        full = f"{name}.{key}" if name else key
+        if key in schema:
+            out[key] = _convert(fail, full, schema[key][0], value)
+        elif open_keys:
+            if isinstance(value, list):
+                out[key] = [_convert(fail, f"{full}[{i}]", NUMBER, v)
+                            for i, v in enumerate(value)]
+            elif isinstance(value, str | bool):
+                out[key] = value
+            else:
+                out[key] = _convert(fail, full, NUMBER, value)
+        else:
+            known = ", ".join(sorted(schema))
+            fail(full, f"unknown key; known: {known}")
+    for key, (kind, default) in schema.items():
+        if key not in out:
+            if default is REQUIRED:
+                fail(f"{name}.{key}" if name else key, "missing (required)")
+            # defaults take the same conversion as written values (spread 1.0 -> 3 numbers)
+            out[key] = default if default is None else _convert(fail, key, kind, (
+                list(default) if isinstance(default, tuple) else default))
+    return out
+
+
+def _validate(fail, doc: dict[str, Any]) -> dict[str, Any]:
+    known_tables = set(SCHEMA) - {""}
+    top = {k: v for k, v in doc.items() if not isinstance(v, dict | list) or k not in SCHEMA}
+    for k, v in top.items():
+        if k in known_tables:
+            fail(k, f"must be a table, got {v!r}")
+    data: dict[str, Any] = {"": _check_table(fail, "", top, SCHEMA[""])}
+    for table in known_tables:
+        raw = doc.get(table)
+        if table in ARRAY_TABLES:
+            if raw is None:
+                data[table] = []
+                continue
+            if not isinstance(raw, list):
+                fail(table, f"must be an array of tables ([[{table}]]), got {raw!r}")
+            data[table] = [
+                _check_entry(fail, table, i, entry) for i, entry in enumerate(raw)
+            ]
+        elif raw is None:
+            if table in ("agents", "steering", "repulsion"):
+                fail(table, "missing (required table)")
+            required = any(d is REQUIRED for _, d in SCHEMA[table].values())
+            data[table] = None if required else _check_table(fail, table, {}, SCHEMA[table])
+        else:
+            data[table] = _check_table(fail, table, raw, SCHEMA[table], table in OPEN_TABLES)
+    _check_values(fail, data)
+    return data
+
+
+def _check_entry(fail, table: str, i: int, entry: Any) -> dict[str, Any]:
+    name = f"{table}[{i}]"
+    if table != "schedule":
+        return _check_table(fail, name, entry, SCHEMA[table])
+    if not isinstance(entry, dict):
+        fail(name, f"must be a table, got {entry!r}")
+    out: dict[str, Any] = {"t": None}
+    for key, value in entry.items():
+        full = f"{name}.{key}"
+        if key == "t":
+            out["t"] = _convert(fail, full, NUMBER, value)
+        elif key == "obstacles":
+            if not isinstance(value, list):
+                fail(full, "must be a list of obstacle tables")
+            out[key] = [_check_table(fail, f"{full}[{j}]", o, SCHEMA["obstacles"])
+                        for j, o in enumerate(value)]
+        elif key in LAW_TABLES:
+            schema = {k: (t, None) for k, (t, _) in SCHEMA[key].items()}
+            changes = _check_table(fail, full, value, schema, key in OPEN_TABLES)
+            out[key] = {k: v for k, v in changes.items() if k in value}
+        elif key == "dynamics":
+            if not isinstance(value, dict):
+                fail(full, f"must be a table, got {value!r}")
+            for k in value:
+                if k not in SCHEDULE_DYNAMICS:
+                    fail(f"{full}.{k}", "a schedule may change only "
+                         + ", ".join(f"dynamics.{d}" for d in SCHEDULE_DYNAMICS))
+            out[key] = {k: _convert(fail, f"{full}.{k}", NUMBER, v) for k, v in value.items()}
+        else:
+            fail(full, "a schedule entry holds t and changes to "
+                 + ", ".join((*LAW_TABLES, "dynamics")))
+    if out["t"] is None:
+        fail(f"{name}.t", "missing (required)")
+    return out
+
+
+def _check_values(fail, data: dict[str, Any]) -> None:
+    """Ranges that the schema's types cannot say (the law's own checks come later)."""
+    top, agents = data[""], data["agents"]
+    if not top["t_end"] > 0:
+        fail("t_end", f"must be > 0, got {top['t_end']!r}")
+    if agents["n"] < 1:
+        fail("agents.n", f"must be >= 1, got {agents['n']!r}")
+    if agents["init"] not in ("randn", "uniform"):
+        fail("agents.init", f"unknown value {agents['init']!r}; known: randn, uniform")
+    if any(s < 0 for s in agents["spread"]):
+        fail("agents.spread", f"must be >= 0, got {list(agents['spread'])!r}")
+    integ = data["integration"]
+    if integ["method"] not in ("rk4", "dopri5"):
+        fail("integration.method", f"unknown value {integ['method']!r}; known: dopri5, rk4")
+    for key in ("dt", "sample_dt", "rtol", "atol"):
+        if not integ[key] > 0:
+            fail(f"integration.{key}", f"must be > 0, got {integ[key]!r}")
+    if data["control"]["dt"] is not None:
+        ratio = data["control"]["dt"] / integ["dt"]
+        if data["control"]["dt"] <= 0 or abs(ratio - round(ratio)) > 1e-9:
+            fail("control.dt", f"must be a whole multiple of integration.dt = {integ['dt']}, "
+                 f"got {data['control']['dt']!r}")
+    if not data["safety"]["d_collision"] >= 0:
+        fail("safety.d_collision", "must be >= 0")
+    t_prev = 0.0
+    for i, e in enumerate(data["schedule"]):
+        if not t_prev < e["t"] < top["t_end"]:
+            fail(f"schedule[{i}].t", f"must be after the previous change ({t_prev:g} s) and "
+                 f"before t_end = {top['t_end']:g} s, got {e['t']:g}")
+        t_prev = e["t"]
+    for i, f in enumerate(data["faults"]):
+        kinds = [k for k in ("remove", "ids", "add") if f[k] is not None]
+        if len(kinds) != 1:
+            fail(f"faults[{i}]", "needs exactly one of remove = k, ids = [...], add = k")
+        if not 0 < f["t"] < top["t_end"]:
+            fail(f"faults[{i}].t", f"must be inside (0, t_end), got {f['t']:g}")
+        for k in ("remove", "add"):
+            if f[k] is not None and f[k] < 1:
+                fail(f"faults[{i}].{k}", f"must be >= 1, got {f[k]!r}")
+        if f["ids"] is not None and not all(isinstance(v, int) and not isinstance(v, bool)
+                                            for v in f["ids"]):
+            fail(f"faults[{i}].ids", f"must be whole numbers, got {f['ids']!r}")
+
+
+# --------------------------------------------------------------------------------------
+# overrides
+
+
+def _parse_value(text: str) -> Any:
+    """A --set value: TOML syntax (1.5, true, [1, 2, 3], "s"); a bare word is a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(doc: dict[str, Any], overrides: Iterable[str]) -> tuple[dict, set[str]]:
+    """Apply ``dotted.key=value`` strings to a raw TOML document; returns (doc, keys)."""
+    doc = copy.deepcopy(doc)
+    keys: set[str] = set()
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError("--set", item, "expected dotted.key=value")
+        key, text = (s.strip() for s in item.split("=", 1))
+        if not key or any(not p for p in key.split(".")):
+            raise ScenarioError("--set", key or item, "expected dotted.key=value")
+        parts = key.split(".")
+        node = doc
+        for i, p in enumerate(parts[:-1]):
+            m = re.fullmatch(r"(\w+)\[(\d+)\]", p)
+            if m:
+                arr = node.get(m.group(1))
+                idx = int(m.group(2))
+                if not isinstance(arr, list) or idx >= len(arr):
+                    raise ScenarioError("--set", key, f"there is no {'.'.join(parts[:i + 1])}")
+                node = arr[idx]
+            else:
+                node = node.setdefault(p, {})
+                if not isinstance(node, dict):
+                    raise ScenarioError("--set", key, f"{'.'.join(parts[:i + 1])} is a value")
+        node[parts[-1]] = _parse_value(text)
+        keys.add(key)
+    return doc, keys
+
+
+# --------------------------------------------------------------------------------------
+# entry points
+
+
+def parse_scenario(text: str, source: str = "<string>", name: str | None = None,
+                   overrides: Iterable[str] = ()) -> Scenario:
+    """Parse and validate a scenario from TOML text (see the module docstring)."""
+    lines = _locate(text)
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        where = f"{source}:{m.group(1)}" if m else source
+        raise ScenarioError(where, "toml", str(exc).split(" (at")[0]) from None
+    doc, overridden = apply_overrides(doc, overrides)
+
+    def fail(key: str, reason: str):
+        if key in overridden or any(key.startswith(o + ".") for o in overridden):
+            raise ScenarioError("--set", key, reason)
+        line = lines.get(key)
+        k = key
+        while line is None and "." in k:
+            k = k.rsplit(".", 1)[0]
+            line = lines.get(k)
+        if line is None:
+            line = lines.get(re.sub(r"\[\d+\]$", "", k))
+        raise ScenarioError(f"{source}:{line}" if line else source, key, reason)
+
+    data = _validate(fail, doc)
+    return Scenario(name or Path(source).stem, source, data, lines, frozenset(overridden))
+
+
+def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
+    """Load a scenario file; ``overrides`` are ``dotted.key=value`` strings (``--set``)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(str(path), "file", exc.strerror or str(exc)) from None
+    return parse_scenario(text, str(path), path.stem, overrides)
+
+
+def _natural(path: Path) -> list:
+    return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.stem)]
+
+
+def list_scenarios(folder: str | Path) -> list[Path]:
+    """The scenario files of a folder, in figure order (fig4_2 before fig4_10)."""
+    return sorted(Path(folder).glob("*.toml"), key=_natural)
+
+
+def find_scenario(name_or_path: str, folder: str | Path) -> Path:
+    """A scenario by name (``fig4_14_ring``, from ``folder``) or by path."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.exists():
+            raise ScenarioError(str(p), "file", "no such file")
+        return p
+    candidate = Path(folder) / f"{name_or_path}.toml"
+    if candidate.exists():
+        return candidate
+    names = [q.stem for q in list_scenarios(folder)]
+    close = [n for n in names if name_or_path.lower() in n.lower()][:5]
+    hint = f"; did you mean {', '.join(close)}?" if close else "; see swarm sim --list"
+    raise ScenarioError(name_or_path, "scenario", f"no scenario of that name{hint}")
+
+
+# --------------------------------------------------------------------------------------
+# stages: the parameter tables in force between two schedule times
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One interval [t0, t1) of the schedule and the law's tables in force there.
+
+    ``index`` 0 for the initial parameters; ``key_prefix`` where its values were written
+    (``""`` for the top-level tables, ``schedule[i].`` for a change), for error messages.
+    """
+
+    index: int
+    t0: float
+    t1: float
+    tables: Mapping[str, Any]
+    key_prefix: str
+
+
+def stages(sc: Scenario) -> list[Stage]:
+    """The schedule as consecutive stages; each change merges into the previous tables
+    (a new ``steering.kind`` replaces the steering table instead of merging)."""
+    current = {t: copy.deepcopy(sc[t]) for t in LAW_TABLES}
+    current["dynamics"] = {k: sc["dynamics"][k] for k in SCHEDULE_DYNAMICS}
+    times = [e["t"] for e in sc["schedule"]] + [sc.t_end]
+    out = [Stage(0, 0.0, times[0], copy.deepcopy(current), "")]
+    for i, change in enumerate(sc["schedule"]):
+        for table, values in change.items():
+            if table == "t":
+                continue
+            if table == "obstacles":
+                current["obstacles"] = copy.deepcopy(values)
+            elif table == "steering" and "kind" in values:
+                keep = {k: current["steering"][k] for k in ("centre", "phi_deg", "theta_deg")}
+                current["steering"] = {**keep, **values}
+            elif current.get(table) is None:
+                current[table] = dict(values)
+            else:
+                current[table] = {**current[table], **values}
+        out.append(Stage(i + 1, change["t"], times[i + 1], copy.deepcopy(current),
+                         f"schedule[{i}]."))
+    return out

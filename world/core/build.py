@@ -1,0 +1,78 @@
+"""Build the vehicle model and the initial state from a scenario's tables (plain data)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm_protocol.validate import ParameterError
+from world.core.dynamics import FirstOrder, Model, PointMass, SpeedHeading, get_model
+
+__all__ = ["build_model", "initial_state"]
+
+
+def build_model(dynamics: Mapping[str, Any]) -> tuple[Model, Any]:
+    """(model, its parameters) from the ``dynamics`` table; errors name ``dynamics.<key>``."""
+    try:
+        model = get_model(dynamics["model"])
+        if model.name == "point_mass":
+            return model, PointMass(m=dynamics["m"])
+        if model.name == "first_order":
+            return model, FirstOrder()
+        return model, SpeedHeading(
+            lambda_v=dynamics["lambda_v"], lambda_psi=dynamics["lambda_psi"],
+            Vdot_max=dynamics["Vdot_max"],
+            psidot_max=math.radians(dynamics["psidot_max_deg"]),
+        )
+    except ParameterError as exc:
+        key = {"psidot_max": "psidot_max_deg"}.get(exc.key, exc.key)
+        raise ParameterError(f"dynamics.{key}", exc.reason) from None
+
+
+def initial_state(agents: Mapping[str, Any], model: Model, n: int,
+                  rng: np.random.Generator) -> NDArray[np.float64]:
+    """n random initial states (Section 1.6: randn positions and velocities, seeded).
+
+    ``init = "randn"``: positions centre + spread * N(0, 1) per axis; ``"uniform"``: centre +
+    spread * U(-1, 1). Velocities velocity_spread * N(0, 1), or, when ``speed`` is given,
+    that speed along a random heading in the x-y plane. ``planar`` zeroes z and vz.
+    ``min_spacing`` [m] redraws agents that start closer than that to another.
+    """
+    centre = np.asarray(agents["centre"], dtype=np.float64)
+    spread = np.asarray(agents["spread"], dtype=np.float64)
+    planar = agents["planar"] or model.name == "speed_heading"
+
+    def draw(k: int) -> NDArray[np.float64]:
+        if agents["init"] == "uniform":
+            p = centre + spread * rng.uniform(-1.0, 1.0, size=(k, 3))
+        else:
+            p = centre + spread * rng.standard_normal((k, 3))
+        if planar:
+            p[:, 2] = 0.0
+        return p
+
+    pos = draw(n)
+    d_min = agents.get("min_spacing", 0.0)
+    if d_min > 0 and n > 1:
+        # redraw agents that start closer than min_spacing to an earlier one (seeded)
+        for _ in range(10_000):
+            d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+            close = np.triu(d < d_min, 1).any(axis=0)
+            if not close.any():
+                break
+            pos[close] = draw(int(close.sum()))
+        else:
+            raise ParameterError("agents.min_spacing",
+                                 f"{n} agents cannot be placed {d_min:g} m apart in this spread")
+    if agents["speed"] is not None:
+        heading = rng.uniform(-math.pi, math.pi, size=n)
+        vel = agents["speed"] * np.column_stack([np.cos(heading), np.sin(heading), np.zeros(n)])
+    else:
+        vel = agents["velocity_spread"] * rng.standard_normal((n, 3))
+    if planar:
+        vel[:, 2] = 0.0
+    return model.make_state(pos, vel)
