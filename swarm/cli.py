@@ -93,7 +93,7 @@ def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="run a benchmark and report figures",
                        description="Benchmarks, each measured against a baseline in the same "
                        "run; figures are ratios.")
-    p.add_argument("what", choices=("forces",), help="what to measure")
+    p.add_argument("what", choices=("forces", "sim"), help="what to measure")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repeats and sizes (smoke run)")
     p.set_defaults(func=_bench_main)
@@ -106,6 +106,12 @@ def _bench_main(args: argparse.Namespace) -> int:
         ns = (100, 1_000, 10_000) if args.quick else (100, 1_000, 10_000, 100_000)
         result = forces.bench_forces(ns=ns, quick=args.quick)
         print(json.dumps(result) if args.json else forces.table(result))
+    elif args.what == "sim":
+        from swarm.bench import sim
+
+        ns = (100, 300) if args.quick else (100, 300, 1_000)
+        result = sim.bench_sim(ns=ns, quick=args.quick)
+        print(json.dumps(result) if args.json else sim.table(result))
     return 0
 
 

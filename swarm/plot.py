@@ -70,19 +70,24 @@ def plot_run(result: RunResult, path: str) -> None:
     axes[1].plot(t, sep, color="tab:green", label="min separation")
     axes[1].set_ylabel("separation [m]")
     axes[2].plot(t, force, color="tab:red", label="max |u|")
+    axes[2].set_yscale("log" if max(force) > 50 * max(min(force), 1e-12) else "linear")
     axes[2].set_ylabel("command")
     axes[2].set_xlabel("t [s]")
+    labelled = set()
     for s in result.stages:
         for a_ in axes:
             a_.axvline(s["t0"], color="grey", lw=0.6, ls=":")
-        if s["x_min"] is not None and math.isfinite(s["x_min"]):
-            axes[1].hlines(s["x_min"], s["t0"], s["t1"], colors="tab:green", linestyles="--",
-                           lw=1)
-        if s["force_bound"] is not None and math.isfinite(s["force_bound"]):
-            axes[2].hlines(s["force_bound"], s["t0"], s["t1"], colors="tab:red",
-                           linestyles="--", lw=1)
-    axes[1].legend(["min separation", "X_min (5.13/5.26)"], loc="best", fontsize=8)
-    axes[2].legend(["max |u|", "bound (5.16)"], loc="best", fontsize=8)
+        for key, ax_, colour, label in (("x_min", axes[1], "tab:green", "X_min (5.13/5.26)"),
+                                        ("x_min_head_on", axes[1], "tab:olive",
+                                         "X_min head-on"),
+                                        ("force_bound", axes[2], "tab:red", "bound (5.16)")):
+            v = s.get(key)
+            if v is not None and math.isfinite(v) and v > 0:
+                ax_.hlines(v, s["t0"], s["t1"], colors=colour, linestyles="--", lw=1,
+                           label=None if label in labelled else label)
+                labelled.add(label)
+    axes[1].legend(loc="best", fontsize=8)
+    axes[2].legend(loc="best", fontsize=8)
     fig.suptitle(sc[""]["title"] or sc.name)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

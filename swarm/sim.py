@@ -109,16 +109,47 @@ class SimResult:
         return np.stack([self.model.positions(x) for x in self.x])
 
 
+class NeighbourCache:
+    """Verlet lists for the batch simulator: neighbours within Zr + skin, reused until some
+    agent has moved more than skin / 2 since they were built (so no pair within Zr can be
+    missing). Pairs beyond Zr in the lists contribute exactly zero in the pair kernel, so the
+    forces equal those from exact lists. ``skin`` = 0.2 Zr. The world's sensing (what an
+    agent is told) always uses exact lists; this only saves the batch simulator searches.
+    """
+
+    def __init__(self, Zr: float, skin_fraction: float = 0.2):
+        self.Zr, self.skin = Zr, skin_fraction * Zr
+        self.ref: Array | None = None
+        self.lists = None
+        self.builds = 0
+
+    def get(self, pos: Array):
+        if self.ref is not None and self.ref.shape == pos.shape:
+            moved = np.einsum("ij,ij->i", pos - self.ref, pos - self.ref).max()
+            if moved <= (0.5 * self.skin) ** 2:
+                return self.lists
+        self.ref = pos.copy()
+        self.lists = neighbours_within(pos, self.Zr + self.skin)
+        self.builds += 1
+        return self.lists
+
+
 def _velocities(model: Model, x: Array, u_last: Array) -> Array:
     if model.velocities is not None:
         return model.velocities(x)
     return u_last  # first-order: the velocity is the command
 
 
-def _command(cfg: SimConfig, t: float, x: Array, u_last: Array) -> Array:
+def _command(cfg: SimConfig, t: float, x: Array, u_last: Array,
+             cache: NeighbourCache | None = None) -> Array:
     pos = cfg.model.positions(x)
     vel = _velocities(cfg.model, x, u_last)
-    nbrs = neighbours_within(pos, cfg.law.pair.Zr) if math.isfinite(cfg.law.pair.Zr) else None
+    if not math.isfinite(cfg.law.pair.Zr):
+        nbrs = None
+    elif cache is not None:
+        nbrs = cache.get(pos)
+    else:
+        nbrs = neighbours_within(pos, cfg.law.pair.Zr)
     u = swarm_command(cfg.law, t, pos, vel, nbrs)
     return u if u.shape[1] == 2 else saturate(u, cfg.u_max)
 
@@ -142,6 +173,7 @@ def simulate(
         raise ValueError(f"state must be (N, {cfg.model.n_state}), got {x.shape}")
     n = x.shape[0]
     u_last = np.zeros((n, cfg.law.n_input)) if u0 is None else np.asarray(u0, dtype=float)
+    cache = NeighbourCache(cfg.law.pair.Zr) if math.isfinite(cfg.law.pair.Zr) else None
     f, p = cfg.model.f, cfg.model_params
     n_samples = math.floor((cfg.t_end - t0) / cfg.sample_dt + 1e-9) + 1
     ts = t0 + cfg.sample_dt * np.arange(n_samples)
@@ -156,7 +188,7 @@ def simulate(
         for step in range(n_steps + 1):
             t = t0 + step * h
             if step % every == 0 and step < n_steps:
-                u = _command(cfg, t, x, u)
+                u = _command(cfg, t, x, u, cache)
                 if monitor is not None:
                     monitor(t, x, u)
             while k_sample < n_samples and ts[k_sample] <= t + 0.5 * h:
@@ -174,15 +206,15 @@ def simulate(
     state = {"u": u_last}
 
     def rhs(t: float, y: Array) -> Array:
-        u = _command(cfg, t, y, state["u"])
+        u = _command(cfg, t, y, state["u"], cache)
         state["u"] = u
         return f(t, y, u, p)
 
     res = dopri5(rhs, t0, x, cfg.t_end, rtol=cfg.rtol, atol=cfg.atol, t_eval=ts)
     for k in range(n_samples):
-        us[k] = _command(cfg, ts[k], res.x[k], state["u"])
+        us[k] = _command(cfg, ts[k], res.x[k], state["u"], cache)
         if monitor is not None:
             monitor(ts[k], res.x[k], us[k])
-    u_end = _command(cfg, cfg.t_end, res.x_end, state["u"])
+    u_end = _command(cfg, cfg.t_end, res.x_end, state["u"], cache)
     return SimResult(ts, res.x, us, cfg.model, res.x_end, u_end,
                      {"nfev": res.nfev, "steps": res.n_steps, "rejected": res.n_rejected})

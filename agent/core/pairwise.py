@@ -15,7 +15,8 @@ How it is computed (three passes, the same for every caller):
 2. numpy: the exponentials exp(-d/L) of the terms that are on, by numpy's vectorised ``exp``
    (the only place they are taken, :func:`_exponentials`; several times faster than a
    scalar exp per pair, and the same bits for an element whatever the array's length);
-3. compiled: the pair weights w (F_ij = w x_ij) and each agent's sum of w x_ij.
+3. compiled: the pair weights w (F_ij = w x_ij), elementwise and shared by every caller,
+   then each agent's sum of w x_ij.
 
 The pair lists are: every pair once (the whole swarm with Zr = inf), every neighbour pair
 once (the whole swarm with a finite Zr, from the symmetric CSR neighbour lists; Newton's
@@ -32,6 +33,7 @@ Shapes: positions and velocities (N, 3) [m], [m/s]; forces (N, 3) in the unit of
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -95,16 +97,17 @@ class PairParams:
 
 
 # --------------------------------------------------------------------------------------
-# pass 1: distances of a pair list (compiled)
+# pass 1: geometry of a pair list (compiled)
 
 _BLOCK_PAIRS = 1 << 18  # dense evaluation in blocks of rows of about this many pairs
 
 
 @numba.njit(cache=True, nogil=True)
-def _dense_distances(s, i0, i1, d):  # pragma: no cover - compiled
-    """|x_ij| for pairs (i, j), i0 <= i < i1, j > i, row-major, into d."""
+def _dense_geometry(s, sv, i0, i1, d2, d, dot, with_dot):  # pragma: no cover - compiled
+    """Pairs (i, j), i0 <= i < i1, j > i, row-major: |x_ij|^2, |x_ij|, v_ij . x_ij."""
     N = s.shape[1]
     sx, sy, sz = s[0], s[1], s[2]
+    vx, vy, vz = sv[0], sv[1], sv[2]
     p = 0
     for i in range(i0, i1):
         xi, yi, zi = sx[i], sy[i], sz[i]
@@ -112,17 +115,26 @@ def _dense_distances(s, i0, i1, d):  # pragma: no cover - compiled
             dx = xi - sx[j]
             dy = yi - sy[j]
             dz = zi - sz[j]
-            d[p] = math.sqrt(dx * dx + dy * dy + dz * dz)
-            p += 1
+            q = dx * dx + dy * dy + dz * dz
+            d2[p + j - i - 1] = q
+            d[p + j - i - 1] = math.sqrt(q)
+        if with_dot:
+            ui, vi, wi = vx[i], vy[i], vz[i]
+            for j in range(i + 1, N):
+                dot[p + j - i - 1] = ((ui - vx[j]) * (xi - sx[j]) + (vi - vy[j]) * (yi - sy[j])
+                                      + (wi - vz[j]) * (zi - sz[j]))
+        p += N - 1 - i
     return p
 
 
 @numba.njit(cache=True, nogil=True)
-def _list_distances(t, s, rows, indptr, indices, upper, d):  # pragma: no cover - compiled
-    """|x_ij| for pairs (m, indices[p]) of CSR rows m < rows (only j > m if ``upper``)."""
+def _list_geometry(t, tv, s, sv, rows, indptr, indices, upper, d2, d, dot,
+                   with_dot):  # pragma: no cover - compiled
+    """Pairs (m, indices[p]) of CSR rows m < rows (only j > m if ``upper``): as above."""
     q = 0
     for m in range(rows):
         xi, yi, zi = t[0, m], t[1, m], t[2, m]
+        ui, vi, wi = tv[0, m], tv[1, m], tv[2, m]
         for p in range(indptr[m], indptr[m + 1]):
             j = indices[p]
             if upper and j <= m:
@@ -130,13 +142,23 @@ def _list_distances(t, s, rows, indptr, indices, upper, d):  # pragma: no cover 
             dx = xi - s[0, j]
             dy = yi - s[1, j]
             dz = zi - s[2, j]
-            d[q] = math.sqrt(dx * dx + dy * dy + dz * dz)
+            r2 = dx * dx + dy * dy + dz * dz
+            d2[q] = r2
+            d[q] = math.sqrt(r2)
+            if with_dot:
+                dot[q] = (ui - sv[0, j]) * dx + (vi - sv[1, j]) * dy + (wi - sv[2, j]) * dz
             q += 1
     return q
 
 
 # --------------------------------------------------------------------------------------
-# pass 2: the exponentials (numpy, the only place they are taken)
+# pass 2: the exponentials (numpy, the only place they are taken), then the weights
+
+
+#: exp's argument is clamped here: e^-700 = 1e-304 is still a normal number, while below
+#: -708 exp underflows to subnormals, which numpy computes 5-20x slower (and which slow
+#: every later product). A pair 700 length scales apart exerts 1e-304 instead of ~0.
+_EXP_FLOOR = -700.0
 
 
 def _exponentials(d: Array, p: PairParams, out: Array) -> Array:
@@ -145,79 +167,87 @@ def _exponentials(d: Array, p: PairParams, out: Array) -> Array:
                                    (p.has_alignment, p.Lo))):
         if on:
             np.divide(d, -L, out=out[row])
+            np.maximum(out[row], _EXP_FLOOR, out=out[row])
             np.exp(out[row], out=out[row])
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _weights(d2, d, e, dot, k, att, ali, w):  # pragma: no cover - compiled
+    """w[q] with F_ij = w x_ij, elementwise over a pair list (the same for every caller);
+    0 outside Zr and at d = 0."""
+    ar, aa, co, zr2 = k[0], k[2], k[4], k[6]
+    er, ea, eo = e[0], e[1], e[2]
+    for q in range(d2.shape[0]):
+        r2 = d2[q]
+        if r2 > 0.0 and r2 <= zr2:
+            v = ar * er[q]
+            if att:
+                v = v - aa * ea[q]
+            v = v / d[q]
+            if ali:
+                v = v - co * eo[q] * dot[q] / r2
+            w[q] = v
+        else:
+            w[q] = 0.0
+
+
+def _pair_weights(d2: Array, d: Array, dot: Array, params: PairParams, e: Array,
+                  w: Array) -> Array:
+    _exponentials(d, params, e)
+    _weights(d2, d, e, dot, params.kernel_constants(), params.has_attraction,
+             params.has_alignment, w)
+    return w
+
+
 # --------------------------------------------------------------------------------------
-# pass 3: weights and sums (compiled), in the order of the module docstring
-
-
-@numba.njit(inline="always", cache=True)
-def _weight(dx, dy, dz, dvx, dvy, dvz, d, er, ea, eo, ar, aa, co, zr2, att,
-            ali):  # pragma: no cover - compiled
-    """w with F_ij = w x_ij from this pair's exponentials; 0 outside Zr and at d = 0."""
-    d2 = dx * dx + dy * dy + dz * dz
-    if d2 > 0.0 and d2 <= zr2:
-        w = ar * er
-        if att:
-            w = w - aa * ea
-        w = w / d
-        if ali:
-            w = w - co * eo * (dvx * dx + dvy * dy + dvz * dz) / d2
-        return w
-    return 0.0
+# pass 3: sums (compiled), in the order of the module docstring
 
 
 @numba.njit(cache=True, nogil=True)
-def _dense_accumulate(s, sv, i0, i1, d, e, k, att, ali, low, f):  # pragma: no cover
-    """Rows i0 <= i < i1 of the dense pair list: S_high(i) here, -F_ij into low[:, j]."""
+def _dense_accumulate(s, i0, i1, w, low, f, tmp):  # pragma: no cover - compiled
+    """Rows i0 <= i < i1 of the dense pair list: -F_ij into low[:, j] (a loop that
+    vectorises), then S_high(i) summed in ascending j (a separate serial loop)."""
     N = s.shape[1]
-    ar, aa, co, zr2 = k[0], k[2], k[4], k[6]
-    er, ea, eo = e[0], e[1], e[2]
     sx, sy, sz = s[0], s[1], s[2]
-    svx, svy, svz = sv[0], sv[1], sv[2]
     lx, ly, lz = low[0], low[1], low[2]
+    tx, ty, tz = tmp[0], tmp[1], tmp[2]
     p = 0
     for i in range(i0, i1):
-        xi, yi, zi = s[0, i], s[1, i], s[2, i]
-        ui, vi, wi = sv[0, i], sv[1, i], sv[2, i]
+        xi, yi, zi = sx[i], sy[i], sz[i]
+        for j in range(i + 1, N):
+            wp = w[p + j - i - 1]
+            ax = wp * (xi - sx[j])
+            ay = wp * (yi - sy[j])
+            az = wp * (zi - sz[j])
+            tx[j] = ax
+            ty[j] = ay
+            tz[j] = az
+            lx[j] -= ax
+            ly[j] -= ay
+            lz[j] -= az
         hx = 0.0
         hy = 0.0
         hz = 0.0
         for j in range(i + 1, N):
-            dx = xi - sx[j]
-            dy = yi - sy[j]
-            dz = zi - sz[j]
-            w = _weight(dx, dy, dz, ui - svx[j], vi - svy[j], wi - svz[j],
-                        d[p], er[p], ea[p], eo[p], ar, aa, co, zr2, att, ali)
-            ax = w * dx
-            ay = w * dy
-            az = w * dz
-            hx += ax
-            hy += ay
-            hz += az
-            lx[j] -= ax
-            ly[j] -= ay
-            lz[j] -= az
-            p += 1
+            hx += tx[j]
+            hy += ty[j]
+            hz += tz[j]
         f[0, i] = lx[i] + hx
         f[1, i] = ly[i] + hy
         f[2, i] = lz[i] + hz
+        p += N - 1 - i
 
 
 @numba.njit(cache=True, nogil=True)
-def _symmetric_accumulate(s, sv, indptr, indices, d, e, k, att, ali):  # pragma: no cover
+def _symmetric_accumulate(s, indptr, indices, w):  # pragma: no cover - compiled
     """The whole swarm over symmetric CSR lists, each pair (i < j) once."""
     N = s.shape[1]
-    ar, aa, co, zr2 = k[0], k[2], k[4], k[6]
-    er, ea, eo = e[0], e[1], e[2]
     low = np.zeros((3, N))
     f = np.empty((3, N))
     q = 0
     for i in range(N):
         xi, yi, zi = s[0, i], s[1, i], s[2, i]
-        ui, vi, wi = sv[0, i], sv[1, i], sv[2, i]
         hx = 0.0
         hy = 0.0
         hz = 0.0
@@ -225,14 +255,10 @@ def _symmetric_accumulate(s, sv, indptr, indices, d, e, k, att, ali):  # pragma:
             j = indices[p]
             if j <= i:
                 continue  # arrives through low[:, i] from agent j's turn
-            dx = xi - s[0, j]
-            dy = yi - s[1, j]
-            dz = zi - s[2, j]
-            w = _weight(dx, dy, dz, ui - sv[0, j], vi - sv[1, j], wi - sv[2, j],
-                        d[q], er[q], ea[q], eo[q], ar, aa, co, zr2, att, ali)
-            ax = w * dx
-            ay = w * dy
-            az = w * dz
+            wq = w[q]
+            ax = wq * (xi - s[0, j])
+            ay = wq * (yi - s[1, j])
+            az = wq * (zi - s[2, j])
             hx += ax
             hy += ay
             hz += az
@@ -247,22 +273,15 @@ def _symmetric_accumulate(s, sv, indptr, indices, d, e, k, att, ali):  # pragma:
 
 
 @numba.njit(cache=True, nogil=True)
-def _agent_accumulate(t, tv, s, sv, d, e, k, att, ali, split):  # pragma: no cover
+def _agent_accumulate(t, s, w, split):  # pragma: no cover - compiled
     """One agent: S_low over neighbours [0, split), S_high over [split, K), then the sum."""
-    ar, aa, co, zr2 = k[0], k[2], k[4], k[6]
-    er, ea, eo = e[0], e[1], e[2]
     lo = np.zeros(3)
     hi = np.zeros(3)
     for q in range(s.shape[1]):
-        dx = t[0, 0] - s[0, q]
-        dy = t[1, 0] - s[1, q]
-        dz = t[2, 0] - s[2, q]
-        w = _weight(dx, dy, dz, tv[0, 0] - sv[0, q], tv[1, 0] - sv[1, q],
-                    tv[2, 0] - sv[2, q], d[q], er[q], ea[q], eo[q], ar, aa, co, zr2, att, ali)
         acc = lo if q < split else hi
-        acc[0] += w * dx
-        acc[1] += w * dy
-        acc[2] += w * dz
+        acc[0] += w[q] * (t[0, 0] - s[0, q])
+        acc[1] += w[q] * (t[1, 0] - s[1, q])
+        acc[2] += w[q] * (t[2, 0] - s[2, q])
     out = np.empty(3)
     out[0] = lo[0] + hi[0]
     out[1] = lo[1] + hi[1]
@@ -284,16 +303,34 @@ def _soa(a: Array | None, n: int) -> Array:
     return np.ascontiguousarray(a.T)
 
 
-def _row_blocks(n: int, block: int = _BLOCK_PAIRS):
+@functools.lru_cache(maxsize=64)
+def _row_blocks(n: int, block: int = _BLOCK_PAIRS) -> tuple[tuple[int, int, int], ...]:
     """Blocks of rows [i0, i1) of the dense pair list, about ``block`` pairs each."""
-    i0 = 0
+    per_row = np.arange(n - 1, -1, -1, dtype=np.int64)  # row i has n - 1 - i pairs
+    ends = np.cumsum(per_row)
+    out, i0, done = [], 0, 0
     while i0 < n:
-        i1, count = i0, 0
-        while i1 < n and (i1 == i0 or count + (n - 1 - i1) <= block):
-            count += n - 1 - i1
-            i1 += 1
-        yield i0, i1, count
+        i1 = max(i0 + 1, int(np.searchsorted(ends, done + block, side="right")))
+        i1 = min(i1, n)
+        out.append((i0, i1, int(ends[i1 - 1] - done)))
+        done = int(ends[i1 - 1])
         i0 = i1
+    return tuple(out)
+
+
+class _Buffers:
+    """Scratch arrays of the dense path, reused between calls of the same size."""
+
+    def __init__(self, n: int):
+        cap = min(_BLOCK_PAIRS + n, n * (n - 1) // 2 + 1)
+        self.d2, self.d, self.dot, self.w = (np.empty(cap) for _ in range(4))
+        self.e = np.empty((3, cap))
+        self.tmp = np.empty((3, n))
+
+
+@functools.lru_cache(maxsize=8)
+def _buffers(n: int) -> _Buffers:
+    return _Buffers(n)
 
 
 def _dense_forces(s: Array, sv: Array, params: PairParams, rows: int | None = None) -> Array:
@@ -302,17 +339,14 @@ def _dense_forces(s: Array, sv: Array, params: PairParams, rows: int | None = No
     rows = n if rows is None else rows
     low = np.zeros((3, n))
     f = np.zeros((3, n))
-    cap = min(_BLOCK_PAIRS + n, n * (n - 1) // 2 + 1)
-    d = np.empty(cap)
-    e = np.empty((3, cap))
-    k, att, ali = params.kernel_constants(), params.has_attraction, params.has_alignment
+    b = _buffers(n)
     for i0, i1, _ in _row_blocks(n):
         if i0 >= rows:
             break
         i1 = min(i1, rows)
-        m = _dense_distances(s, i0, i1, d)
-        _exponentials(d[:m], params, e[:, :m])
-        _dense_accumulate(s, sv, i0, i1, d, e, k, att, ali, low, f)
+        m = _dense_geometry(s, sv, i0, i1, b.d2, b.d, b.dot, params.has_alignment)
+        _pair_weights(b.d2[:m], b.d[:m], b.dot[:m], params, b.e[:, :m], b.w[:m])
+        _dense_accumulate(s, i0, i1, b.w, low, f, b.tmp)
     return f
 
 
@@ -334,12 +368,12 @@ def pair_force_swarm(
         return np.ascontiguousarray(_dense_forces(s, sv, params).T)
     indptr = np.asarray(neighbours[0], dtype=np.int64)
     indices = np.asarray(neighbours[1], dtype=np.int64)
-    d = np.empty(int(indptr[-1]) // 2 + 1)
-    m = _list_distances(s, s, n, indptr, indices, True, d)
-    e = _exponentials(d[:m], params, np.empty((3, m)))
-    f = _symmetric_accumulate(s, sv, indptr, indices, d, e, params.kernel_constants(),
-                              params.has_attraction, params.has_alignment)
-    return np.ascontiguousarray(f.T)
+    k = int(indptr[-1]) // 2 + 1
+    d2, d, dot, w = (np.empty(k) for _ in range(4))
+    m = _list_geometry(s, sv, s, sv, n, indptr, indices, True, d2, d, dot,
+                       params.has_alignment)
+    _pair_weights(d2[:m], d[:m], dot[:m], params, np.empty((3, m)), w[:m])
+    return np.ascontiguousarray(_symmetric_accumulate(s, indptr, indices, w).T)
 
 
 def pair_force_agent(
@@ -369,13 +403,12 @@ def pair_force_agent(
     tv = _soa(None if own_vel is None else np.reshape(own_vel, (1, 3)), 1)
     s = _soa(nbr_pos, K)
     sv = _soa(None if nbr_vel is None else np.reshape(nbr_vel, (-1, 3)), K)
-    d = np.empty(K)
-    _list_distances(t, s, 1, np.array([0, K], dtype=np.int64), np.arange(K, dtype=np.int64),
-                    False, d)
-    e = _exponentials(d, params, np.empty((3, K)))
+    d2, d, dot, w = (np.empty(K) for _ in range(4))
+    _list_geometry(t, tv, s, sv, 1, np.array([0, K], dtype=np.int64),
+                   np.arange(K, dtype=np.int64), False, d2, d, dot, params.has_alignment)
+    _pair_weights(d2, d, dot, params, np.empty((3, K)), w)
     split = int(np.searchsorted(nbr_ids, own_id))
-    return _agent_accumulate(t, tv, s, sv, d, e, params.kernel_constants(),
-                             params.has_attraction, params.has_alignment, split)
+    return _agent_accumulate(t, s, w, split)
 
 
 def pair_energy_swarm(
@@ -387,17 +420,24 @@ def pair_energy_swarm(
     i.e. the sum over unordered pairs of U_ij = Cr e^(-d/Lr) - Ca e^(-d/La)."""
     n = np.shape(pos)[0]
     s = _soa(pos, n)
+    zr2 = params.kernel_constants()[6]
 
-    def energies(d: Array) -> float:
+    def energies(d2: Array, d: Array) -> float:
         e = _exponentials(d, PairParams(params.Cr, params.Lr, Ca=params.Ca, La=params.La),
                           np.empty((3, d.size)))
         u = params.Cr * e[0] - (params.Ca * e[1] if params.has_attraction else 0.0)
-        return float(np.where(d <= params.Zr, u, 0.0).sum())
+        return float(np.where(d2 <= zr2, u, 0.0).sum())
 
     if neighbours is None:
-        d = np.empty(min(_BLOCK_PAIRS + n, n * (n - 1) // 2 + 1))
-        return sum(energies(d[: _dense_distances(s, i0, i1, d)]) for i0, i1, _ in _row_blocks(n))
+        b = _buffers(n)
+        total = 0.0
+        for i0, i1, _ in _row_blocks(n):
+            m = _dense_geometry(s, s, i0, i1, b.d2, b.d, b.dot, False)
+            total += energies(b.d2[:m], b.d[:m])
+        return total
     indptr = np.asarray(neighbours[0], dtype=np.int64)
     indices = np.asarray(neighbours[1], dtype=np.int64)
-    d = np.empty(int(indptr[-1]) // 2 + 1)
-    return energies(d[: _list_distances(s, s, n, indptr, indices, True, d)])
+    k = int(indptr[-1]) // 2 + 1
+    d2, d = np.empty(k), np.empty(k)
+    m = _list_geometry(s, s, s, s, n, indptr, indices, True, d2, d, d2, False)
+    return energies(d2[:m], d[:m])
