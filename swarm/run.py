@@ -46,7 +46,7 @@ from agent.core.guarantees import (
     x_min_second_order,
     x_min_static,
 )
-from agent.core.steering import Rotated, SteeringTerm
+from agent.core.steering import PCO, Rotated, SteeringTerm
 from swarm.sim import SimConfig, simulate
 from swarm_protocol.scenario import Scenario, ScenarioError, Stage, stages
 from swarm_protocol.validate import ParameterError
@@ -65,6 +65,8 @@ __all__ = ["RunResult", "ScenarioError", "pattern_metrics", "run_scenario"]
 def _local(term: SteeringTerm, pos: Array) -> tuple[SteeringTerm, Array]:
     if isinstance(term, Rotated):
         return term.term, term.to_local(pos)
+    if isinstance(term, PCO):
+        return term.ring, term.to_local(pos)
     return term, pos
 
 
@@ -229,7 +231,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
 
     rng = np.random.default_rng(sc["agents"]["seed"])
     n0 = sc["agents"]["n"]
-    x = initial_state(sc["agents"], model, n0, rng)
+    x = initial_state(sc["agents"], model, n0, rng, mparams)
     ids = np.arange(n0, dtype=np.int64)
     next_id = n0
     u_prev = np.zeros((n0, plan[0][1].n_input))
@@ -320,7 +322,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
 def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng):
     key = f"faults[{fi}]"
     if f["add"] is not None:
-        new = initial_state(sc["agents"], model, f["add"], rng)
+        new = initial_state(sc["agents"], model, f["add"], rng, None)
         new_ids = np.arange(next_id, next_id + f["add"], dtype=np.int64)
         ev = {"t": f["t"], "event": "add", "ids": new_ids.tolist()}
         return (np.concatenate([x, new]), np.concatenate([ids, new_ids]),
@@ -347,7 +349,7 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     x_head_on = None
     if model_name == "speed_heading":
         x_min = x_min_first_order(pair.Cr, pair.Lr, V) if pair.Cr > 0 and V > 0 else None
-    elif model_name == "point_mass":
+    elif model_name in ("point_mass", "hcw", "relative_two_body"):
         x_min = (x_min_second_order(pair.Cr, pair.Lr, sc["dynamics"]["m"], V)
                  if pair.Cr > 0 and V > 0 else None)
         x_head_on = (x_min_head_on(pair.Cr, pair.Lr, sc["dynamics"]["m"], V)
@@ -360,6 +362,9 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     u_c = stage.tables["dynamics"].get("u_c", 0.0) if model_name == "speed_heading" else 0.0
     if model_name == "point_mass":
         fb_total = fb.total  # Eq. 5.16 [N]
+    elif model_name in ("hcw", "relative_two_body"):  # Eqs. 6.39-6.41
+        fb_total = fb.steering + fb.repulsion + law.lambda_v * max(V - law.rho_c * law.omega,
+                                                                   0.0)
     else:  # a velocity command [m/s]: no damping term, the drift u_c, capped by V_max
         fb_total = min(fb.steering + fb.repulsion + abs(u_c), sc["dynamics"]["V_max"])
     x_static = x_min_static(pair.Cr, pair.Lr, fb.steering) if pair.Cr > 0 else None

@@ -78,7 +78,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     "agents": {
         "n": (int, REQUIRED),
         "seed": (int, 0),
-        "init": (str, "randn"),  # randn: normal about centre; uniform: box centre +- spread
+        "init": (str, "randn"),  # randn: normal about centre; uniform: box centre +- spread;
+        # pco: on the projected circular orbit pco_radius, phases alpha0_deg + k 360/n
+        "pco_radius": (NUMBER, None),  # [m]
+        "alpha0_deg": (NUMBER, 0.0),  # [deg]
         "spread": (VEC3_OR_NUMBER, 1.0),  # [m] std (randn) or half-width (uniform) per axis
         "centre": (VEC3, (0.0, 0.0, 0.0)),  # [m]
         "velocity_spread": (NUMBER, 1.0),  # [m/s] std of each initial velocity component
@@ -96,6 +99,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "psidot_max_deg": (NUMBER, INF),  # [deg/s]
         "V_max": (NUMBER, INF),  # [m/s] cap on the commanded speed (first order, guidance)
         "u_c": (NUMBER, 0.0),  # [m/s] forward drift of the speed/heading guidance (5.18)
+        "R_t": (NUMBER, None),  # [m] the target's circular orbit (hcw, relative_two_body)
+        "mu_g": (NUMBER, None),  # [m^3/s^2] gravitational parameter; default Earth's (6.4)
     },
     "steering": {  # plus the parameters of the kind (checked when the law is built)
         "kind": (str, REQUIRED),
@@ -344,8 +349,13 @@ def _check_values(fail, data: dict[str, Any]) -> None:
         fail("t_end", f"must be > 0, got {top['t_end']!r}")
     if agents["n"] < 1:
         fail("agents.n", f"must be >= 1, got {agents['n']!r}")
-    if agents["init"] not in ("randn", "uniform"):
-        fail("agents.init", f"unknown value {agents['init']!r}; known: randn, uniform")
+    if agents["init"] not in ("randn", "uniform", "pco"):
+        fail("agents.init", f"unknown value {agents['init']!r}; known: pco, randn, uniform")
+    if agents["init"] == "pco" and not (agents["pco_radius"] or 0) > 0:
+        fail("agents.pco_radius", "must be > 0 when agents.init = \"pco\"")
+    dyn = data["dynamics"]
+    if dyn["model"] in ("hcw", "relative_two_body") and not (dyn["R_t"] or 0) > 0:
+        fail("dynamics.R_t", f"must be > 0 for dynamics.model = {dyn['model']!r}")
     if any(s < 0 for s in agents["spread"]):
         fail("agents.spread", f"must be >= 0, got {list(agents['spread'])!r}")
     integ = data["integration"]
@@ -512,7 +522,7 @@ def stages(sc: Scenario) -> list[Stage]:
     """The schedule as consecutive stages; each change merges into the previous tables
     (a new ``steering.kind`` replaces the steering table instead of merging)."""
     current = {t: copy.deepcopy(sc[t]) for t in LAW_TABLES}
-    current["dynamics"] = {k: sc["dynamics"][k] for k in SCHEDULE_DYNAMICS}
+    current["dynamics"] = dict(sc["dynamics"])  # a schedule changes only SCHEDULE_DYNAMICS
     times = [e["t"] for e in sc["schedule"]] + [sc.t_end]
     out = [Stage(0, 0.0, times[0], copy.deepcopy(current), "")]
     for i, change in enumerate(sc["schedule"]):

@@ -21,6 +21,7 @@ from swarm_protocol.validate import ParameterError
 from world.core.dynamics import (
     MODELS,
     FirstOrder,
+    Orbit,
     PointMass,
     SpeedHeading,
     get_model,
@@ -34,6 +35,8 @@ PARAMS = {
     "first_order": FirstOrder(),
     "speed_heading": SpeedHeading(lambda_v=0.5, lambda_psi=0.5, Vdot_max=0.981,
                                   psidot_max=math.radians(90)),
+    "hcw": Orbit(m=10.0, R_t=6671e3, mu_g=3.986e14),
+    "relative_two_body": Orbit(m=10.0, R_t=6671e3, mu_g=3.986e14),
 }
 
 

@@ -50,9 +50,9 @@ def angular_gaps(p, centre=(0.0, 0.0)):
     return np.diff(np.concatenate([a, [a[0] + 2 * math.pi]]))
 
 
-def test_every_scenario_file_is_checked_here():
-    """Each shipped scenario has a check of its published outcome in this module."""
-    source = Path(__file__).read_text()
+def test_every_scenario_file_is_checked():
+    """Each shipped scenario has a check of its published outcome in a test module."""
+    source = "".join(p.read_text() for p in Path(__file__).parent.glob("test_*.py"))
     assert len(ALL) >= 35
     missing = [n for n in ALL if f'"{n}"' not in source]
     assert not missing, f"scenarios without a check: {missing}"

@@ -237,6 +237,7 @@ def test_every_registered_kind_builds_from_thesis_parameters():
         "multi_ring": {"Am": 1, "eta": 10},
         "grid": {"Ax": -1, "Ay": 1, "Mx": 10, "My": 10},
         "hopf": {"mu": 5},
+        "pco": {"Ch": 0.3, "Cx": 0.3, "rho_c": 5.0},
     }
     assert set(examples) == set(STEERING_KINDS)
     x = np.random.default_rng(0).normal(size=(7, 3))

@@ -12,7 +12,7 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from agent.core.control import FirstOrder, Law, SecondOrder, SpeedHeading
+from agent.core.control import FirstOrder, Law, OrbitTracking, SecondOrder, SpeedHeading
 from agent.core.pairwise import PairParams
 from agent.core.steering import (
     GaussianObstacles,
@@ -22,6 +22,7 @@ from agent.core.steering import (
     Walls,
     make_steering,
 )
+from swarm_protocol.constants import MU_EARTH
 from swarm_protocol.validate import ParameterError
 
 __all__ = ["build_law", "build_pair", "build_steering", "pattern_term"]
@@ -83,4 +84,10 @@ def build_law(model: str, tables: Mapping[str, Any]) -> Law:
     if model == "speed_heading":
         return _under("dynamics", lambda: SpeedHeading(steering, pair, u_c=dyn["u_c"],
                                                        V_max=dyn["V_max"]))
+    if model in ("hcw", "relative_two_body"):
+        omega = math.sqrt((dyn.get("mu_g") or MU_EARTH) / dyn["R_t"] ** 3)
+        st = tables["steering"]
+        rho_c = st.get("rho_c", 0.0) if st["kind"] == "pco" else 0.0
+        return _under("dynamics", lambda: OrbitTracking(steering, pair, dyn["lambda_v"],
+                                                        rho_c, omega))
     raise ParameterError("dynamics.model", f"unknown value {model!r}")

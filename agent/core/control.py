@@ -35,7 +35,8 @@ from swarm_protocol.validate import check_finite, check_nonnegative, check_posit
 
 Array = NDArray[np.float64]
 
-__all__ = ["FirstOrder", "Law", "SecondOrder", "SpeedHeading", "agent_command", "swarm_command"]
+__all__ = ["FirstOrder", "Law", "OrbitTracking", "SecondOrder", "SpeedHeading", "agent_command",
+           "pco_velocity", "swarm_command"]
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,44 @@ class SpeedHeading:
         return np.column_stack([V, psi])
 
 
-Law = SecondOrder | FirstOrder | SpeedHeading
+def pco_velocity(pos: Array, rho_c: float, omega: float) -> Array:
+    """The projected circular orbit's velocity (Eqs. 6.30-6.32) at each agent's own phase
+    alpha = atan2(z, y) [rad], (N, 3) [m/s]: the desired velocity of Eqs. 6.36-6.38. The
+    thesis writes it with the constant alpha_0 of one spacecraft's initial condition; for a
+    swarm spread around the orbit, each spacecraft's own phase keeps it on its PCO."""
+    a = np.arctan2(pos[:, 2], pos[:, 1])
+    s, c = np.sin(a), np.cos(a)
+    return np.column_stack([rho_c / 2 * omega * c, -rho_c * omega * s, rho_c * omega * c])
+
+
+@dataclass(frozen=True)
+class OrbitTracking:
+    """Spacecraft in LEO, Eqs. 6.36-6.38: u = -grad U^S - grad U^R - lambda_v (v - v_d) [N]
+    with v_d the PCO velocity of radius ``rho_c`` [m] at mean motion ``omega`` [rad/s]
+    (:func:`pco_velocity`); ``lambda_v`` [kg/s]. rho_c = 0 gives v_d = 0 (plain damping).
+
+    Eqs. 6.36-6.38 are printed per unit mass, but Table 6.2 compares Cx, Ch with forces in N,
+    so, as in chapter 5, the right-hand side is the force on a spacecraft of mass m.
+    """
+
+    steering: SteeringTerm
+    pair: PairParams
+    lambda_v: float
+    rho_c: float
+    omega: float
+    n_input: ClassVar[int] = 3
+
+    def __post_init__(self) -> None:
+        check_nonnegative("lambda_v", self.lambda_v)
+        check_nonnegative("rho_c", self.rho_c)
+        check_nonnegative("omega", self.omega)
+
+    def command(self, t: float, pos: Array, vel: Array, f_pair: Array) -> Array:
+        v_d = pco_velocity(pos, self.rho_c, self.omega)
+        return self.steering.force(t, pos) + f_pair - self.lambda_v * (vel - v_d)
+
+
+Law = SecondOrder | FirstOrder | SpeedHeading | OrbitTracking
 
 
 def swarm_command(

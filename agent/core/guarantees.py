@@ -33,6 +33,7 @@ from scipy import optimize
 
 from agent.core.pairwise import PairParams, pair_energy_swarm
 from agent.core.steering import (
+    PCO,
     BoundedRing,
     BoundedSphere,
     CuspRing,
@@ -280,6 +281,12 @@ def _(term: Quadratic) -> list[Equilibrium]:
 
 
 @equilibria.register
+def _(term: PCO) -> list[Equilibrium]:
+    """Those of its bounded ring, in the PCO's frame (y, z, x - rho_c/2)."""
+    return equilibria(term.ring)
+
+
+@equilibria.register
 def _(term: Rotated) -> list[Equilibrium]:
     """Those of the pattern, in the pattern's own frame (x' = DCM x)."""
     return equilibria(term.term)
@@ -413,6 +420,12 @@ def _(term: GaussianObstacles) -> float:
 @steering_force_sup.register
 def _(term: Rotated) -> float:
     return steering_force_sup(term.term)
+
+
+@steering_force_sup.register
+def _(term: PCO) -> float:
+    """Eq. 6.39: sqrt(Cx^2 + Ch^2) when the hyperbolic terms dominate (else numerically)."""
+    return steering_force_sup(term.ring)
 
 
 @steering_force_sup.register

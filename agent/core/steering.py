@@ -44,6 +44,7 @@ from swarm_protocol.validate import (
 Array = NDArray[np.float64]
 
 __all__ = [
+    "PCO",
     "STEERING_KINDS",
     "BoundedRing",
     "BoundedSphere",
@@ -333,6 +334,51 @@ class MultiRing(_Radial):
 
     def d2profile(self, s):
         return -self.Am * self.eta**2 * np.cos(self.eta * s)
+
+
+@dataclass(frozen=True)
+class PCO:
+    """The projected-circular-orbit potential, Eq. 6.35, in Hill's frame (x radial):
+
+    U = Cx sqrt((x - rho_c/2)^2 + 1) + Ch sqrt((rho_yz - rho_c)^2 + 1)
+        + mu Ce exp(-(rho_yz - rho_c)^2 / Le),   rho_yz = sqrt(y^2 + z^2).
+
+    This is the bounded ring of Eq. 5.6 turned into the y-z plane (a cyclic permutation of
+    the axes) with the x term as its plane term, so its equilibria and force bound (Eq. 6.39,
+    sqrt(Cx^2 + Ch^2) when the hyperbolic terms dominate) are the bounded ring's.
+    The x term is as printed: it pulls x towards rho_c / 2.
+    """
+
+    Ch: float
+    Cx: float
+    rho_c: float
+    mu: float = 0.0
+    Ce: float = 0.0
+    Le: float = 1.0
+    is_gradient: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        check_nonnegative("Cx", self.Cx)
+        check_positive("rho_c", self.rho_c)
+        object.__setattr__(self, "_ring", BoundedRing(Ch=self.Ch, r=self.rho_c, Cz=self.Cx,
+                                                      mu=self.mu, Ce=self.Ce, Le=self.Le))
+
+    @property
+    def ring(self) -> BoundedRing:
+        """The bounded ring this potential is, in its own frame."""
+        return self._ring  # type: ignore[attr-defined]
+
+    def to_local(self, x: Array) -> Array:
+        """(y, z, x - rho_c/2): the ring's frame, (N, 3) [m]."""
+        x = _as_positions(x)
+        return np.column_stack([x[:, 1], x[:, 2], x[:, 0] - 0.5 * self.rho_c])
+
+    def potential(self, t, x):
+        return self.ring.potential(t, self.to_local(x))
+
+    def force(self, t, x):
+        f = self.ring.force(t, self.to_local(x))
+        return np.column_stack([f[:, 2], f[:, 0], f[:, 1]])
 
 
 # --------------------------------------------------------------------------------------
@@ -770,6 +816,7 @@ STEERING_KINDS: Mapping[str, tuple[Callable[..., Any], str]] = {
     "multi_ring": (_fixed(MultiRing), "4.12"),
     "grid": (_fixed(Grid), "4.11"),
     "hopf": (_fixed(Hopf), "3.53"),
+    "pco": (_fixed(PCO), "6.35"),
 }
 
 

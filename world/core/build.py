@@ -9,8 +9,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_protocol.constants import MU_EARTH
 from swarm_protocol.validate import ParameterError
-from world.core.dynamics import FirstOrder, Model, PointMass, SpeedHeading, get_model
+from world.core.dynamics import FirstOrder, Model, Orbit, PointMass, SpeedHeading, get_model
+from world.core.orbital import pco_state
 
 __all__ = ["build_model", "initial_state"]
 
@@ -23,6 +25,9 @@ def build_model(dynamics: Mapping[str, Any]) -> tuple[Model, Any]:
             return model, PointMass(m=dynamics["m"])
         if model.name == "first_order":
             return model, FirstOrder()
+        if model.name in ("hcw", "relative_two_body"):
+            return model, Orbit(m=dynamics["m"], R_t=dynamics["R_t"],
+                                mu_g=dynamics.get("mu_g") or MU_EARTH)
         return model, SpeedHeading(
             lambda_v=dynamics["lambda_v"], lambda_psi=dynamics["lambda_psi"],
             Vdot_max=dynamics["Vdot_max"],
@@ -34,14 +39,20 @@ def build_model(dynamics: Mapping[str, Any]) -> tuple[Model, Any]:
 
 
 def initial_state(agents: Mapping[str, Any], model: Model, n: int,
-                  rng: np.random.Generator) -> NDArray[np.float64]:
+                  rng: np.random.Generator, params: Any = None) -> NDArray[np.float64]:
     """n random initial states (Section 1.6: randn positions and velocities, seeded).
 
     ``init = "randn"``: positions centre + spread * N(0, 1) per axis; ``"uniform"``: centre +
     spread * U(-1, 1). Velocities velocity_spread * N(0, 1), or, when ``speed`` is given,
     that speed along a random heading in the x-y plane. ``planar`` zeroes z and vz.
     ``min_spacing`` [m] redraws agents that start closer than that to another.
+    ``init = "pco"`` (orbital models, ``params`` the Orbit): on the projected circular orbit
+    of radius ``pco_radius`` (Eqs. 6.27-6.32), phases alpha0_deg + k 360/n deg.
     """
+    if agents["init"] == "pco":
+        a0 = math.radians(agents["alpha0_deg"])
+        return pco_state(agents["pco_radius"], a0 + 2 * math.pi * np.arange(n) / n,
+                         params.omega)
     centre = np.asarray(agents["centre"], dtype=np.float64)
     spread = np.asarray(agents["spread"], dtype=np.float64)
     planar = agents["planar"] or model.name == "speed_heading"

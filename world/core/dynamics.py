@@ -10,6 +10,11 @@ Models (thesis equations):
 * ``point_mass``: second order, Eqs. 3.1-3.2: state [x y z vx vy vz], input force [N],
   m dv/dt = u.
 * ``first_order``: velocity field, Eq. 3.3: state [x y z], input velocity [m/s].
+* ``hcw``: a spacecraft relative to a target on a circular orbit, Hill-Clohessy-Wiltshire,
+  Eqs. 6.9-6.11 with control (6.36-6.38): state [x y z vx vy vz] in Hill's frame (x radial,
+  y along track, z normal), input force [N]; m a = u + the HCW terms.
+* ``relative_two_body``: the same spacecraft under the nonlinear relative two-body motion
+  (Eq. 6.8) written in the rotating frame, to see the linearisation error of HCW.
 * ``speed_heading``: a vehicle commanded in speed and heading, Eqs. 5.22-5.23: state
   [x y z V psi] (V [m/s], psi [rad] from +x towards +y), input [V_d, psi_d]; first-order
   lags with inverse time constants lambda_v, lambda_psi [1/s], rate-limited to
@@ -34,11 +39,14 @@ __all__ = [
     "MODELS",
     "FirstOrder",
     "Model",
+    "Orbit",
     "PointMass",
     "SpeedHeading",
     "first_order",
     "get_model",
+    "hcw",
     "point_mass",
+    "relative_two_body",
     "speed_heading",
     "wrap_angle",
 ]
@@ -66,6 +74,26 @@ class PointMass:
 @dataclass(frozen=True)
 class FirstOrder:
     """No parameters: the commanded velocity is the velocity."""
+
+
+@dataclass(frozen=True)
+class Orbit:
+    """A spacecraft of mass ``m`` [kg] relative to a target on a circular orbit of radius
+    ``R_t`` [m] about a body of gravitational parameter ``mu_g`` [m^3/s^2]."""
+
+    m: float
+    R_t: float
+    mu_g: float
+
+    def __post_init__(self) -> None:
+        check_positive("m", self.m)
+        check_positive("R_t", self.R_t)
+        check_positive("mu_g", self.mu_g)
+
+    @property
+    def omega(self) -> float:
+        """Mean motion [rad/s]."""
+        return math.sqrt(self.mu_g / self.R_t**3)
 
 
 @dataclass(frozen=True)
@@ -100,6 +128,32 @@ def point_mass(t: float, x: Array, u: Array, p: PointMass) -> Array:
 def first_order(t: float, x: Array, u: Array, p: FirstOrder) -> Array:
     """Eq. 3.3: d/dt pos = u. x (N, 3), u (N, 3) [m/s]."""
     return np.array(u, dtype=np.float64, copy=True)
+
+
+def hcw(t: float, x: Array, u: Array, p: Orbit) -> Array:
+    """Eqs. 6.36-6.38 (HCW, 6.9-6.11, with control): x (N, 6), u (N, 3) force [N]."""
+    w = p.omega
+    dx = np.empty_like(x)
+    dx[:, :3] = x[:, 3:]
+    dx[:, 3] = 2 * w * x[:, 4] + 3 * w * w * x[:, 0] + u[:, 0] / p.m
+    dx[:, 4] = -2 * w * x[:, 3] + u[:, 1] / p.m
+    dx[:, 5] = -w * w * x[:, 2] + u[:, 2] / p.m
+    return dx
+
+
+def relative_two_body(t: float, x: Array, u: Array, p: Orbit) -> Array:
+    """Eq. 6.8 in the rotating Hill frame (circular reference orbit, no linearisation):
+    x'' - 2w y' - w^2 x = -mu (R_t + x) / r_c^3 + mu / R_t^2, y'' + 2w x' - w^2 y =
+    -mu y / r_c^3, z'' = -mu z / r_c^3, with r_c = |(R_t + x, y, z)|; plus u / m."""
+    w, mu, R = p.omega, p.mu_g, p.R_t
+    X, Y, Z = x[:, 0], x[:, 1], x[:, 2]
+    rc3 = np.hypot(np.hypot(R + X, Y), Z) ** 3
+    dx = np.empty_like(x)
+    dx[:, :3] = x[:, 3:]
+    dx[:, 3] = 2 * w * x[:, 4] + w * w * X - mu * (R + X) / rc3 + mu / R**2 + u[:, 0] / p.m
+    dx[:, 4] = -2 * w * x[:, 3] + w * w * Y - mu * Y / rc3 + u[:, 1] / p.m
+    dx[:, 5] = -mu * Z / rc3 + u[:, 2] / p.m
+    return dx
 
 
 def speed_heading(t: float, x: Array, u: Array, p: SpeedHeading) -> Array:
@@ -173,6 +227,14 @@ MODELS: Mapping[str, Model] = {
     "speed_heading": Model(
         "speed_heading", speed_heading, SpeedHeading, 5, 2,
         lambda x: x[:, :3], _sh_velocity, _sh_state, "5.22-5.23",
+    ),
+    "hcw": Model(
+        "hcw", hcw, Orbit, 6, 3,
+        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.9-6.11, 6.36-6.38",
+    ),
+    "relative_two_body": Model(
+        "relative_two_body", relative_two_body, Orbit, 6, 3,
+        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.8",
     ),
 }
 
