@@ -322,7 +322,11 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
 def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng):
     key = f"faults[{fi}]"
     if f["add"] is not None:
-        new = initial_state(sc["agents"], model, f["add"], rng, None)
+        where = dict(sc["agents"])
+        for k in ("init", "spread", "centre"):
+            if f[k] is not None:
+                where[k] = f[k]
+        new = initial_state(where, model, f["add"], rng, None, avoid=model.positions(x))
         new_ids = np.arange(next_id, next_id + f["add"], dtype=np.int64)
         ev = {"t": f["t"], "event": "add", "ids": new_ids.tolist()}
         return (np.concatenate([x, new]), np.concatenate([ids, new_ids]),
@@ -349,7 +353,7 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     x_head_on = None
     if model_name == "speed_heading":
         x_min = x_min_first_order(pair.Cr, pair.Lr, V) if pair.Cr > 0 and V > 0 else None
-    elif model_name in ("point_mass", "hcw", "relative_two_body"):
+    elif model_name in ("point_mass", "hcw", "relative_two_body", "l2_linear", "crtbp"):
         x_min = (x_min_second_order(pair.Cr, pair.Lr, sc["dynamics"]["m"], V)
                  if pair.Cr > 0 and V > 0 else None)
         x_head_on = (x_min_head_on(pair.Cr, pair.Lr, sc["dynamics"]["m"], V)
@@ -360,7 +364,7 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     sep = acc.min_sep
     fb = force_bound(law.steering, pair, sigma, V, sep if math.isfinite(sep) else 0.0)
     u_c = stage.tables["dynamics"].get("u_c", 0.0) if model_name == "speed_heading" else 0.0
-    if model_name == "point_mass":
+    if model_name in ("point_mass", "l2_linear", "crtbp"):
         fb_total = fb.total  # Eq. 5.16 [N]
     elif model_name in ("hcw", "relative_two_body"):  # Eqs. 6.39-6.41
         fb_total = fb.steering + fb.repulsion + law.lambda_v * max(V - law.rho_c * law.omega,

@@ -23,7 +23,7 @@ Layout (see ``scenarios/README.md`` for the full key list)::
     [safety]       d_collision
     [[schedule]]   t, then changes to steering/walls/obstacles/repulsion/attraction/alignment
                    and dynamics.sigma, dynamics.u_c, dynamics.V_max
-    [[faults]]     t, and remove = k (or ids = [...]) or add = k
+    [[faults]]     t, and remove = k (or ids = [...]) or add = k (with init, spread, centre)
 """
 
 from __future__ import annotations
@@ -122,7 +122,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     "safety": {"d_collision": (NUMBER, 0.05)},  # [m] closer than this is a collision
     "schedule": {"t": (NUMBER, REQUIRED)},  # plus changes (LAW_TABLES)
     "faults": {"t": (NUMBER, REQUIRED), "remove": (int, None), "ids": (list, None),
-               "add": (int, None)},
+               "add": (int, None),
+               # where added agents appear (default: as [agents]); they keep min_spacing
+               # from every agent already flying
+               "init": (str, None), "spread": (VEC3_OR_NUMBER, None), "centre": (VEC3, None)},
 }
 #: tables whose contents a schedule entry may change (the law, not the vehicles)
 LAW_TABLES = ("steering", "walls", "obstacles", "repulsion", "attraction", "alignment")
@@ -386,6 +389,8 @@ def _check_values(fail, data: dict[str, Any]) -> None:
         for k in ("remove", "add"):
             if f[k] is not None and f[k] < 1:
                 fail(f"faults[{i}].{k}", f"must be >= 1, got {f[k]!r}")
+        if f["init"] is not None and f["init"] not in ("randn", "uniform"):
+            fail(f"faults[{i}].init", f"unknown value {f['init']!r}; known: randn, uniform")
         if f["ids"] is not None and not all(isinstance(v, int) and not isinstance(v, bool)
                                             for v in f["ids"]):
             fail(f"faults[{i}].ids", f"must be whole numbers, got {f['ids']!r}")

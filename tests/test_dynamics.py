@@ -21,6 +21,7 @@ from swarm_protocol.validate import ParameterError
 from world.core.dynamics import (
     MODELS,
     FirstOrder,
+    Libration,
     Orbit,
     PointMass,
     SpeedHeading,
@@ -37,6 +38,8 @@ PARAMS = {
                                   psidot_max=math.radians(90)),
     "hcw": Orbit(m=10.0, R_t=6671e3, mu_g=3.986e14),
     "relative_two_body": Orbit(m=10.0, R_t=6671e3, mu_g=3.986e14),
+    "l2_linear": Libration(m=10.0),
+    "crtbp": Libration(m=10.0),
 }
 
 

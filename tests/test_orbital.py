@@ -152,3 +152,71 @@ def test_table6_1_separation_and_its_estimates():
     a, b, c = r.stages
     assert a["min_separation"] > min(a["x_min_head_on"], a["x_min_static"])
     assert b["min_separation"] > 3.0 and c["min_separation"] > 3.0
+
+
+# ------------------------------------------------------------------------------ Sun-Earth L2
+
+
+def test_l2_by_root_finding_is_where_the_thesis_puts_it():
+    """Section 6.3: L2 at -1.01 D from the barycentre (printed to 0.01 D), 1.5 million km
+    beyond the Earth (within 1 %); Eq. 6.42 balances there (to 1e-15 m/s^2)."""
+    from world.core.orbital import SunEarth, sun_earth_l2
+
+    X, mu_o2 = sun_earth_l2()
+    assert abs(X / SunEarth.D + 1.01) < 0.005
+    assert abs((-SunEarth.D_E - X) - 1.5e9) < 0.01 * 1.5e9
+    assert abs(SunEarth.accel_x_axis(X)) < 1e-15
+    assert mu_o2 > SunEarth.omega**2  # the collinear point is unstable along x (6.47)
+
+
+def test_linearised_l2_motion_equals_the_full_crtbp_nearby():
+    """Eqs. 6.47-6.50 against Eqs. 6.42-6.46 for a spacecraft 100 m from L2 over a day:
+    within 1 mm (the linearisation error scales with 100 m / 1.5e9 m)."""
+    from world.core.dynamics import Libration, crtbp, l2_linear
+
+    p = Libration(m=10.0)
+    x0 = np.array([[100.0, -50.0, 30.0, 1e-3, -2e-3, 5e-4]])
+    u = np.zeros((1, 3))
+    day = 86400.0
+    lin = dopri5(lambda t, x: l2_linear(t, x, u, p), 0.0, x0, day, rtol=1e-12, atol=1e-12)
+    full = dopri5(lambda t, x: crtbp(t, x, u, p), 0.0, x0, day, rtol=1e-12, atol=1e-12)
+    assert np.abs(lin.x_end[0, :3] - full.x_end[0, :3]).max() < 1e-3
+    assert np.abs(lin.x_end[0, :3] - x0[0, :3]).max() > 10.0  # it did move
+
+
+def _at(name, t):
+    r = run(name)
+    k = int(np.argmin(np.abs(np.asarray(r.t) - t)))
+    return r.positions[k]
+
+
+def test_table6_3_ring_double_ring_oriented_ring():
+    """Table 6.3 / Figs. 6.15-6.16: A, a ring of 25 m in the y-z plane (each spacecraft
+    within 0.3 m of it in the ring's frame); B, 5 added, the double ring at the roots 15.45
+    and 28.55 m (the printed 15.5 and 28.5; group means within 0.1 m of the roots), the
+    newcomers inside; C, the ring of 35 m in the plane phi = theta = 45 deg (pattern error
+    below 0.1 m)."""
+    r = run("table6_3_l2")
+    a, b, c = r.stages
+    assert a["n"] == 10 and b["n"] == 15
+    p = _at("table6_3_l2", 2000.0 - 1e-9)
+    np.testing.assert_allclose(np.hypot(p[:, 1], p[:, 2]), 25.0, atol=0.3)
+    np.testing.assert_allclose(np.abs(p[:, 0]), 0.0, atol=0.3)
+    groups = sorted(b["pattern"]["groups"], key=lambda g: g["location"])
+    np.testing.assert_allclose([g["mean_radius"] for g in groups], [15.45, 28.55], atol=0.1)
+    assert [g["count"] for g in groups] == [5, 10]
+    assert c["pattern"]["pattern_error"] < 0.1
+    assert abs(c["pattern"]["groups"][0]["mean_radius"] - 35.0) < 0.1
+
+
+def test_table6_4_forces_and_separation():
+    """Table 6.4 / Figs. 6.17-6.18: every formation's largest force is below its analytic
+    bound (Eq. 5.16) and the 0.5 N limit (the thesis simulated 0.14, 0.13, 0.03 N;
+    formation A here 0.13 N); no pair closer than the 5 m designed for."""
+    r = run("table6_3_l2")
+    for s in r.stages:
+        assert s["max_control_force"] <= s["force_bound"]
+        assert s["max_control_force"] < 0.5
+        assert s["min_separation"] > 5.0
+        assert s["collisions"] == 0
+    assert abs(r.stages[0]["max_control_force"] - 0.14) < 0.02

@@ -77,7 +77,7 @@ def build_pair(tables: Mapping[str, Any]) -> PairParams:
 def build_law(model: str, tables: Mapping[str, Any]) -> Law:
     """The law for a vehicle model (``point_mass``, ``first_order``, ``speed_heading``)."""
     steering, pair, dyn = build_steering(tables), build_pair(tables), tables["dynamics"]
-    if model == "point_mass":
+    if model in ("point_mass", "l2_linear", "crtbp"):
         return _under("dynamics", lambda: SecondOrder(steering, pair, sigma=dyn["sigma"]))
     if model == "first_order":
         return _under("dynamics", lambda: FirstOrder(steering, pair, v_max=dyn["V_max"]))

@@ -11,7 +11,15 @@ from numpy.typing import NDArray
 
 from swarm_protocol.constants import MU_EARTH
 from swarm_protocol.validate import ParameterError
-from world.core.dynamics import FirstOrder, Model, Orbit, PointMass, SpeedHeading, get_model
+from world.core.dynamics import (
+    FirstOrder,
+    Libration,
+    Model,
+    Orbit,
+    PointMass,
+    SpeedHeading,
+    get_model,
+)
 from world.core.orbital import pco_state
 
 __all__ = ["build_model", "initial_state"]
@@ -25,6 +33,8 @@ def build_model(dynamics: Mapping[str, Any]) -> tuple[Model, Any]:
             return model, PointMass(m=dynamics["m"])
         if model.name == "first_order":
             return model, FirstOrder()
+        if model.name in ("l2_linear", "crtbp"):
+            return model, Libration(m=dynamics["m"])
         if model.name in ("hcw", "relative_two_body"):
             return model, Orbit(m=dynamics["m"], R_t=dynamics["R_t"],
                                 mu_g=dynamics.get("mu_g") or MU_EARTH)
@@ -39,13 +49,15 @@ def build_model(dynamics: Mapping[str, Any]) -> tuple[Model, Any]:
 
 
 def initial_state(agents: Mapping[str, Any], model: Model, n: int,
-                  rng: np.random.Generator, params: Any = None) -> NDArray[np.float64]:
+                  rng: np.random.Generator, params: Any = None,
+                  avoid: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """n random initial states (Section 1.6: randn positions and velocities, seeded).
 
     ``init = "randn"``: positions centre + spread * N(0, 1) per axis; ``"uniform"``: centre +
     spread * U(-1, 1). Velocities velocity_spread * N(0, 1), or, when ``speed`` is given,
     that speed along a random heading in the x-y plane. ``planar`` zeroes z and vz.
-    ``min_spacing`` [m] redraws agents that start closer than that to another.
+    ``min_spacing`` [m] redraws agents that start closer than that to another, or to any of
+    ``avoid`` (M, 3) (agents already flying, when agents are added).
     ``init = "pco"`` (orbital models, ``params`` the Orbit): on the projected circular orbit
     of radius ``pco_radius`` (Eqs. 6.27-6.32), phases alpha0_deg + k 360/n deg.
     """
@@ -68,11 +80,14 @@ def initial_state(agents: Mapping[str, Any], model: Model, n: int,
 
     pos = draw(n)
     d_min = agents.get("min_spacing", 0.0)
-    if d_min > 0 and n > 1:
+    others = np.zeros((0, 3)) if avoid is None else np.asarray(avoid, dtype=np.float64)
+    if d_min > 0 and (n > 1 or others.size):
         # redraw agents that start closer than min_spacing to an earlier one (seeded)
         for _ in range(10_000):
             d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
             close = np.triu(d < d_min, 1).any(axis=0)
+            if others.size:
+                close |= (np.linalg.norm(pos[:, None] - others[None], axis=-1) < d_min).any(1)
             if not close.any():
                 break
             pos[close] = draw(int(close.sum()))

@@ -15,6 +15,9 @@ Models (thesis equations):
   y along track, z normal), input force [N]; m a = u + the HCW terms.
 * ``relative_two_body``: the same spacecraft under the nonlinear relative two-body motion
   (Eq. 6.8) written in the rotating frame, to see the linearisation error of HCW.
+* ``l2_linear``: a spacecraft near the Sun-Earth L2 point, the linearised CRTBP, Eqs.
+  6.47-6.50: state [x y z vx vy vz] relative to L2 (x along the Sun-Earth line), force [N].
+* ``crtbp``: the same spacecraft under the full CRTBP (Eqs. 6.42-6.46) about L2.
 * ``speed_heading``: a vehicle commanded in speed and heading, Eqs. 5.22-5.23: state
   [x y z V psi] (V [m/s], psi [rad] from +x towards +y), input [V_d, psi_d]; first-order
   lags with inverse time constants lambda_v, lambda_psi [1/s], rate-limited to
@@ -32,19 +35,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_protocol.validate import check_choice, check_positive, check_positive_or_inf
+from world.core.orbital import SunEarth, sun_earth_l2
 
 Array = NDArray[np.float64]
 
 __all__ = [
     "MODELS",
     "FirstOrder",
+    "Libration",
     "Model",
     "Orbit",
     "PointMass",
     "SpeedHeading",
+    "crtbp",
     "first_order",
     "get_model",
     "hcw",
+    "l2_linear",
     "point_mass",
     "relative_two_body",
     "speed_heading",
@@ -156,6 +163,51 @@ def relative_two_body(t: float, x: Array, u: Array, p: Orbit) -> Array:
     return dx
 
 
+@dataclass(frozen=True)
+class Libration:
+    """A spacecraft of mass ``m`` [kg] near the Sun-Earth L2 point (Section 6.3)."""
+
+    m: float
+
+    def __post_init__(self) -> None:
+        check_positive("m", self.m)
+
+
+def _l2():
+    X, mu_o2 = sun_earth_l2()  # cached: found once
+    return SunEarth, X, mu_o2
+
+
+def l2_linear(t: float, x: Array, u: Array, p: Libration) -> Array:
+    """Eqs. 6.47-6.49 with control: x'' = 2w y' + (w^2 + 2 mu_o^2) x + u_x/m,
+    y'' = -2w x' - (mu_o^2 - w^2) y + u_y/m, z'' = -mu_o^2 z + u_z/m."""
+    se, _, mu2 = _l2()
+    w = se.omega
+    dx = np.empty_like(x)
+    dx[:, :3] = x[:, 3:]
+    dx[:, 3] = 2 * w * x[:, 4] + (w * w + 2 * mu2) * x[:, 0] + u[:, 0] / p.m
+    dx[:, 4] = -2 * w * x[:, 3] - (mu2 - w * w) * x[:, 1] + u[:, 1] / p.m
+    dx[:, 5] = -mu2 * x[:, 2] + u[:, 2] / p.m
+    return dx
+
+
+def crtbp(t: float, x: Array, u: Array, p: Libration) -> Array:
+    """Eqs. 6.42-6.46 for a spacecraft at X = X_L2 + x (relative state about L2)."""
+    se, X_L2, _ = _l2()
+    w = se.omega
+    X, Y, Z = X_L2 + x[:, 0], x[:, 1], x[:, 2]
+    rS3 = np.hypot(np.hypot(X - se.D_S, Y), Z) ** 3
+    rE3 = np.hypot(np.hypot(X + se.D_E, Y), Z) ** 3
+    dx = np.empty_like(x)
+    dx[:, :3] = x[:, 3:]
+    dx[:, 3] = (2 * w * x[:, 4] + w * w * X - se.mu_S * (X - se.D_S) / rS3
+                - se.mu_E * (X + se.D_E) / rE3 + u[:, 0] / p.m)
+    dx[:, 4] = (-2 * w * x[:, 3] + w * w * Y - se.mu_S * Y / rS3 - se.mu_E * Y / rE3
+                + u[:, 1] / p.m)
+    dx[:, 5] = -se.mu_S * Z / rS3 - se.mu_E * Z / rE3 + u[:, 2] / p.m
+    return dx
+
+
 def speed_heading(t: float, x: Array, u: Array, p: SpeedHeading) -> Array:
     """Eq. 5.23 with its rate limits. x (N, 5) [x y z V psi], u (N, 2) [V_d, psi_d].
 
@@ -235,6 +287,14 @@ MODELS: Mapping[str, Model] = {
     "relative_two_body": Model(
         "relative_two_body", relative_two_body, Orbit, 6, 3,
         lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.8",
+    ),
+    "l2_linear": Model(
+        "l2_linear", l2_linear, Libration, 6, 3,
+        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.47-6.50",
+    ),
+    "crtbp": Model(
+        "crtbp", crtbp, Libration, 6, 3,
+        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.42-6.46",
     ),
 }
 

@@ -11,12 +11,14 @@ the track, z normal to the orbit. Positions [m], velocities [m/s], time [s].
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import optimize
 
-from swarm_protocol.constants import M_EARTH, MU_EARTH, R_EARTH, G
+from swarm_protocol.constants import D_EARTH, D_SUN, M_EARTH, M_SUN, MU_EARTH, R_EARTH, G
 from swarm_protocol.validate import check_positive
 
 Array = NDArray[np.float64]
@@ -26,9 +28,11 @@ __all__ = [
     "M_EARTH",
     "R_EARTH",
     "G",
+    "SunEarth",
     "hcw_closed_form",
     "mean_motion",
     "pco_state",
+    "sun_earth_l2",
 ]
 
 
@@ -64,3 +68,37 @@ def pco_state(rho_c: float, alpha0: Array, omega: float) -> Array:
     s, c = np.sin(a), np.cos(a)
     return np.column_stack([rho_c / 2 * s, rho_c * c, rho_c * s,
                             rho_c / 2 * omega * c, -rho_c * omega * s, rho_c * omega * c])
+
+
+# --------------------------------------------------------------------------------------
+# Sun-Earth circular restricted three-body problem (Section 6.3)
+
+
+class SunEarth:
+    """The Sun-Earth CRTBP of Eqs. 6.42-6.46 in the rotating frame: the Sun at X = +D_S,
+    the Earth at X = -D_E (the thesis's convention), rotating at omega = sqrt(G (M_S + M_E)
+    / D^3) with D = D_S + D_E; mu_S = G M_S, mu_E = G M_E. Constants from Section 6.3."""
+
+    mu_S = G * M_SUN
+    mu_E = G * M_EARTH
+    D_S = D_SUN
+    D_E = D_EARTH
+    D = D_SUN + D_EARTH
+    omega = math.sqrt(G * (M_SUN + M_EARTH) / (D_SUN + D_EARTH) ** 3)
+
+    @classmethod
+    def accel_x_axis(cls, X: float) -> float:
+        """X'' of Eq. 6.42 at rest on the X axis (zero at a collinear libration point)."""
+        return (cls.omega**2 * X - cls.mu_S * (X - cls.D_S) / abs(X - cls.D_S) ** 3
+                - cls.mu_E * (X + cls.D_E) / abs(X + cls.D_E) ** 3)
+
+
+@functools.lru_cache(maxsize=1)
+def sun_earth_l2() -> tuple[float, float]:
+    """(X_L2 [m], mu_o^2 [1/s^2]): the L2 point beyond the Earth, by root finding on
+    Eq. 6.42 at rest (the thesis: -1.01 D), and Eq. 6.50's mu_o^2 there."""
+    se = SunEarth
+    lo, hi = -se.D_E - 0.05 * se.D, -se.D_E - 1e6  # between far out and just past Earth
+    X = optimize.brentq(se.accel_x_axis, lo, hi, xtol=1e-3, rtol=1e-15)
+    mu_o2 = se.mu_E / abs(X + se.D_E) ** 3 + se.mu_S / abs(X - se.D_S) ** 3
+    return X, mu_o2
