@@ -351,7 +351,7 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     pair = law.pair
     V = acc.max_speed
     x_head_on = None
-    if model_name == "speed_heading":
+    if model_name in ("speed_heading", "uav"):
         x_min = x_min_first_order(pair.Cr, pair.Lr, V) if pair.Cr > 0 and V > 0 else None
     elif model_name in ("point_mass", "hcw", "relative_two_body", "l2_linear", "crtbp"):
         x_min = (x_min_second_order(pair.Cr, pair.Lr, sc["dynamics"]["m"], V)
@@ -363,7 +363,8 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     sigma = getattr(law, "sigma", 0.0)
     sep = acc.min_sep
     fb = force_bound(law.steering, pair, sigma, V, sep if math.isfinite(sep) else 0.0)
-    u_c = stage.tables["dynamics"].get("u_c", 0.0) if model_name == "speed_heading" else 0.0
+    u_c = (stage.tables["dynamics"].get("u_c", 0.0) if model_name in ("speed_heading", "uav")
+           else 0.0)
     if model_name in ("point_mass", "l2_linear", "crtbp"):
         fb_total = fb.total  # Eq. 5.16 [N]
     elif model_name in ("hcw", "relative_two_body"):  # Eqs. 6.39-6.41

@@ -81,6 +81,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "init": (str, "randn"),  # randn: normal about centre; uniform: box centre +- spread;
         # pco: on the projected circular orbit pco_radius, phases alpha0_deg + k 360/n
         "pco_radius": (NUMBER, None),  # [m]
+        # given: the positions, one [x, y, z] per agent, heading +x at `speed`
+        "positions": (list, None),
         "alpha0_deg": (NUMBER, 0.0),  # [deg]
         "spread": (VEC3_OR_NUMBER, 1.0),  # [m] std (randn) or half-width (uniform) per axis
         "centre": (VEC3, (0.0, 0.0, 0.0)),  # [m]
@@ -352,8 +354,15 @@ def _check_values(fail, data: dict[str, Any]) -> None:
         fail("t_end", f"must be > 0, got {top['t_end']!r}")
     if agents["n"] < 1:
         fail("agents.n", f"must be >= 1, got {agents['n']!r}")
-    if agents["init"] not in ("randn", "uniform", "pco"):
-        fail("agents.init", f"unknown value {agents['init']!r}; known: pco, randn, uniform")
+    if agents["init"] not in ("randn", "uniform", "pco", "given"):
+        fail("agents.init",
+             f"unknown value {agents['init']!r}; known: given, pco, randn, uniform")
+    if agents["init"] == "given":
+        rows = agents["positions"]
+        if not isinstance(rows, list) or len(rows) != agents["n"]:
+            fail("agents.positions", f"needs {agents['n']} [x, y, z] rows for init = given")
+        for i, row in enumerate(rows):
+            _convert(fail, f"agents.positions[{i}]", VEC3, row)
     if agents["init"] == "pco" and not (agents["pco_radius"] or 0) > 0:
         fail("agents.pco_radius", "must be > 0 when agents.init = \"pco\"")
     dyn = data["dynamics"]

@@ -30,6 +30,7 @@ from world.core.dynamics import (
     wrap_angle,
 )
 from world.core.integrate import dopri5, rk4_step
+from world.core.uav import UAVParams
 
 PARAMS = {
     "point_mass": PointMass(m=2.5),
@@ -40,6 +41,7 @@ PARAMS = {
     "relative_two_body": Orbit(m=10.0, R_t=6671e3, mu_g=3.986e14),
     "l2_linear": Libration(m=10.0),
     "crtbp": Libration(m=10.0),
+    "uav": UAVParams(),
 }
 
 
@@ -69,7 +71,12 @@ def test_state_round_trip(name):
     x = model.make_state(pos, vel)
     assert x.shape == (5, model.n_state)
     np.testing.assert_array_equal(model.positions(x), pos)
-    if model.velocities is not None:
+    if name == "uav":  # a UAV starts at trim: 12.5 m/s along the given heading, level
+        v = model.velocities(x)
+        np.testing.assert_allclose(np.hypot(v[:, 0], v[:, 1]), 12.5, rtol=1e-12)
+        np.testing.assert_allclose(np.arctan2(v[:, 1], v[:, 0]),
+                                   np.arctan2(vel[:, 1], vel[:, 0]), atol=1e-12)
+    elif model.velocities is not None:
         np.testing.assert_allclose(model.velocities(x), vel, atol=1e-15)
 
 

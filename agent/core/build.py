@@ -81,7 +81,7 @@ def build_law(model: str, tables: Mapping[str, Any]) -> Law:
         return _under("dynamics", lambda: SecondOrder(steering, pair, sigma=dyn["sigma"]))
     if model == "first_order":
         return _under("dynamics", lambda: FirstOrder(steering, pair, v_max=dyn["V_max"]))
-    if model == "speed_heading":
+    if model in ("speed_heading", "uav"):
         return _under("dynamics", lambda: SpeedHeading(steering, pair, u_c=dyn["u_c"],
                                                        V_max=dyn["V_max"]))
     if model in ("hcw", "relative_two_body"):

@@ -17,7 +17,8 @@ O(N): Section 5.2's point), ``speedup_vs_ode45_dense`` (ours all-pairs, as the b
 ``realtime_factor`` (sim time / wall time, ours), ``error_ours``, ``error_ours_dense``,
 ``error_ode45`` [m] (max abs final-state error against the all-pairs reference).
 And at N = 10,000 with a sensing radius (Table 5.1's bounded cluster at 10 Hz sampled
-control, Z_r = 10 m): ``realtime_factor`` of the rk4 mode.
+control, Z_r = 10 m): ``realtime_factor`` of the rk4 mode; and ``scenarios``: the
+real-time factor of Tables 6.1, 6.3 and 7.3 as ``swarm sim`` runs them (metrics included).
 """
 
 from __future__ import annotations
@@ -128,6 +129,21 @@ def bench_sim(ns=(100, 300, 1_000), n_big: int = 10_000, rtol: float = 1e-6,
     wall = time.perf_counter() - t0
     out["sensing_radius"][str(n)] = {"realtime_factor": t_sim / wall, "wall_s": wall,
                                      "sim_s": t_sim, "control_hz": 10.0, "Zr": 10.0}
+
+    # the chapter 6-7 scenarios as `swarm sim` runs them (with every stage metric)
+    import scenarios
+    from swarm.run import run_scenario
+    from swarm_protocol.scenario import load_scenario
+
+    out["scenarios"] = {}
+    for name in ("table6_1_leo", "table6_3_l2", "table7_3_uav"):
+        sc = load_scenario(scenarios.folder() / f"{name}.toml",
+                           ["t_end=300.0", "schedule=[]", "faults=[]"] if quick else [])
+        t0 = time.perf_counter()
+        run_scenario(sc)
+        wall = time.perf_counter() - t0
+        out["scenarios"][name] = {"realtime_factor": sc.t_end / wall, "wall_s": wall,
+                                  "sim_s": sc.t_end, "n": sc["agents"]["n"]}
     return out
 
 
@@ -144,4 +160,7 @@ def table(result: dict) -> str:
     for n, r in result["sensing_radius"].items():
         lines.append(f"| {int(n):,}, Z_r = 10 m, 10 Hz control | {r['wall_s']:.2f} | - | - | "
                      f"- | - | {r['realtime_factor']:.1f} | - |")
+    for name, r in result.get("scenarios", {}).items():
+        lines.append(f"| {name} ({r['n']} agents, {r['sim_s']:g} s) | {r['wall_s']:.2f} | - | "
+                     f"- | - | - | {r['realtime_factor']:.0f} | - |")
     return "\n".join(lines)

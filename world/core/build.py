@@ -21,6 +21,7 @@ from world.core.dynamics import (
     get_model,
 )
 from world.core.orbital import pco_state
+from world.core.uav import UAVParams
 
 __all__ = ["build_model", "initial_state"]
 
@@ -33,6 +34,8 @@ def build_model(dynamics: Mapping[str, Any]) -> tuple[Model, Any]:
             return model, PointMass(m=dynamics["m"])
         if model.name == "first_order":
             return model, FirstOrder()
+        if model.name == "uav":
+            return model, UAVParams(V_max=dynamics["V_max"])
         if model.name in ("l2_linear", "crtbp"):
             return model, Libration(m=dynamics["m"])
         if model.name in ("hcw", "relative_two_body"):
@@ -61,6 +64,14 @@ def initial_state(agents: Mapping[str, Any], model: Model, n: int,
     ``init = "pco"`` (orbital models, ``params`` the Orbit): on the projected circular orbit
     of radius ``pco_radius`` (Eqs. 6.27-6.32), phases alpha0_deg + k 360/n deg.
     """
+    if agents["init"] == "given":
+        pos = np.asarray(agents["positions"], dtype=np.float64).reshape(-1, 3)
+        if pos.shape[0] != n:
+            raise ParameterError("agents.positions", f"{pos.shape[0]} positions for n = {n}")
+        vel = np.tile([agents["speed"] or 0.0, 0.0, 0.0], (n, 1))
+        if vel[0, 0] == 0.0:
+            vel[:, 0] = 1e-9  # a heading along +x for vehicles that have one
+        return model.make_state(pos, vel)
     if agents["init"] == "pco":
         a0 = math.radians(agents["alpha0_deg"])
         return pco_state(agents["pco_radius"], a0 + 2 * math.pi * np.arange(n) / n,

@@ -18,6 +18,8 @@ Models (thesis equations):
 * ``l2_linear``: a spacecraft near the Sun-Earth L2 point, the linearised CRTBP, Eqs.
   6.47-6.50: state [x y z vx vy vz] relative to L2 (x along the Sun-Earth line), force [N].
 * ``crtbp``: the same spacecraft under the full CRTBP (Eqs. 6.42-6.46) about L2.
+* ``uav``: a fixed-wing UAV, linear longitudinal and lateral airframe with its integral LTI
+  autopilot (Eqs. 7.1-7.12, :mod:`world.core.uav`), commanded in speed and heading.
 * ``speed_heading``: a vehicle commanded in speed and heading, Eqs. 5.22-5.23: state
   [x y z V psi] (V [m/s], psi [rad] from +x towards +y), input [V_d, psi_d]; first-order
   lags with inverse time constants lambda_v, lambda_psi [1/s], rate-limited to
@@ -36,6 +38,7 @@ from numpy.typing import NDArray
 
 from swarm_protocol.validate import check_choice, check_positive, check_positive_or_inf
 from world.core.orbital import SunEarth, sun_earth_l2
+from world.core.uav import UAVParams, uav, uav_state, uav_velocity
 
 Array = NDArray[np.float64]
 
@@ -295,6 +298,10 @@ MODELS: Mapping[str, Model] = {
     "crtbp": Model(
         "crtbp", crtbp, Libration, 6, 3,
         lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.42-6.46",
+    ),
+    "uav": Model(
+        "uav", uav, UAVParams, 16, 2,
+        lambda x: x[:, :3], uav_velocity, uav_state, "7.1-7.12",
     ),
 }
 
