@@ -147,6 +147,7 @@ class RunResult:
     events: list[dict]
     model_name: str
     final_velocities: Array
+    states: list[Array] = field(default_factory=list)  # the full state at each sample
 
     def metrics(self) -> dict[str, Any]:
         """Whole-run metrics: the worst of the stages."""
@@ -238,6 +239,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
     faults = sorted(enumerate(sc["faults"]), key=lambda f: f[1]["t"])
     events: list[dict] = []
     t_s: list[float] = []
+    x_s: list[Array] = []
     pos_s: list[Array] = []
     id_s: list[NDArray[np.int64]] = []
     u_s: list[Array] = []
@@ -295,12 +297,14 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
                     if t_s and abs(tk - t_s[-1]) < 1e-9:
                         continue
                     t_s.append(float(tk))
+                    x_s.append(xk.copy())
                     pos_s.append(model.positions(xk).copy())
                     id_s.append(ids.copy())
                     u_s.append(uk.copy())
                 x, u_prev, t = res.x_end, res.u_end, t_next
                 if not t_s or abs(t_s[-1] - t) > 1e-9:
                     t_s.append(t)
+                    x_s.append(x.copy())
                     pos_s.append(model.positions(x).copy())
                     id_s.append(ids.copy())
                     u_s.append(u_prev.copy())
@@ -316,7 +320,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
 
     vel_final = model.velocities(x) if model.velocities is not None else u_prev
     return RunResult(sc, t_s, pos_s, id_s, u_s, x, ids, stage_out, events, model.name,
-                     np.asarray(vel_final))
+                     np.asarray(vel_final), x_s)
 
 
 def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng):

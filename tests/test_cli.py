@@ -204,3 +204,15 @@ def test_bench_forces_json_has_the_named_figures():
         for fig in out[case].values():
             for key in ("pairs_per_s", "speedup_vs_numpy", "ns_per_agent_step"):
                 assert fig[key] > 0
+
+
+@pytest.mark.parametrize(("scenario", "extra"), [
+    ("fig6_5_pco", ["--set", "t_end=600.0"]),
+    ("table7_3_uav", ["--set", "t_end=30.0", "--set", "schedule=[]"]),
+])
+def test_plot_for_orbits_and_uavs(tmp_path, scenario, extra):
+    """Chapters 6-7: the orbit in the y-z plane; the UAVs' paths, speed, heading, surfaces."""
+    png = tmp_path / f"{scenario}.png"
+    proc = swarm("sim", scenario, "--plot", str(png), "--quiet", *extra)
+    assert proc.returncode == 0, proc.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
