@@ -121,6 +121,18 @@ def pattern_metrics(term: SteeringTerm, pos: Array) -> dict[str, Any] | None:
 # the run
 
 
+def _closest_pair(pos: Array) -> float:
+    """The smallest distance between two agents [m]: dense for a few agents (cheaper than
+    building a KD-tree every tick), a KD-tree for many."""
+    if pos.shape[0] <= 64:
+        d = pos[:, None, :] - pos[None, :, :]
+        d2 = np.einsum("ijk,ijk->ij", d, d)
+        np.fill_diagonal(d2, np.inf)
+        return float(np.sqrt(d2.min()))
+    dist, _ = cKDTree(pos).query(pos, k=2)
+    return float(dist[:, 1].min())
+
+
 @dataclass
 class _StageAcc:
     """What the monitor gathers through a stage."""
@@ -265,8 +277,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
                 acc.max_force = max(acc.max_force, float(u[:, 0].max()))
             acc.max_speed = max(acc.max_speed, float(np.sqrt((vel * vel).sum(1)).max()))
             if pos.shape[0] > 1:
-                dist, _ = cKDTree(pos).query(pos, k=2)
-                sep = float(dist[:, 1].min())
+                sep = _closest_pair(pos)
                 acc.min_sep = min(acc.min_sep, sep)
                 if sep < d_col:
                     nb = neighbours_within(pos, d_col) if d_col > 0 else None
