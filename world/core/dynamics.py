@@ -270,11 +270,14 @@ class Model:
     equations: str
 
 
+def _translational(name: str, f, params: type, equations: str) -> Model:
+    """A model whose state is [position, velocity] (N, 6) and whose input is a force (N, 3)."""
+    return Model(name, f, params, 6, 3, lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state,
+                 equations)
+
+
 MODELS: Mapping[str, Model] = {
-    "point_mass": Model(
-        "point_mass", point_mass, PointMass, 6, 3,
-        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "3.1-3.2",
-    ),
+    "point_mass": _translational("point_mass", point_mass, PointMass, "3.1-3.2"),
     "first_order": Model(
         "first_order", first_order, FirstOrder, 3, 3,
         lambda x: x[:, :3], None, _fo_state, "3.3",
@@ -283,22 +286,10 @@ MODELS: Mapping[str, Model] = {
         "speed_heading", speed_heading, SpeedHeading, 5, 2,
         lambda x: x[:, :3], _sh_velocity, _sh_state, "5.22-5.23",
     ),
-    "hcw": Model(
-        "hcw", hcw, Orbit, 6, 3,
-        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.9-6.11, 6.36-6.38",
-    ),
-    "relative_two_body": Model(
-        "relative_two_body", relative_two_body, Orbit, 6, 3,
-        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.8",
-    ),
-    "l2_linear": Model(
-        "l2_linear", l2_linear, Libration, 6, 3,
-        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.47-6.50",
-    ),
-    "crtbp": Model(
-        "crtbp", crtbp, Libration, 6, 3,
-        lambda x: x[:, :3], lambda x: x[:, 3:], _pm_state, "6.42-6.46",
-    ),
+    "hcw": _translational("hcw", hcw, Orbit, "6.9-6.11, 6.36-6.38"),
+    "relative_two_body": _translational("relative_two_body", relative_two_body, Orbit, "6.8"),
+    "l2_linear": _translational("l2_linear", l2_linear, Libration, "6.47-6.50"),
+    "crtbp": _translational("crtbp", crtbp, Libration, "6.42-6.46"),
     "uav": Model(
         "uav", uav, UAVParams, 16, 2,
         lambda x: x[:, :3], uav_velocity, uav_state, "7.1-7.12",
