@@ -104,10 +104,6 @@ class SimResult:
     u_end: Array
     stats: dict = field(default_factory=dict)
 
-    def positions(self) -> Array:
-        """(M, N, 3) [m]."""
-        return np.stack([self.model.positions(x) for x in self.x])
-
 
 class NeighbourCache:
     """Verlet lists for the batch simulator: neighbours within Zr + skin, reused until some

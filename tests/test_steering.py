@@ -195,6 +195,10 @@ def test_pitchfork_axes_sign_follows_table_4_1():
         ("line", {"alpha": 1.0, "weights": (1, 1, 1)}, "weights"),
         ("rign", {"mu": -1.0, "r": 1.0}, "kind"),
         ("grid", {"Ax": 1, "Ay": 1, "Mx": -10, "My": 10}, "Mx"),
+        # a ring's parameter on a sphere does nothing: refused, never ignored
+        ("pitchfork_sphere", {"mu": -5.0, "r": 5.0, "alpha": 5.0}, "alpha"),
+        ("cusp_sphere", {"mu1": -1.0, "mu2": 0.0, "r": 2.0, "alpha": 1.0}, "alpha"),
+        ("bounded_sphere", {"Ch": 1.0, "r": 5.0, "Cz": 1.0}, "Cz"),
     ],
 )
 def test_bad_parameter_names_the_parameter(kind, params, key):

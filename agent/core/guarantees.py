@@ -390,8 +390,9 @@ def _(term: Zero) -> float:
     return 0.0
 
 
-@steering_force_sup.register
-def _(term: BoundedRing) -> float:
+@steering_force_sup.register(BoundedRing)
+@steering_force_sup.register(BoundedSphere)
+def _(term: BoundedRing | BoundedSphere) -> float:
     """Eq. 5.9: sqrt(sup|dU/drho|^2 + sup|dU/dz|^2), with sup|dU/dz| = Cz (Eq. 5.7).
 
     sup over rho >= 0 (s >= -r) of |Ch s/sqrt(s^2+1) - 2 mu Ce s/Le exp(-s^2/Le)|: Ch (the
@@ -400,7 +401,7 @@ def _(term: BoundedRing) -> float:
     """
     S = max(term.r, 10.0 * math.sqrt(term.Le)) + 10.0
     sup_rho = max(term.Ch, _sup_abs(term.dprofile, -term.r, S))
-    cz = term.Cz if term.geometry == "ring" else 0.0
+    cz = term.Cz if isinstance(term, BoundedRing) else 0.0
     return math.hypot(sup_rho, cz)
 
 

@@ -81,11 +81,10 @@ class PairParams:
         check_positive("Lo", self.Lo)
 
     def kernel_constants(self) -> Array:
-        """[Cr/Lr, Lr, Ca/La, La, Co, Lo, Zr^2]: what the compiled kernels read."""
+        """[Cr/Lr, Ca/La, Co, Zr^2]: what the compiled weight kernel reads (the length
+        scales enter through the exponentials, :func:`_exponentials`)."""
         zr2 = self.Zr * self.Zr if math.isfinite(self.Zr) else math.inf
-        return np.array(
-            [self.Cr / self.Lr, self.Lr, self.Ca / self.La, self.La, self.Co, self.Lo, zr2]
-        )
+        return np.array([self.Cr / self.Lr, self.Ca / self.La, self.Co, zr2])
 
     @property
     def has_attraction(self) -> bool:
@@ -176,7 +175,7 @@ def _exponentials(d: Array, p: PairParams, out: Array) -> Array:
 def _weights(d2, d, e, dot, k, att, ali, w):  # pragma: no cover - compiled
     """w[q] with F_ij = w x_ij, elementwise over a pair list (the same for every caller);
     0 outside Zr and at d = 0."""
-    ar, aa, co, zr2 = k[0], k[2], k[4], k[6]
+    ar, aa, co, zr2 = k[0], k[1], k[2], k[3]
     er, ea, eo = e[0], e[1], e[2]
     for q in range(d2.shape[0]):
         r2 = d2[q]
@@ -420,7 +419,7 @@ def pair_energy_swarm(
     i.e. the sum over unordered pairs of U_ij = Cr e^(-d/Lr) - Ca e^(-d/La)."""
     n = np.shape(pos)[0]
     s = _soa(pos, n)
-    zr2 = params.kernel_constants()[6]
+    zr2 = params.kernel_constants()[3]
 
     def energies(d2: Array, d: Array) -> float:
         e = _exponentials(d, PairParams(params.Cr, params.Lr, Ca=params.Ca, La=params.La),

@@ -169,23 +169,12 @@ class _Radial:
         return -self.dprofile(R - self.r)[:, None] * e
 
 
-@dataclass(frozen=True)
-class PitchforkRing(_Radial):
-    """Pitchfork ring, Eq. 3.29 = 4.9: U = -mu/2 (rho-r)^2 + 1/4 (rho-r)^4 + alpha/2 z^2.
+class _PitchforkProfile:
+    """f(s) = -mu/2 s^2 + s^4/4 (Eqs. 3.29, 4.10), shared by the ring and the sphere."""
 
-    mu <= 0: one ring at rho = r; mu > 0: rings at r +- sqrt(mu) (Table 3.2).
-    ``mu`` [m^2 per unit of U], ``r`` [m], ``alpha`` [U/m^2].
-    """
-
-    mu: float
-    r: float
-    alpha: float = 1.0
-    geometry: ClassVar[str] = "ring"
-
-    def __post_init__(self) -> None:
+    def _check_profile(self) -> None:
         check_finite("mu", self.mu)
         check_nonnegative("r", self.r)
-        check_positive("alpha", self.alpha)
 
     def profile(self, s):
         return -0.5 * self.mu * s * s + 0.25 * s**4
@@ -198,32 +187,42 @@ class PitchforkRing(_Radial):
 
 
 @dataclass(frozen=True)
-class PitchforkSphere(PitchforkRing):
-    """Pitchfork sphere, Eq. 4.10: U = -mu/2 (|x|-r)^2 + 1/4 (|x|-r)^4 (no plane term)."""
+class PitchforkRing(_PitchforkProfile, _Radial):
+    """Pitchfork ring, Eq. 3.29 = 4.9: U = -mu/2 (rho-r)^2 + 1/4 (rho-r)^4 + alpha/2 z^2.
 
-    alpha: float = 1.0  # unused for a sphere; kept so the profile class is shared
-    geometry: ClassVar[str] = "sphere"
-
-
-@dataclass(frozen=True)
-class CuspRing(_Radial):
-    """Cusp catastrophe, Eq. 2.31, in radial form: U = mu1/2 s^2 + mu2 s + s^4/4, s = rho - r.
-
-    Equilibria are the real roots of s^3 + mu1 s + mu2 = 0; with mu1 < 0 and
-    |mu2| small there are two stable radii, else one (Fig. 2.14).
+    mu <= 0: one ring at rho = r; mu > 0: rings at r +- sqrt(mu) (Table 3.2).
+    ``mu`` [m^2 per unit of U], ``r`` [m], ``alpha`` [U/m^2].
     """
 
-    mu1: float
-    mu2: float
+    mu: float
     r: float
     alpha: float = 1.0
     geometry: ClassVar[str] = "ring"
 
     def __post_init__(self) -> None:
+        self._check_profile()
+        check_positive("alpha", self.alpha)
+
+
+@dataclass(frozen=True)
+class PitchforkSphere(_PitchforkProfile, _Radial):
+    """Pitchfork sphere, Eq. 4.10: U = -mu/2 (|x|-r)^2 + 1/4 (|x|-r)^4 (no plane term)."""
+
+    mu: float
+    r: float
+    geometry: ClassVar[str] = "sphere"
+
+    def __post_init__(self) -> None:
+        self._check_profile()
+
+
+class _CuspProfile:
+    """f(s) = mu1/2 s^2 + mu2 s + s^4/4 (Eq. 2.31), shared by the ring and the sphere."""
+
+    def _check_profile(self) -> None:
         check_finite("mu1", self.mu1)
         check_finite("mu2", self.mu2)
         check_nonnegative("r", self.r)
-        check_positive("alpha", self.alpha)
 
     def profile(self, s):
         return 0.5 * self.mu1 * s * s + self.mu2 * s + 0.25 * s**4
@@ -236,39 +235,48 @@ class CuspRing(_Radial):
 
 
 @dataclass(frozen=True)
-class CuspSphere(CuspRing):
+class CuspRing(_CuspProfile, _Radial):
+    """Cusp catastrophe, Eq. 2.31, in radial form: U = mu1/2 s^2 + mu2 s + s^4/4, s = rho - r,
+    plus alpha/2 z^2.
+
+    Equilibria are the real roots of s^3 + mu1 s + mu2 = 0; with mu1 < 0 and
+    |mu2| small there are two stable radii, else one (Fig. 2.14).
+    """
+
+    mu1: float
+    mu2: float
+    r: float
+    alpha: float = 1.0
+    geometry: ClassVar[str] = "ring"
+
+    def __post_init__(self) -> None:
+        self._check_profile()
+        check_positive("alpha", self.alpha)
+
+
+@dataclass(frozen=True)
+class CuspSphere(_CuspProfile, _Radial):
     """Cusp catastrophe on spheres (s = |x| - r), as in Section 4.2.3 / Fig. 4.34.
 
     Note: Fig. 4.34 (ii) prints mu1 = 1, but Eq. 2.31 needs mu1 = -1 for the radii 3 and 1
     it reports (r = 2, mu2 = 0: s = +-1); the scenarios use mu1 = -1, following the equation.
     """
 
+    mu1: float
+    mu2: float
+    r: float
     geometry: ClassVar[str] = "sphere"
 
-
-@dataclass(frozen=True)
-class BoundedRing(_Radial):
-    """Bounded hyperbolic-exponential potential, Eqs. 5.4-5.6.
-
-    U = Ch sqrt((rho-r)^2 + 1) + mu Ce exp(-(rho-r)^2 / Le) + Cz sqrt(z^2 + 1).
-    The force is bounded: |u_rho| -> Ch far away (Eq. 5.7), |u_z| < Cz; the exponential
-    term's largest force is sqrt(2) |mu| Ce / sqrt(Le) e^-0.5 (Eq. 5.8). mu > 0 splits the
-    ring into two (Fig. 5.3). ``Ch``, ``Ce``, ``Cz`` [N] (second order) or [m/s] (first
-    order); ``Le`` [m^2]; ``r`` [m].
-    """
-
-    Ch: float
-    r: float
-    Cz: float
-    mu: float = 0.0
-    Ce: float = 0.0
-    Le: float = 1.0
-    geometry: ClassVar[str] = "ring"
-
     def __post_init__(self) -> None:
+        self._check_profile()
+
+
+class _BoundedProfile:
+    """f(s) = Ch sqrt(s^2 + 1) + mu Ce exp(-s^2 / Le) (Eqs. 5.4-5.5), ring and sphere."""
+
+    def _check_profile(self) -> None:
         check_positive("Ch", self.Ch)
         check_nonnegative("r", self.r)
-        check_nonnegative("Cz", self.Cz)
         check_finite("mu", self.mu)
         check_nonnegative("Ce", self.Ce)
         check_positive("Le", self.Le)
@@ -287,6 +295,30 @@ class BoundedRing(_Radial):
             -2.0 / self.Le + 4.0 * s * s / self.Le**2
         )
 
+
+@dataclass(frozen=True)
+class BoundedRing(_BoundedProfile, _Radial):
+    """Bounded hyperbolic-exponential potential, Eqs. 5.4-5.6.
+
+    U = Ch sqrt((rho-r)^2 + 1) + mu Ce exp(-(rho-r)^2 / Le) + Cz sqrt(z^2 + 1).
+    The force is bounded: |u_rho| -> Ch far away (Eq. 5.7), |u_z| < Cz; the exponential
+    term's largest force is sqrt(2) |mu| Ce / sqrt(Le) e^-0.5 (Eq. 5.8). mu > 0 splits the
+    ring into two (Fig. 5.3). ``Ch``, ``Ce``, ``Cz`` [N] (second order) or [m/s] (first
+    order); ``Le`` [m^2]; ``r`` [m].
+    """
+
+    Ch: float
+    r: float
+    Cz: float
+    mu: float = 0.0
+    Ce: float = 0.0
+    Le: float = 1.0
+    geometry: ClassVar[str] = "ring"
+
+    def __post_init__(self) -> None:
+        self._check_profile()
+        check_nonnegative("Cz", self.Cz)
+
     def plane(self, z):
         return self.Cz * np.sqrt(z * z + 1.0)
 
@@ -299,11 +331,18 @@ class BoundedRing(_Radial):
 
 
 @dataclass(frozen=True)
-class BoundedSphere(BoundedRing):
-    """The bounded potential (5.4-5.5) about a sphere |x| = r (Cz unused)."""
+class BoundedSphere(_BoundedProfile, _Radial):
+    """The bounded potential (5.4-5.5) about a sphere |x| = r."""
 
-    Cz: float = 0.0
+    Ch: float
+    r: float
+    mu: float = 0.0
+    Ce: float = 0.0
+    Le: float = 1.0
     geometry: ClassVar[str] = "sphere"
+
+    def __post_init__(self) -> None:
+        self._check_profile()
 
 
 @dataclass(frozen=True)

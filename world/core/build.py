@@ -68,9 +68,8 @@ def initial_state(agents: Mapping[str, Any], model: Model, n: int,
         pos = np.asarray(agents["positions"], dtype=np.float64).reshape(-1, 3)
         if pos.shape[0] != n:
             raise ParameterError("agents.positions", f"{pos.shape[0]} positions for n = {n}")
+        # along +x at `speed` (at rest if none; a vehicle with a heading then faces +x)
         vel = np.tile([agents["speed"] or 0.0, 0.0, 0.0], (n, 1))
-        if vel[0, 0] == 0.0:
-            vel[:, 0] = 1e-9  # a heading along +x for vehicles that have one
         return model.make_state(pos, vel)
     if agents["init"] == "pco":
         a0 = math.radians(agents["alpha0_deg"])
