@@ -71,7 +71,8 @@ def _plot_uav(result: RunResult, path: str) -> None:
     and thrust (about trim), the separation."""
     import matplotlib.pyplot as plt
 
-    from world.core.uav import U0, UAVParams, surfaces
+    from world.core.dynamics import uav_surfaces
+    from world.core.uav import U0, UAVParams
 
     p = UAVParams(V_max=result.scenario["dynamics"]["V_max"])
     t = np.asarray(result.t)
@@ -93,8 +94,8 @@ def _plot_uav(result: RunResult, path: str) -> None:
         line, = a.plot(t, np.degrees(X[:, k, 11]), lw=0.8)
         a.plot(t, np.degrees(U[:, k, 1]), "--", lw=0.8, color=line.get_color())
     a.set(ylabel="heading [deg]", title="heading: actual (solid), desired (dashed)")
-    d_lon = np.stack([surfaces(x, u, p)[0] for x, u in zip(X, U, strict=True)])
-    d_lat = np.stack([surfaces(x, u, p)[1] for x, u in zip(X, U, strict=True)])
+    d_lon = np.stack([uav_surfaces(x, p)[0] for x in X])
+    d_lat = np.stack([uav_surfaces(x, p)[1] for x in X])
     a = fig.add_subplot(3, 2, 6)
     for name, series in (("elevator", d_lon[:, :, 0]), ("aileron", d_lat[:, :, 0]),
                          ("rudder", d_lat[:, :, 1])):

@@ -33,7 +33,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from agent.core.build import build_law, pattern_term
 from agent.core.guarantees import (
@@ -51,7 +50,7 @@ from swarm.sim import SimConfig, simulate
 from swarm_protocol.scenario import Scenario, ScenarioError, Stage, stages
 from swarm_protocol.validate import ParameterError
 from world.core.build import build_model, initial_state
-from world.core.neighbours import neighbours_within
+from world.core.neighbours import closest_pair, neighbours_within
 
 Array = NDArray[np.float64]
 
@@ -119,18 +118,6 @@ def pattern_metrics(term: SteeringTerm, pos: Array) -> dict[str, Any] | None:
 
 # --------------------------------------------------------------------------------------
 # the run
-
-
-def _closest_pair(pos: Array) -> float:
-    """The smallest distance between two agents [m]: dense for a few agents (cheaper than
-    building a KD-tree every tick), a KD-tree for many."""
-    if pos.shape[0] <= 64:
-        d = pos[:, None, :] - pos[None, :, :]
-        d2 = np.einsum("ijk,ijk->ij", d, d)
-        np.fill_diagonal(d2, np.inf)
-        return float(np.sqrt(d2.min()))
-    dist, _ = cKDTree(pos).query(pos, k=2)
-    return float(dist[:, 1].min())
 
 
 @dataclass
@@ -277,7 +264,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
                 acc.max_force = max(acc.max_force, float(u[:, 0].max()))
             acc.max_speed = max(acc.max_speed, float(np.sqrt((vel * vel).sum(1)).max()))
             if pos.shape[0] > 1:
-                sep = _closest_pair(pos)
+                sep = closest_pair(pos)
                 acc.min_sep = min(acc.min_sep, sep)
                 if sep < d_col:
                     nb = neighbours_within(pos, d_col) if d_col > 0 else None

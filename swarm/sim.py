@@ -30,7 +30,7 @@ from swarm_protocol.validate import (
     check_positive_or_inf,
 )
 from world.core.dynamics import Model
-from world.core.integrate import dopri5, rk4_step
+from world.core.integrate import dopri5
 from world.core.neighbours import neighbours_within
 
 Array = NDArray[np.float64]
@@ -180,8 +180,10 @@ def simulate(
         h = cfg.dt
         n_steps = round((cfg.t_end - t0) / h)
         k_sample, every = 0, cfg.substeps
+        vector = p.vector()
         u = u_last
-        for step in range(n_steps + 1):
+        step = 0
+        while True:
             t = t0 + step * h
             if step % every == 0 and step < n_steps:
                 u = _command(cfg, t, x, u, cache)
@@ -192,9 +194,15 @@ def simulate(
                 k_sample += 1
             if step == n_steps:
                 break
-            x = rk4_step(f, t, x, u, p, h)
-            if progress is not None and step % 100 == 0:
-                progress(t)
+            # the compiled hold runs to the next control tick, sample or end (a sample is
+            # taken at the first step within h/2 of its time: never stop later than that)
+            stop = min(n_steps, (step // every + 1) * every)
+            if k_sample < n_samples:
+                stop = min(stop, max(step + 1, math.floor((ts[k_sample] - t0) / h - 0.5)))
+            x = cfg.model.hold(t, x, u, vector, h, stop - step)
+            if progress is not None and stop // 100 != step // 100:
+                progress(t0 + stop * h)
+            step = stop
         return SimResult(ts[:k_sample], xs[:k_sample], us[:k_sample], cfg.model, x, u,
                          {"steps": n_steps})
 

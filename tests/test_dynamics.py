@@ -61,6 +61,23 @@ def test_every_model_has_one_signature_and_broadcasts_row_wise(name, data):
 
 
 @pytest.mark.parametrize("name", list(MODELS))
+def test_compiled_hold_equals_rk4_steps_bit_for_bit(name):
+    """Model.hold (the simulator's and the world's integrator) is n calls of rk4_step."""
+    model = get_model(name)
+    p = PARAMS[name]
+    rng = np.random.default_rng(7)
+    x = model.make_state(rng.normal(scale=20.0, size=(6, 3)), rng.normal(size=(6, 3)))
+    u = rng.normal(size=(6, model.n_input))
+    if name == "uav":
+        u[:, 0] += 12.5
+    h, t = 0.01 if name == "uav" else 0.05, 1.5
+    expected = x
+    for k in range(7):
+        expected = rk4_step(model.f, t + k * h, expected, u, p, h)
+    np.testing.assert_array_equal(model.hold(t, x, u, p.vector(), h, 7), expected)
+
+
+@pytest.mark.parametrize("name", list(MODELS))
 def test_state_round_trip(name):
     model = get_model(name)
     rng = np.random.default_rng(1)

@@ -41,7 +41,10 @@ from agent.core.steering import (
 from swarm.sim import SimConfig, simulate
 from swarm_protocol.validate import ParameterError
 from tests.fd import jacobian_fd
+from world.core.dynamics import FirstOrder as VelocityField
 from world.core.dynamics import PointMass, first_order, get_model, point_mass
+
+VELOCITY_FIELD = VelocityField()  # the model of Eq. 3.3 (no parameters)
 
 NO_PAIRS = PairParams(Cr=0.0, Lr=1.0)
 
@@ -126,7 +129,7 @@ def test_eq_3_60_hopf_jacobian_at_origin(mu, alpha):
 
     def F(s):
         u = agent_command(law, 0.0, 0, s, np.zeros(3), [], np.zeros((0, 3)), None)
-        return first_order(0.0, s[None], u[None], None)[0]
+        return first_order(0.0, s[None], u[None], VELOCITY_FIELD)[0]
 
     J = jacobian_fd(F, np.zeros(3))
     np.testing.assert_allclose(sorted_eig(np.linalg.eigvals(J)),
@@ -142,7 +145,7 @@ def test_hopf_limit_cycle_radius_sqrt_mu_is_reached():
     continuous law, dopri5 at rtol 1e-10: sampled control would shift the cycle by O(dt))."""
     law = FirstOrder(Hopf(mu=5.0, alpha=1.0), NO_PAIRS)
     model = get_model("first_order")
-    cfg = SimConfig(law, model, None, t_end=20.0, method="dopri5", sample_dt=1.0,
+    cfg = SimConfig(law, model, VELOCITY_FIELD, t_end=20.0, method="dopri5", sample_dt=1.0,
                     rtol=1e-10, atol=1e-12)
     x0 = np.array([[0.3, 0.0, 1.0], [5.0, 1.0, -1.0]])
     res = simulate(cfg, x0)
@@ -158,7 +161,7 @@ def test_first_order_eigenvalues_match_numerical_jacobian():
 
         def F(s):
             u = agent_command(law, 0.0, 0, s, np.zeros(3), [], np.zeros((0, 3)), None)
-            return first_order(0.0, s[None], u[None], None)[0]
+            return first_order(0.0, s[None], u[None], VELOCITY_FIELD)[0]
 
         J = jacobian_fd(F, np.array([e.location, 0.0, 0.0]))
         expected = list(first_order_eigenvalues(e.curvatures)) + [0.0]

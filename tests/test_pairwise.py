@@ -30,7 +30,7 @@ from agent.core.steering import BoundedRing, Hopf, PitchforkRing
 from swarm.bench.forces import numpy_broadcast_forces
 from swarm_protocol.validate import ParameterError
 from tests.fd import gradient_fd
-from world.core.neighbours import neighbours_within
+from world.core.neighbours import closest_pair, neighbours_within
 
 
 def brute_neighbours(pos, Zr):
@@ -106,6 +106,16 @@ def test_neighbour_search_far_apart_clusters_and_coincident_agents():
     for i, js in enumerate(ref):
         np.testing.assert_array_equal(nb.of(i), js)
     assert 6 in nb.of(5)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 64, 65, 400])
+def test_closest_pair_equals_the_all_pairs_minimum(n):
+    """Both branches (all pairs up to 64 agents, KD-tree beyond) give the exact minimum."""
+    pos = np.random.default_rng(n).normal(scale=3.0, size=(n, 3))
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    expected = d.min() if n > 1 else math.inf
+    assert closest_pair(pos) == pytest.approx(expected, rel=1e-15)
 
 
 def test_neighbour_search_infinite_radius_is_everyone():

@@ -14,6 +14,7 @@ import numpy as np
 import scenarios
 from swarm.run import run_scenario
 from swarm_protocol.scenario import load_scenario
+from world.core.dynamics import uav, uav_surfaces
 from world.core.integrate import rk4_step
 from world.core.uav import (
     LAT_POLES,
@@ -23,8 +24,6 @@ from world.core.uav import (
     controllability_rank,
     lateral,
     longitudinal,
-    surfaces,
-    uav,
 )
 
 NAME = "table7_3_uav"
@@ -57,7 +56,7 @@ def test_speed_step_is_tracked_without_steady_error():
     for _ in range(8000):
         x = rk4_step(uav, 0.0, x, u, p, 0.005)
     assert abs(x[0, 3] - 1.0) < 1e-3 and abs(x[0, 6]) < 1e-3
-    _, _, held_lon, held_lat = surfaces(x, u, p)
+    _, _, held_lon, held_lat = uav_surfaces(x, p)
     assert not held_lon[0] and not held_lat[0]
 
 
@@ -88,6 +87,5 @@ def test_table7_3_equilibrium_speed_heading_and_level_flight():
     assert np.abs(x[:, 3]).max() < 0.2
     assert np.abs(x[:, 11]).max() < 0.02
     assert np.abs(x[:, 6]).max() < 0.02 and np.abs(x[:, 10]).max() < 0.02
-    u = np.column_stack([np.full(3, 12.5), np.zeros(3)])
-    _, _, held_lon, held_lat = surfaces(x, u, UAVParams())
+    _, _, held_lon, held_lat = uav_surfaces(x, UAVParams())
     assert not held_lon.any() and not held_lat.any()

@@ -21,10 +21,11 @@ from typing import NamedTuple
 import numba
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from swarm_protocol.validate import check_positive_or_inf
 
-__all__ = ["Neighbours", "neighbours_within"]
+__all__ = ["Neighbours", "closest_pair", "neighbours_within"]
 
 
 class Neighbours(NamedTuple):
@@ -163,3 +164,26 @@ def neighbours_within(pos: NDArray[np.float64], Zr: float) -> Neighbours:
     side = float(Zr) * (1.0 + 1e-6)
     indptr, indices = _cell_list(np.ascontiguousarray(pos.T), side, float(Zr) * float(Zr))
     return Neighbours(indptr, indices)
+
+
+@numba.njit(cache=True, nogil=True)
+def _closest_brute(pos):  # pragma: no cover - compiled
+    best = np.inf
+    for i in range(pos.shape[0]):
+        for j in range(i + 1, pos.shape[0]):
+            dx, dy, dz = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2]
+            best = min(best, dx * dx + dy * dy + dz * dz)
+    return math.sqrt(best)
+
+
+def closest_pair(pos: NDArray[np.float64]) -> float:
+    """The smallest distance between two agents [m] (inf for fewer than two) of positions
+    pos (N, 3) [m]: all pairs for up to 64 agents (cheaper than building a tree every
+    tick), a KD-tree beyond."""
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    if pos.shape[0] < 2:
+        return math.inf
+    if pos.shape[0] <= 64:
+        return float(_closest_brute(pos))
+    dist, _ = cKDTree(pos).query(pos, k=2)
+    return float(dist[:, 1].min())

@@ -15,6 +15,10 @@
 * Position from the perturbed speed and heading: x' = (u0 + u) cos psi - v sin psi,
   y' = (u0 + u) sin psi + v cos psi, and the height h' = u0 theta - w (small angles).
 
+This module holds the airframe's tables, the autopilot's design and the parameter vector;
+the right-hand side itself (airframe + autopilot + saturation + position, Eqs. 7.1-7.12) is
+compiled with every other model's in :mod:`world.core.dynamics` (``uav``, ``uav_surfaces``).
+
 The agent (companion computer) sends the guidance of Eqs. 7.3-7.4 / 5.18-5.21 as a
 desired speed and heading (V_d, psi_d); theta_d = phi_d = 0 (level flight).
 Note: Table 7.2's Y_r = -12.20 m/s enters Eq. 7.2 as Y_r - u0, as printed; if the table's
@@ -34,7 +38,7 @@ from swarm_protocol.validate import ParameterError
 
 Array = NDArray[np.float64]
 
-__all__ = ["UAV", "UAVParams", "controllability_rank", "uav"]
+__all__ = ["UAV", "UAVParams", "controllability_rank", "uav_vector"]
 
 G0 = 9.81  # [m/s^2]
 U0 = 12.5  # [m/s] trim speed, Table 7.1
@@ -125,60 +129,44 @@ class UAVParams:
             object.__setattr__(self, "lon_gains", gains(*self.lon, LON_POLES))
         if self.lat_gains is None:
             object.__setattr__(self, "lat_gains", gains(*self.lat, LAT_POLES))
+        object.__setattr__(self, "_vector", uav_vector(self))
 
-
-def _rows_times(X: Array, M: Array) -> Array:
-    """X (N, k) times M^T (M is (m, k)), each row summed in the same fixed order whatever N
-    is (a BLAS product picks kernels by size, so one UAV alone would not equal its row in a
-    swarm to the last bit)."""
-    out = X[:, :1] * M[:, 0]
-    for k in range(1, M.shape[1]):
-        out = out + X[:, k : k + 1] * M[:, k]
-    return out
+    def vector(self) -> Array:
+        """The parameters as the compiled right-hand side reads them (VECTOR_LAYOUT)."""
+        return self._vector
 
 
 # state layout: [x y h | u w q theta | v p r phi psi | int e_u, e_theta, e_phi, e_psi]
 POS, LONS, LATS, INTS = slice(0, 3), slice(3, 7), slice(7, 12), slice(12, 16)
 
-
-def surfaces(x: Array, u: Array, p: UAVParams) -> tuple[Array, Array, Array, Array]:
-    """The autopilot's outputs, saturated: [delta_e, delta_t] (N, 2), [delta_a, delta_r]
-    (N, 2), and per UAV whether the longitudinal / lateral group is at a limit (N,)."""
-    K1l, K2l = p.lon_gains
-    K1a, K2a = p.lat_gains
-    raw_lon = -_rows_times(x[:, LONS], K1l) - _rows_times(x[:, 12:14], K2l)
-    raw_lat = -_rows_times(x[:, LATS], K1a) - _rows_times(x[:, 14:16], K2a)
-    d_lon = np.clip(raw_lon, LON_MIN, LON_MAX)
-    d_lat = np.clip(raw_lat, LAT_MIN, LAT_MAX)
-    return d_lon, d_lat, np.any(d_lon != raw_lon, axis=1), np.any(d_lat != raw_lat, axis=1)
+#: the parameter vector the compiled right-hand side reads (world.core.dynamics), in this
+#: order: name and shape of each block, flattened row-major
+VECTOR_LAYOUT = (("A_lon", (4, 4)), ("B_lon", (4, 2)), ("A_lat", (5, 5)), ("B_lat", (5, 2)),
+                 ("K1_lon", (2, 4)), ("K2_lon", (2, 2)), ("K1_lat", (2, 5)), ("K2_lat", (2, 2)),
+                 ("lo", (4,)), ("hi", (4,)), ("V_max", (1,)), ("u0", (1,)))
 
 
-def uav(t: float, x: Array, u: Array, p: UAVParams) -> Array:
-    """d/dt of the UAV swarm state (N, 16) under guidance u (N, 2) = (V_d, psi_d)."""
-    A_lon, B_lon, _ = p.lon
-    A_lat, B_lat, _ = p.lat
-    d_lon, d_lat, held_lon, held_lat = surfaces(x, u, p)
-    dx = np.empty_like(x)
-    lon, lat = x[:, LONS], x[:, LATS]
-    dx[:, LONS] = _rows_times(lon, A_lon) + _rows_times(d_lon, B_lon)
-    dx[:, LATS] = _rows_times(lat, A_lat) + _rows_times(d_lat, B_lat)
-    speed = U0 + lon[:, 0]
-    psi = lat[:, 4]
-    dx[:, 0] = speed * np.cos(psi) - lat[:, 0] * np.sin(psi)
-    dx[:, 1] = speed * np.sin(psi) + lat[:, 0] * np.cos(psi)
-    dx[:, 2] = U0 * lon[:, 3] - lon[:, 1]
-    # the servo's errors (Eq. 7.7): u - (V_d - u0), theta - 0, phi - 0, psi - psi_d (wrapped)
-    v_d = np.minimum(u[:, 0], p.V_max)
-    dx[:, 12] = lon[:, 0] - (v_d - U0)
-    dx[:, 13] = lon[:, 3]
-    dx[:, 14] = lat[:, 3]
-    dx[:, 15] = (psi - u[:, 1] + math.pi) % (2 * math.pi) - math.pi
-    # anti-windup (conditional integration): while a group's surface is at its limit, its
-    # integrators hold, so a request the actuators cannot meet (slowing by more than
-    # -0.35 N of thrust allows) does not wind them up into a divergence
-    dx[held_lon, 12:14] = 0.0
-    dx[held_lat, 14:16] = 0.0
-    return dx
+def vector_offsets() -> dict[str, int]:
+    """Start of each block of VECTOR_LAYOUT in the parameter vector."""
+    out, at = {}, 0
+    for name, shape in VECTOR_LAYOUT:
+        out[name] = at
+        at += math.prod(shape)
+    out["end"] = at
+    return out
+
+
+def uav_vector(p: UAVParams) -> Array:
+    """p as the flat float64 vector of VECTOR_LAYOUT."""
+    blocks = {"A_lon": p.lon[0], "B_lon": p.lon[1], "A_lat": p.lat[0], "B_lat": p.lat[1],
+              "K1_lon": p.lon_gains[0], "K2_lon": p.lon_gains[1],
+              "K1_lat": p.lat_gains[0], "K2_lat": p.lat_gains[1],
+              "lo": np.concatenate([LON_MIN, LAT_MIN]), "hi": np.concatenate([LON_MAX, LAT_MAX]),
+              "V_max": [p.V_max], "u0": [U0]}
+    v = np.concatenate([np.asarray(blocks[name], dtype=np.float64).reshape(-1)
+                        for name, _ in VECTOR_LAYOUT])
+    assert v.size == vector_offsets()["end"]
+    return v
 
 
 def uav_state(pos: Array, vel: Array) -> Array:
@@ -190,9 +178,15 @@ def uav_state(pos: Array, vel: Array) -> Array:
 
 
 def uav_velocity(x: Array) -> Array:
-    speed, psi, v = U0 + x[:, 3], x[:, 11], x[:, 7]
-    return np.column_stack([speed * np.cos(psi) - v * np.sin(psi),
-                            speed * np.sin(psi) + v * np.cos(psi), U0 * x[:, 6] - x[:, 4]])
+    """The ground velocity (N, 3) [m/s] of UAV states x (N, 16): x' = (u0 + u) cos psi -
+    v sin psi, y' = (u0 + u) sin psi + v cos psi, h' = u0 theta - w."""
+    speed, v = U0 + x[:, 3], x[:, 7]
+    c, s = np.cos(x[:, 11]), np.sin(x[:, 11])
+    out = np.empty((x.shape[0], 3))
+    out[:, 0] = speed * c - v * s
+    out[:, 1] = speed * s + v * c
+    out[:, 2] = U0 * x[:, 6] - x[:, 4]
+    return out
 
 
 UAV = UAVParams
