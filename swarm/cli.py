@@ -1,8 +1,9 @@
 """The ``swarm`` command: one verb per process or job, each ``main(args)`` building its
 configuration and calling a ``run`` that tests can call directly (STYLE.md 9).
 
-Verbs present now: ``sim`` (batch simulation), ``bench`` (benchmarks). The distributed
-verbs (``up``, ``router``, ``world``, ``agent``, ``gs``) arrive with their issues.
+Verbs: ``sim`` (batch simulation), ``up`` (the distributed swarm: router, world, agents),
+``router``, ``world``, ``agent`` (one process each), ``bench`` (benchmarks). ``gs`` (the
+ground station) arrives with its issue.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from swarm_protocol.scenario import ScenarioError
 from swarm_protocol.validate import ParameterError
 
 DEFAULT_SCENARIO = "fig4_14_ring"
+#: errors that are the user's or the environment's, reported in one line (no traceback)
+_RUNTIME_ERRORS = ("BusError", "WorldError", "AgentError", "UpError")
 
 
 def _sim_parser(sub) -> None:
@@ -93,7 +96,7 @@ def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="run a benchmark and report figures",
                        description="Benchmarks, each measured against a baseline in the same "
                        "run; figures are ratios.")
-    p.add_argument("what", choices=("forces", "sim"), help="what to measure")
+    p.add_argument("what", choices=("forces", "sim", "runtime"), help="what to measure")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repeats and sizes (smoke run)")
     p.set_defaults(func=_bench_main)
@@ -112,6 +115,145 @@ def _bench_main(args: argparse.Namespace) -> int:
         ns = (100, 300) if args.quick else (100, 300, 1_000)
         result = sim.bench_sim(ns=ns, quick=args.quick)
         print(json.dumps(result) if args.json else sim.table(result))
+    elif args.what == "runtime":
+        from swarm.bench import runtime
+
+        result = runtime.bench_runtime(quick=args.quick)
+        print(json.dumps(result) if args.json else runtime.table(result))
+    return 0
+
+
+def _scenario_args(p) -> None:
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE", help="override a scenario value, e.g. steering.mu=2 "
+                   "(repeatable; TOML syntax for values)")
+
+
+def _load(name: str, overrides: list[str]):
+    import scenarios
+    from swarm_protocol.scenario import find_scenario, load_scenario
+
+    return load_scenario(find_scenario(name, scenarios.folder()), overrides)
+
+
+def _router_parser(sub) -> None:
+    from swarm_protocol.keys import DEFAULT_ENDPOINT
+
+    p = sub.add_parser("router", help="the zenoh router every process connects to",
+                       description="A zenoh session in router mode (no separate binary).")
+    p.add_argument("--listen", default=DEFAULT_ENDPOINT, help="endpoint to listen on")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="another router to mesh with (repeatable)")
+    p.set_defaults(func=_router_main)
+
+
+def _router_main(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from swarm_protocol.zenoh_bus import open_router
+
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    session = open_router(args.listen, args.connect)
+    print(f"swarm router: listening on {args.listen}", file=sys.stderr, flush=True)
+    try:
+        stop.wait()
+    finally:
+        session.close()
+    return 0
+
+
+def _bus_args(p) -> None:
+    from swarm_protocol.keys import DEFAULT_ENDPOINT
+
+    p.add_argument("--connect", default=DEFAULT_ENDPOINT, help="the router's endpoint")
+    p.add_argument("--swarm", default="default", help="swarm name (key prefix)")
+
+
+def _world_parser(sub) -> None:
+    p = sub.add_parser("world", help="the world process: physics, sensing, impairment",
+                       description="Run SCENARIO as the world of a distributed swarm: it "
+                       "waits for agents.n agents to join, then runs to t_end and prints the "
+                       "JSON result (as swarm sim --json).")
+    p.add_argument("scenario", metavar="SCENARIO")
+    _scenario_args(p)
+    _bus_args(p)
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default=None,
+                   help="clock mode (default: the scenario's runtime.clock)")
+    p.add_argument("--speed", type=float, default=None, help="realtime: sim s per wall s")
+    p.add_argument("--json-out", metavar="FILE", help="write the JSON result here, not stdout")
+    p.set_defaults(func=_world_main)
+
+
+def _world_main(args: argparse.Namespace) -> int:
+    from world.process import main
+
+    return main(args, _load(args.scenario, args.overrides))
+
+
+def _agent_parser(sub) -> None:
+    p = sub.add_parser("agent", help="one agent process",
+                       description="One agent: joins the world, computes its own command "
+                       "from what it senses, until the run ends or it is removed.")
+    _bus_args(p)
+    p.add_argument("--id", type=int, default=-1, help="requested agent id (default: any)")
+    p.add_argument("--join-timeout", type=float, default=60.0,
+                   help="give up when no world answers within this [s]")
+    p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
+    p.set_defaults(func=_agent_main)
+
+
+def _agent_main(args: argparse.Namespace) -> int:
+    from agent.process import main
+
+    return main(args)
+
+
+def _up_parser(sub) -> None:
+    from swarm_protocol.keys import DEFAULT_ENDPOINT
+
+    p = sub.add_parser("up", help="launch the distributed swarm (router, world, agents)",
+                       description="Start a router, the world and one process per agent, "
+                       "run SCENARIO to t_end, stop everything, print the result.")
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, metavar="SCENARIO")
+    _scenario_args(p)
+    p.add_argument("--headless", action="store_true", help="no console (the only mode yet)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default=None)
+    p.add_argument("--speed", type=float, default=None, help="realtime: sim s per wall s")
+    p.add_argument("--agents", type=int, default=None, metavar="N", help="agents.n")
+    p.add_argument("--connect", default=DEFAULT_ENDPOINT,
+                   help="the router's endpoint (started here unless --no-router)")
+    p.add_argument("--no-router", action="store_true", help="use a router already running")
+    p.add_argument("--swarm", default="default", help="swarm name (key prefix)")
+    p.add_argument("--run-dir", metavar="DIR", help="logs and result (default runs/NAME-TIME)")
+    p.set_defaults(func=_up_main)
+
+
+def _up_main(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from swarm.up import Launch, up
+
+    sc = _load(args.scenario, args.overrides + ([f"agents.n={args.agents}"]
+                                                if args.agents is not None else []))
+    run_dir = Path(args.run_dir or f"runs/{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    cfg = Launch(sc, args.scenario, args.overrides, args.connect, args.swarm, args.clock,
+                 args.speed, run_dir, args.agents, not args.no_router)
+    print(f"swarm up: {sc.name}, {sc['agents']['n']} agents, logs in {run_dir}",
+          file=sys.stderr)
+    wall0 = time.perf_counter()
+    out = up(cfg)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        m = out["metrics"]
+        print(f"{out['scenario']}: {out['n']} agents at t = {out['t_end']:g} s in "
+              f"{time.perf_counter() - wall0:.1f} s; min separation "
+              f"{m['min_separation']:.3g} m, max force {m['max_control_force']:.3g}, "
+              f"collisions {m['collisions']}; runtime {out['runtime']}")
     return 0
 
 
@@ -122,6 +264,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     _sim_parser(sub)
+    _up_parser(sub)
+    _router_parser(sub)
+    _world_parser(sub)
+    _agent_parser(sub)
     _bench_parser(sub)
     return parser
 
@@ -135,6 +281,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ParameterError, ScenarioError) as exc:
         print(f"swarm {args.verb}: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # the runtime's one-line errors (bus, join, launch)
+        if type(exc).__name__ not in _RUNTIME_ERRORS:
+            raise
+        print(f"swarm {args.verb}: {exc}", file=sys.stderr)
+        return 2 if type(exc).__name__ == "BusError" else 1
     except KeyboardInterrupt:
         print(f"swarm {args.verb}: interrupted", file=sys.stderr)
         return 130

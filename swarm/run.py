@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,15 +46,17 @@ from agent.core.guarantees import (
     x_min_static,
 )
 from agent.core.steering import PCO, Rotated, SteeringTerm
-from swarm.sim import SimConfig, simulate
+from swarm.sim import CommandSource, SimConfig, simulate
 from swarm_protocol.scenario import Scenario, ScenarioError, Stage, stages
 from swarm_protocol.validate import ParameterError
 from world.core.build import build_model, initial_state
+from world.core.dynamics import Model
 from world.core.neighbours import closest_pair, neighbours_within
 
 Array = NDArray[np.float64]
 
-__all__ = ["RunResult", "ScenarioError", "pattern_metrics", "run_scenario"]
+__all__ = ["RunResult", "Runtime", "ScenarioError", "build_plan", "pattern_metrics",
+           "run_scenario"]
 
 
 # --------------------------------------------------------------------------------------
@@ -202,9 +204,9 @@ def _energy_claim(model_name: str, law, stage_kind: str) -> bool:
             and stage_kind != "track")
 
 
-def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) -> RunResult:
-    """Run a validated scenario to t_end (see the module docstring)."""
-    # ---- build everything first: nothing runs on a bad value
+def build_plan(sc: Scenario) -> tuple[Model, Any, list[tuple[Stage, Any]]]:
+    """(model, its parameters, [(stage, law)]): everything a run needs, built and checked
+    before anything runs (errors are ScenarioErrors naming the file, line and key)."""
     try:
         model, mparams = build_model(sc["dynamics"])
     except ParameterError as exc:
@@ -228,6 +230,44 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
         for i, f in enumerate(sc["faults"]):
             _aligned(sc, f"faults[{i}].t", f["t"], period)
         _aligned(sc, "t_end", sc.t_end, period)
+    return model, mparams, plan
+
+
+class Runtime(Protocol):
+    """What a distributed run plugs into :func:`run_scenario` (the world process): the
+    commands come from the agents, and the membership can change between ticks."""
+
+    def start(self, x: Array, ids: NDArray[np.int64], plan: list) -> None:
+        """Before the first tick: the initial agents join and get their states."""
+
+    def begin_stage(self, stage: Stage, law: Any) -> None:
+        """A schedule change at stage.t0: every agent applies it then."""
+
+    def source(self, cfg: SimConfig, live: dict) -> CommandSource:
+        """The command source of one segment (``live["ids"]``: the rows' agent ids)."""
+        ...
+
+    def observe(self, t: float, x: Array, u: Array, ids: NDArray[np.int64]) -> None:
+        """Every control tick: the true state and the commands in force (telemetry)."""
+
+    def fault(self, t: float, event: dict, x: Array, ids: NDArray[np.int64]) -> None:
+        """A scheduled fault was applied (agents removed or added)."""
+
+    def membership(self, t: float, x: Array, ids: NDArray[np.int64], u: Array,
+                   next_id: int) -> tuple:
+        """Apply the pending joins and failures: (x, ids, u, next_id, events)."""
+        ...
+
+
+def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
+                 runtime: Runtime | None = None) -> RunResult:
+    """Run a validated scenario to t_end (see the module docstring); with ``runtime``
+    (the world process) the agents compute the commands (rk4 only)."""
+    model, mparams, plan = build_plan(sc)
+    integ = sc["integration"]
+    period = sc["control"]["dt"] or integ["dt"]
+    if runtime is not None and integ["method"] != "rk4":
+        raise sc.error("integration.method", "a distributed run samples the control: use rk4")
 
     rng = np.random.default_rng(sc["agents"]["seed"])
     n0 = sc["agents"]["n"]
@@ -244,7 +284,11 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
     u_s: list[Array] = []
     stage_out: list[dict] = []
 
+    if runtime is not None:
+        runtime.start(x, ids, plan)
     for stage, law in plan:
+        if runtime is not None and stage.index > 0:
+            runtime.begin_stage(stage, law)
         acc = _StageAcc()
         claim = _energy_claim(model.name, law, stage.tables["steering"]["kind"])
         d_col = sc["safety"]["d_collision"]
@@ -273,6 +317,8 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
                             for j in nb.of(i):
                                 if i < j:
                                     acc.collided.add((int(live["ids"][i]), int(live["ids"][j])))
+            if runtime is not None:
+                runtime.observe(t, xs, u, live["ids"])
             if claim and (integ["method"] == "dopri5" or ticks[0] % every == 0):
                 acc.energies[-1].append(energy(t, pos, vel, m, law.steering, law.pair))
             ticks[0] += 1
@@ -282,7 +328,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
         cuts = [f for f in faults if stage.t0 <= f[1]["t"] < stage.t1]
         bounds = [f[1]["t"] for f in cuts] + [stage.t1]
         for k, t_next in enumerate(bounds):
-            if t_next > t:
+            while t_next > t + 1e-9:
                 live["ids"] = ids
                 acc.energies.append([])
                 cfg = SimConfig(law=law, model=model, model_params=mparams, t_end=t_next,
@@ -290,7 +336,9 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
                                 control_dt=sc["control"]["dt"], sample_dt=integ["sample_dt"],
                                 u_max=sc["actuator"]["u_max"], rtol=integ["rtol"],
                                 atol=integ["atol"])
-                res = simulate(cfg, x, t0=t, progress=progress, monitor=monitor, u0=u_prev)
+                src = runtime.source(cfg, live) if runtime is not None else None
+                res = simulate(cfg, x, t0=t, progress=progress, monitor=monitor, u0=u_prev,
+                               source=src)
                 for tk, xk, uk in zip(res.t, res.x, res.u, strict=True):
                     if t_s and abs(tk - t_s[-1]) < 1e-9:
                         continue
@@ -299,18 +347,25 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
                     pos_s.append(model.positions(xk).copy())
                     id_s.append(ids.copy())
                     u_s.append(uk.copy())
-                x, u_prev, t = res.x_end, res.u_end, t_next
+                interrupted = res.stats.get("interrupted", False)
+                x, u_prev, t = res.x_end, res.u_end, res.stats["t"] if interrupted else t_next
                 if not t_s or abs(t_s[-1] - t) > 1e-9:
                     t_s.append(t)
                     x_s.append(x.copy())
                     pos_s.append(model.positions(x).copy())
                     id_s.append(ids.copy())
                     u_s.append(u_prev.copy())
+                if interrupted:  # distributed: agents failed or joined
+                    x, ids, u_prev, next_id, evs = runtime.membership(t, x, ids, u_prev,
+                                                                      next_id)
+                    events.extend(evs)
             if k < len(cuts):
                 fi, f = cuts[k]
                 x, ids, u_prev, next_id, ev = _apply_fault(sc, fi, f, x, ids, u_prev, next_id,
                                                            model, rng)
                 events.append(ev)
+                if runtime is not None:
+                    runtime.fault(t, ev, x, ids)
 
         pos_end = model.positions(x)
         vel_end = model.velocities(x) if model.velocities is not None else u_prev

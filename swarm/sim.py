@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,7 +36,7 @@ from world.core.neighbours import neighbours_within
 
 Array = NDArray[np.float64]
 
-__all__ = ["SimConfig", "SimResult", "saturate", "simulate"]
+__all__ = ["CommandSource", "LawSource", "SimConfig", "SimResult", "saturate", "simulate"]
 
 
 def saturate(u: Array, u_max: float) -> Array:
@@ -150,6 +151,47 @@ def _command(cfg: SimConfig, t: float, x: Array, u_last: Array,
     return u if u.shape[1] == 2 else saturate(u, cfg.u_max)
 
 
+class CommandSource(Protocol):
+    """Where the commands come from during an rk4 run. The batch simulator's own is the law
+    (:class:`LawSource`); the world's is the agents over the bus (``world.process``)."""
+
+    def command(self, t: float, x: Array, u: Array) -> Array:
+        """The commands (N, n_input) in force from control tick t (u: those until now)."""
+        ...
+
+    def next_change(self, t: float, t_next: float) -> float | None:
+        """The sim time of the next command change strictly inside (t, t_next), or None."""
+        ...
+
+    def changed(self, t: float, u: Array) -> Array:
+        """The commands in force from t, between two control ticks."""
+        ...
+
+    def interrupted(self, t: float) -> bool:
+        """Whether the segment must end at control tick t (the membership changed)."""
+        ...
+
+
+class LawSource:
+    """Every agent's command from the law and the true state, saturated (the batch run)."""
+
+    def __init__(self, cfg: SimConfig):
+        self.cfg = cfg
+        self.cache = NeighbourCache(cfg.law.pair.Zr) if math.isfinite(cfg.law.pair.Zr) else None
+
+    def command(self, t: float, x: Array, u: Array) -> Array:
+        return _command(self.cfg, t, x, u, self.cache)
+
+    def next_change(self, t: float, t_next: float) -> float | None:
+        return None
+
+    def changed(self, t: float, u: Array) -> Array:
+        return u
+
+    def interrupted(self, t: float) -> bool:
+        return False
+
+
 def simulate(
     cfg: SimConfig,
     x0: Array,
@@ -157,19 +199,21 @@ def simulate(
     progress: Callable[[float], None] | None = None,
     monitor: Callable[[float, Array, Array], None] | None = None,
     u0: Array | None = None,
+    source: CommandSource | None = None,
 ) -> SimResult:
     """Integrate the swarm from state x0 (N, n_state) at t0 to cfg.t_end.
 
     ``monitor(t, x, u)`` is called at every control tick (rk4) or output sample (dopri5)
     with the state and the command then in force; ``u0`` is the previous command (for a
-    first-order model, whose state does not hold its velocity).
+    first-order model, whose state does not hold its velocity). ``source`` (rk4 only)
+    supplies the commands instead of the law; when it interrupts, the result ends there
+    (``stats["interrupted"]`` = True, ``x_end`` the state at that tick).
     """
     x = np.array(x0, dtype=np.float64, copy=True)
     if x.ndim != 2 or x.shape[1] != cfg.model.n_state:
         raise ValueError(f"state must be (N, {cfg.model.n_state}), got {x.shape}")
     n = x.shape[0]
     u_last = np.zeros((n, cfg.law.n_input)) if u0 is None else np.asarray(u0, dtype=float)
-    cache = NeighbourCache(cfg.law.pair.Zr) if math.isfinite(cfg.law.pair.Zr) else None
     f, p = cfg.model.f, cfg.model_params
     n_samples = math.floor((cfg.t_end - t0) / cfg.sample_dt + 1e-9) + 1
     ts = t0 + cfg.sample_dt * np.arange(n_samples)
@@ -177,6 +221,7 @@ def simulate(
     us = np.empty((n_samples, n, cfg.law.n_input))
 
     if cfg.method == "rk4":
+        src = source if source is not None else LawSource(cfg)
         h = cfg.dt
         n_steps = round((cfg.t_end - t0) / h)
         k_sample, every = 0, cfg.substeps
@@ -186,19 +231,28 @@ def simulate(
         while True:
             t = t0 + step * h
             if step % every == 0 and step < n_steps:
-                u = _command(cfg, t, x, u, cache)
+                if step > 0 and src.interrupted(t):
+                    return SimResult(ts[:k_sample], xs[:k_sample], us[:k_sample], cfg.model,
+                                     x, u, {"steps": step, "interrupted": True, "t": t})
+                u = src.command(t, x, u)
                 if monitor is not None:
                     monitor(t, x, u)
+            elif step < n_steps:
+                u = src.changed(t, u)
             while k_sample < n_samples and ts[k_sample] <= t + 0.5 * h:
                 xs[k_sample], us[k_sample] = x, u
                 k_sample += 1
             if step == n_steps:
                 break
-            # the compiled hold runs to the next control tick, sample or end (a sample is
-            # taken at the first step within h/2 of its time: never stop later than that)
+            # the compiled hold runs to the next control tick, sample, command change or
+            # end (a sample is taken at the first step within h/2 of its time, a change at
+            # the first step at or after its arrival: never stop later than either)
             stop = min(n_steps, (step // every + 1) * every)
             if k_sample < n_samples:
                 stop = min(stop, max(step + 1, math.floor((ts[k_sample] - t0) / h - 0.5)))
+            tc = src.next_change(t, t0 + stop * h)
+            if tc is not None:
+                stop = min(stop, max(step + 1, math.ceil((tc - t0) / h - 1e-9)))
             x = cfg.model.hold(t, x, u, vector, h, stop - step)
             if progress is not None and stop // 100 != step // 100:
                 progress(t0 + stop * h)
@@ -207,6 +261,7 @@ def simulate(
                          {"steps": n_steps})
 
     # dopri5: the law inside the right-hand side
+    cache = NeighbourCache(cfg.law.pair.Zr) if math.isfinite(cfg.law.pair.Zr) else None
     state = {"u": u_last}
 
     def rhs(t: float, y: Array) -> Array:

@@ -24,6 +24,9 @@ Layout (see ``scenarios/README.md`` for the full key list)::
     [[schedule]]   t, then changes to steering/walls/obstacles/repulsion/attraction/alignment
                    and dynamics.sigma, dynamics.u_c, dynamics.V_max
     [[faults]]     t, and remove = k (or ids = [...]) or add = k (with init, spread, centre)
+    [network]      latency, jitter, loss, ge_p, ge_r, ge_loss, uplink_*, seed (distributed)
+    [[links]]      agent, direction, and any of network's impairment keys for that agent
+    [runtime]      clock, speed, deadline, watchdog, heartbeat, heartbeat_timeout, ...
 """
 
 from __future__ import annotations
@@ -128,11 +131,39 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
                # where added agents appear (default: as [agents]); they keep min_spacing
                # from every agent already flying
                "init": (str, None), "spread": (VEC3_OR_NUMBER, None), "centre": (VEC3, None)},
+    # the distributed runtime (swarm up / swarm world); the batch simulator ignores these
+    "network": {  # every link's impairment (world.core.impairment), scheduled in sim time
+        "latency": (NUMBER, 0.0),  # [s] fixed delay, world -> agent (what it senses)
+        "jitter": (NUMBER, 0.0),  # [s] std of a normal added delay (never below 0)
+        "loss": (NUMBER, 0.0),  # Bernoulli loss probability
+        "ge_p": (NUMBER, 0.0),  # Gilbert-Elliott: P(good -> bad) per packet
+        "ge_r": (NUMBER, 1.0),  # P(bad -> good)
+        "ge_loss": (NUMBER, 1.0),  # loss probability in the bad state
+        # agent -> world (its command); default: the same as the downlink
+        "uplink_latency": (NUMBER, None), "uplink_jitter": (NUMBER, None),
+        "uplink_loss": (NUMBER, None),
+        "seed": (int, 0),
+    },
+    "links": {  # per-agent overrides of [network]: agent = id, direction = down|up|both
+        "agent": (int, REQUIRED), "direction": (str, "both"),
+        "latency": (NUMBER, None), "jitter": (NUMBER, None), "loss": (NUMBER, None),
+        "ge_p": (NUMBER, None), "ge_r": (NUMBER, None), "ge_loss": (NUMBER, None),
+    },
+    "runtime": {
+        "clock": (str, "lockstep"),  # lockstep (deterministic) or realtime
+        "speed": (NUMBER, 1.0),  # realtime: sim seconds per wall second
+        "deadline": (NUMBER, 1.0),  # [s wall] lockstep: wait this long for a command
+        "watchdog": (NUMBER, 0.5),  # [s sim] agent: no sense message -> failsafe
+        "heartbeat": (NUMBER, 0.1),  # [s wall] agent heartbeat period
+        "heartbeat_timeout": (NUMBER, 1.0),  # [s wall] world: silent this long -> failed
+        "join_timeout": (NUMBER, 60.0),  # [s wall] world: wait for the agents to join
+        "telemetry_dt": (NUMBER, 0.1),  # [s sim] telemetry period
+    },
 }
 #: tables whose contents a schedule entry may change (the law, not the vehicles)
 LAW_TABLES = ("steering", "walls", "obstacles", "repulsion", "attraction", "alignment")
 SCHEDULE_DYNAMICS = ("sigma", "u_c", "V_max")
-ARRAY_TABLES = ("obstacles", "schedule", "faults")
+ARRAY_TABLES = ("obstacles", "schedule", "faults", "links")
 OPEN_TABLES = ("steering",)  # may hold the kind's own parameters
 
 
@@ -389,6 +420,26 @@ def _check_values(fail, data: dict[str, Any]) -> None:
             fail(f"schedule[{i}].t", f"must be after the previous change ({t_prev:g} s) and "
                  f"before t_end = {top['t_end']:g} s, got {e['t']:g}")
         t_prev = e["t"]
+    net, rt = data["network"], data["runtime"]
+    for key in ("latency", "jitter", "uplink_latency", "uplink_jitter"):
+        if net[key] is not None and not net[key] >= 0:
+            fail(f"network.{key}", f"must be >= 0 [s], got {net[key]!r}")
+    for i, ln in enumerate([net, *data["links"]]):
+        where = "network" if i == 0 else f"links[{i - 1}]"
+        for key in ("loss", "ge_p", "ge_r", "ge_loss", "uplink_loss"):
+            if ln.get(key) is not None and not 0 <= ln[key] <= 1:
+                fail(f"{where}.{key}", f"must be a probability in [0, 1], got {ln[key]!r}")
+        if i and ln["direction"] not in ("down", "up", "both"):
+            fail(f"{where}.direction", f"unknown value {ln['direction']!r}; known: both, "
+                 "down, up")
+        if i and ln["agent"] < 0:
+            fail(f"{where}.agent", f"must be an agent id >= 0, got {ln['agent']!r}")
+    if rt["clock"] not in ("lockstep", "realtime"):
+        fail("runtime.clock", f"unknown value {rt['clock']!r}; known: lockstep, realtime")
+    for key in ("speed", "deadline", "watchdog", "heartbeat", "heartbeat_timeout",
+                "join_timeout", "telemetry_dt"):
+        if not rt[key] > 0:
+            fail(f"runtime.{key}", f"must be > 0, got {rt[key]!r}")
     for i, f in enumerate(data["faults"]):
         kinds = [k for k in ("remove", "ids", "add") if f[k] is not None]
         if len(kinds) != 1:

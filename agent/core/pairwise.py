@@ -37,7 +37,6 @@ import functools
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -95,14 +94,39 @@ class PairParams:
         return self.Co != 0.0
 
 
+class _Kernel:
+    """A kernel written once, in the subset of Python that numba compiles: ``.jit`` is the
+    compiled version (numba is imported on first use: the whole-swarm paths), ``.py`` the
+    same source run by the interpreter (one agent's few neighbours: an agent process then
+    needs no compiler, about 65 MB less resident memory). Both do the same IEEE double
+    operations in the same order (no fast-math), so they give the same bits."""
+
+    def __init__(self, py):
+        self.py = py
+        self._jit = None
+        functools.update_wrapper(self, py)
+
+    @property
+    def jit(self):
+        if self._jit is None:
+            import numba
+
+            self._jit = numba.njit(cache=True, nogil=True)(self.py)
+        return self._jit
+
+
+def _kernel(py) -> _Kernel:
+    return _Kernel(py)
+
+
 # --------------------------------------------------------------------------------------
 # pass 1: geometry of a pair list (compiled)
 
 _BLOCK_PAIRS = 1 << 18  # dense evaluation in blocks of rows of about this many pairs
 
 
-@numba.njit(cache=True, nogil=True)
-def _dense_geometry(s, sv, i0, i1, d2, d, dot, with_dot):  # pragma: no cover - compiled
+@_kernel
+def _dense_geometry(s, sv, i0, i1, d2, d, dot, with_dot):
     """Pairs (i, j), i0 <= i < i1, j > i, row-major: |x_ij|^2, |x_ij|, v_ij . x_ij."""
     N = s.shape[1]
     sx, sy, sz = s[0], s[1], s[2]
@@ -126,9 +150,9 @@ def _dense_geometry(s, sv, i0, i1, d2, d, dot, with_dot):  # pragma: no cover - 
     return p
 
 
-@numba.njit(cache=True, nogil=True)
+@_kernel
 def _list_geometry(t, tv, s, sv, rows, indptr, indices, upper, d2, d, dot,
-                   with_dot):  # pragma: no cover - compiled
+                   with_dot):
     """Pairs (m, indices[p]) of CSR rows m < rows (only j > m if ``upper``): as above."""
     q = 0
     for m in range(rows):
@@ -171,8 +195,8 @@ def _exponentials(d: Array, p: PairParams, out: Array) -> Array:
     return out
 
 
-@numba.njit(cache=True, nogil=True)
-def _weights(d2, d, e, dot, k, att, ali, w):  # pragma: no cover - compiled
+@_kernel
+def _weights(d2, d, e, dot, k, att, ali, w):
     """w[q] with F_ij = w x_ij, elementwise over a pair list (the same for every caller);
     0 outside Zr and at d = 0."""
     ar, aa, co, zr2 = k[0], k[1], k[2], k[3]
@@ -192,10 +216,11 @@ def _weights(d2, d, e, dot, k, att, ali, w):  # pragma: no cover - compiled
 
 
 def _pair_weights(d2: Array, d: Array, dot: Array, params: PairParams, e: Array,
-                  w: Array) -> Array:
+                  w: Array, compiled: bool = True) -> Array:
     _exponentials(d, params, e)
-    _weights(d2, d, e, dot, params.kernel_constants(), params.has_attraction,
-             params.has_alignment, w)
+    (_weights.jit if compiled else _weights.py)(
+        d2, d, e, dot, params.kernel_constants(), params.has_attraction,
+        params.has_alignment, w)
     return w
 
 
@@ -203,8 +228,8 @@ def _pair_weights(d2: Array, d: Array, dot: Array, params: PairParams, e: Array,
 # pass 3: sums (compiled), in the order of the module docstring
 
 
-@numba.njit(cache=True, nogil=True)
-def _dense_accumulate(s, i0, i1, w, low, f, tmp):  # pragma: no cover - compiled
+@_kernel
+def _dense_accumulate(s, i0, i1, w, low, f, tmp):
     """Rows i0 <= i < i1 of the dense pair list: -F_ij into low[:, j] (a loop that
     vectorises), then S_high(i) summed in ascending j (a separate serial loop)."""
     N = s.shape[1]
@@ -238,8 +263,8 @@ def _dense_accumulate(s, i0, i1, w, low, f, tmp):  # pragma: no cover - compiled
         p += N - 1 - i
 
 
-@numba.njit(cache=True, nogil=True)
-def _symmetric_accumulate(s, indptr, indices, w):  # pragma: no cover - compiled
+@_kernel
+def _symmetric_accumulate(s, indptr, indices, w):
     """The whole swarm over symmetric CSR lists, each pair (i < j) once."""
     N = s.shape[1]
     low = np.zeros((3, N))
@@ -271,8 +296,8 @@ def _symmetric_accumulate(s, indptr, indices, w):  # pragma: no cover - compiled
     return f
 
 
-@numba.njit(cache=True, nogil=True)
-def _agent_accumulate(t, s, w, split):  # pragma: no cover - compiled
+@_kernel
+def _agent_accumulate(t, s, w, split):
     """One agent: S_low over neighbours [0, split), S_high over [split, K), then the sum."""
     lo = np.zeros(3)
     hi = np.zeros(3)
@@ -343,9 +368,9 @@ def _dense_forces(s: Array, sv: Array, params: PairParams, rows: int | None = No
         if i0 >= rows:
             break
         i1 = min(i1, rows)
-        m = _dense_geometry(s, sv, i0, i1, b.d2, b.d, b.dot, params.has_alignment)
+        m = _dense_geometry.jit(s, sv, i0, i1, b.d2, b.d, b.dot, params.has_alignment)
         _pair_weights(b.d2[:m], b.d[:m], b.dot[:m], params, b.e[:, :m], b.w[:m])
-        _dense_accumulate(s, i0, i1, b.w, low, f, b.tmp)
+        _dense_accumulate.jit(s, i0, i1, b.w, low, f, b.tmp)
     return f
 
 
@@ -369,10 +394,10 @@ def pair_force_swarm(
     indices = np.asarray(neighbours[1], dtype=np.int64)
     k = int(indptr[-1]) // 2 + 1
     d2, d, dot, w = (np.empty(k) for _ in range(4))
-    m = _list_geometry(s, sv, s, sv, n, indptr, indices, True, d2, d, dot,
+    m = _list_geometry.jit(s, sv, s, sv, n, indptr, indices, True, d2, d, dot,
                        params.has_alignment)
     _pair_weights(d2[:m], d[:m], dot[:m], params, np.empty((3, m)), w[:m])
-    return np.ascontiguousarray(_symmetric_accumulate(s, indptr, indices, w).T)
+    return np.ascontiguousarray(_symmetric_accumulate.jit(s, indptr, indices, w).T)
 
 
 def pair_force_agent(
@@ -403,11 +428,12 @@ def pair_force_agent(
     s = _soa(nbr_pos, K)
     sv = _soa(None if nbr_vel is None else np.reshape(nbr_vel, (-1, 3)), K)
     d2, d, dot, w = (np.empty(K) for _ in range(4))
-    _list_geometry(t, tv, s, sv, 1, np.array([0, K], dtype=np.int64),
+    # one agent's neighbours: the kernels run uncompiled (see _Kernel)
+    _list_geometry.py(t, tv, s, sv, 1, np.array([0, K], dtype=np.int64),
                    np.arange(K, dtype=np.int64), False, d2, d, dot, params.has_alignment)
-    _pair_weights(d2, d, dot, params, np.empty((3, K)), w)
+    _pair_weights(d2, d, dot, params, np.empty((3, K)), w, compiled=False)
     split = int(np.searchsorted(nbr_ids, own_id))
-    return _agent_accumulate(t, s, w, split)
+    return _agent_accumulate.py(t, s, w, split)
 
 
 def pair_energy_swarm(
@@ -431,12 +457,12 @@ def pair_energy_swarm(
         b = _buffers(n)
         total = 0.0
         for i0, i1, _ in _row_blocks(n):
-            m = _dense_geometry(s, s, i0, i1, b.d2, b.d, b.dot, False)
+            m = _dense_geometry.jit(s, s, i0, i1, b.d2, b.d, b.dot, False)
             total += energies(b.d2[:m], b.d[:m])
         return total
     indptr = np.asarray(neighbours[0], dtype=np.int64)
     indices = np.asarray(neighbours[1], dtype=np.int64)
     k = int(indptr[-1]) // 2 + 1
     d2, d = np.empty(k), np.empty(k)
-    m = _list_geometry(s, s, s, s, n, indptr, indices, True, d2, d, d2, False)
+    m = _list_geometry.jit(s, s, s, s, n, indptr, indices, True, d2, d, d2, False)
     return energies(d2[:m], d[:m])

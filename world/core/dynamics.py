@@ -521,3 +521,23 @@ MODELS: Mapping[str, Model] = {
 def get_model(name: str) -> Model:
     """The model called ``name`` (``dynamics.model`` in a scenario)."""
     return MODELS[check_choice("model", name, MODELS)]
+
+
+#: the time constant of the vehicles' own failsafe brake [s]
+T_BRAKE = 1.0
+
+
+def failsafe_input(model: Model, x: Array, params: Any) -> Array:
+    """What a vehicle does on its own when its companion computer asks for failsafe
+    (stale data), from its true state x (N, n_state) -> u (N, n_input): a second-order
+    vehicle brakes, u = -m v / T_BRAKE; a velocity-field agent stops; a speed/heading
+    vehicle halves its speed and holds its heading; a UAV slows to trim speed (it cannot
+    stop) and holds its heading."""
+    n = x.shape[0]
+    if model.name == "first_order":
+        return np.zeros((n, 3))
+    if model.name == "speed_heading":
+        return np.column_stack([0.5 * x[:, 3], x[:, 4]])
+    if model.name == "uav":
+        return np.column_stack([np.full(n, 12.5), x[:, 11]])
+    return -params.m * x[:, 3:6] / T_BRAKE

@@ -1,0 +1,243 @@
+"""``swarm agent [--id N]``: one agent, one OS process (DESIGN.md sections 1, 4).
+
+The agent knows only what it senses. It joins (a join request, answered with its id, the
+law's tables and the clock mode), declares its liveliness token, and then, for every
+``sense`` message, computes its command with the pure law
+(:func:`agent.core.control.agent_command`, bit for bit the batch simulator's row) and
+publishes it. Formation changes apply at their sim time (the swarm bifurcates at once);
+applying one twice changes nothing. A stale-data watchdog: when no sense message has come
+for ``watchdog`` seconds of sim time (the world's clock ticks), the agent asks its vehicle
+for failsafe (brake, or slow down and hold heading) until data comes back. An application
+heartbeat goes out every ``heartbeat`` wall seconds, so a hung process is seen even though
+its liveliness token lives on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import secrets
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agent.core.build import build_law
+from agent.core.control import agent_command
+from swarm_protocol.bus import Bus, Inbox
+from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
+from swarm_protocol.messages import (
+    Command,
+    Control,
+    DecodeError,
+    Done,
+    Formation,
+    Heartbeat,
+    Join,
+    Sense,
+    Tick,
+    Welcome,
+    decode,
+    encode,
+)
+
+__all__ = ["Agent", "AgentConfig", "AgentError", "main", "run"]
+
+
+class AgentError(RuntimeError):
+    """The agent cannot run (no world answered); one line for the user."""
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """``requested_id`` -1: the world chooses. ``join_timeout`` [s wall]."""
+
+    connect: str = DEFAULT_ENDPOINT
+    swarm: str = "default"
+    requested_id: int = -1
+    join_timeout: float = 60.0
+    quiet: bool = False
+
+
+class Agent:
+    """One agent's loop (see the module docstring); ``run()`` returns the exit code."""
+
+    def __init__(self, cfg: AgentConfig, bus: Bus, clock: Callable[[], float] = time.monotonic):
+        self.cfg, self.bus, self.clock = cfg, bus, clock
+        self.keys = Keys(cfg.swarm)
+        self.nonce = secrets.token_hex(8)
+        self.inbox = Inbox()
+        self.id = -1
+        self.state = "ok"
+        self.t_seen = 0.0  # the latest sim time the world's clock said
+        self.t_sensed = 0.0  # sim time of the latest sense message
+        self.pending: dict[int, Formation] = {}
+        self.formation = 0
+        self.bad = 0
+        self.hb_seq = 0
+        self.next_hb = 0.0
+        self.commands = 0
+        self.deferred: list[tuple[str, bytes]] = []
+
+    def _log(self, text: str) -> None:
+        if not self.cfg.quiet:
+            print(f"agent {self.id}: {text}", file=sys.stderr)
+
+    def join(self) -> Welcome:
+        self.bus.subscribe(self.keys.welcome(self.nonce), self.inbox)
+        deadline = self.clock() + self.cfg.join_timeout
+        request = encode(Join(nonce=self.nonce, requested_id=self.cfg.requested_id,
+                              pid=os.getpid()))
+        while True:
+            self.bus.put(self.keys.join, request)
+            resend = self.clock() + 1.0  # the world may not be up yet
+            while self.clock() < resend:
+                item = self.inbox.get(0.05)
+                if item is None:
+                    continue
+                try:
+                    return decode(item[1], Welcome)
+                except DecodeError as exc:
+                    self._bad(exc)
+            if self.clock() > deadline:
+                raise AgentError(f"no world answered on {self.cfg.connect} (swarm "
+                                 f"{self.cfg.swarm!r}) within {self.cfg.join_timeout:g} s")
+
+    def _bad(self, exc: Exception) -> None:
+        self.bad += 1
+        if self.bad == 1:  # logged once
+            self._log(f"dropped a bad message: {exc}")
+
+    def _apply_formations(self, t: float) -> None:
+        for seq in sorted(self.pending):
+            f = self.pending[seq]
+            if f.apply_at <= t + 1e-9:
+                self.law = build_law(self.model, f.tables)
+                self.formation = seq
+                del self.pending[seq]
+
+    def _await_formation(self, seq: int, timeout: float = 2.0) -> None:
+        """The world says formation ``seq`` is out, but it has not come yet (it travels on
+        another key, so it may arrive after this sense message): wait for it, keeping
+        everything else that arrives meanwhile for afterwards."""
+        deadline = self.clock() + timeout
+        while self.formation < seq and seq not in self.pending:
+            left = deadline - self.clock()
+            if left <= 0:
+                self._log(f"formation {seq} did not arrive: keeping formation "
+                          f"{self.formation}")
+                return
+            item = self.inbox.get(min(left, 0.05))
+            if item is None:
+                continue
+            if item[0] == self.keys.formation:
+                self._dispatch(item)
+            else:
+                self.deferred.append(item)
+
+    def _on_sense(self, s: Sense) -> None:
+        if s.id != self.id:
+            raise DecodeError(f"sense: id: {s.id} on agent {self.id}'s key")
+        if s.formation > self.formation:
+            self._await_formation(s.formation)
+        self._apply_formations(s.t_now)
+        u = agent_command(self.law, s.t, self.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos,
+                          s.nbr_vel)
+        self.bus.put(self.keys.cmd(self.id), encode(Command(
+            tick=s.tick, id=self.id, u=u, mode="law", formation=self.formation)))
+        self.commands += 1
+        self.t_sensed = max(self.t_sensed, s.t_now)
+        if self.state != "ok":
+            self.state = "ok"
+            self._log(f"data again at t = {s.t_now:g} s: failsafe off")
+            self._heartbeat(force=True)
+
+    def _on_tick(self, tick: Tick) -> None:
+        self.t_seen = max(self.t_seen, tick.t)
+        if self.t_seen - self.t_sensed > self.watchdog + 1e-9:
+            if self.state != "failsafe":
+                self.state = "failsafe"
+                self._log(f"no data for {self.t_seen - self.t_sensed:g} s at t = "
+                          f"{self.t_seen:g} s: failsafe")
+                self._heartbeat(force=True)
+            self.bus.put(self.keys.cmd(self.id), encode(Command(
+                tick=tick.tick, id=self.id, u=np.zeros(self.n_input), mode="failsafe",
+                formation=self.formation)))
+
+    def _heartbeat(self, force: bool = False) -> None:
+        now = self.clock()
+        if force or now >= self.next_hb:
+            self.hb_seq += 1
+            self.bus.put(self.keys.heartbeat(self.id), encode(Heartbeat(
+                id=self.id, seq=self.hb_seq, state=self.state, t=self.t_seen)))
+            self.next_hb = now + self.heartbeat
+
+    def run(self) -> int:
+        w = self.join()
+        self.id, self.model, self.n_input = w.id, w.model, w.n_input
+        self.law = build_law(self.model, w.tables)
+        self.formation = w.formation
+        self.watchdog, self.heartbeat = w.watchdog, w.heartbeat
+        self.t_seen = self.t_sensed = w.t
+        k = self.keys
+        for expr in (k.sense(self.id), k.ctl(self.id), k.formation, k.tick, k.done):
+            self.bus.subscribe(expr, self.inbox)
+        self.bus.token(k.alive("agent", self.id))
+        # compile and load the law's kernels now, not on the first tick (a fresh process
+        # takes about a second for that): the first heartbeat says "ready"
+        agent_command(self.law, w.t, self.id, np.zeros(3), np.zeros(3), np.array([self.id + 1]),
+                      np.ones((1, 3)), np.zeros((1, 3)))
+        self._log(f"joined (pid {os.getpid()}, {w.clock})")
+        self._heartbeat(force=True)
+        while True:
+            item = (self.deferred.pop(0) if self.deferred
+                    else self.inbox.get(max(0.0, self.next_hb - self.clock())))
+            self._heartbeat()
+            if item is not None and self._dispatch(item):
+                return 0
+
+    def _dispatch(self, item: tuple[str, bytes]) -> bool:
+        """Handle one message; True when the agent must stop (removed, or the run ended)."""
+        key, payload = item
+        k = self.keys
+        try:
+            if key == k.sense(self.id):
+                self._on_sense(decode(payload, Sense))
+            elif key == k.tick:
+                self._on_tick(decode(payload, Tick))
+            elif key == k.formation:
+                f = decode(payload, Formation)
+                if f.seq > self.formation:
+                    self.pending[f.seq] = f  # idempotent: keyed by sequence number
+            elif key == k.ctl(self.id):
+                c = decode(payload, Control)
+                if c.id == self.id and c.action == "leave":
+                    self._log(f"leaving: {c.reason}")
+                    return True
+            elif key == k.done:
+                decode(payload, Done)
+                return True
+        except DecodeError as exc:
+            self._bad(exc)
+        return False
+
+
+def run(cfg: AgentConfig, bus: Bus, clock: Callable[[], float] = time.monotonic) -> int:
+    return Agent(cfg, bus, clock).run()
+
+
+def main(args: argparse.Namespace) -> int:
+    from swarm_protocol.zenoh_bus import ZenohBus
+
+    signal.signal(signal.SIGTERM, _exit)
+    cfg = AgentConfig(args.connect, args.swarm, args.id, args.join_timeout, args.quiet)
+    with ZenohBus(cfg.connect) as bus:
+        return run(cfg, bus)
+
+
+def _exit(*_: Any) -> None:
+    sys.exit(0)

@@ -1,0 +1,310 @@
+"""``swarm bench runtime``: the distributed runtime against raw transports, in one run.
+
+* ``rtt``: the sense -> command round trip through a real ``swarm agent`` process (decode,
+  the law, encode, over a zenoh router on 127.0.0.1), against raw zenoh-python ping-pong
+  (a pong process echoing through a FIFO channel: no codec, no law) and a raw TCP socket
+  echo, back to back and paced at 50 Hz; p50 and p99 [ms]; ``rtt_ratio_vs_zenoh_p50``.
+* ``lockstep``: control ticks per second of a 30-agent lockstep run (Fig. 4.14's ring) and
+  ``rss_mb_per_agent``: each agent process's resident and proportional set size (PSS counts
+  shared pages, such as the interpreter's and numba's, once per sharer) [MB].
+* ``realtime``: for a rising number of agents at a 20 Hz control rate, whether the
+  realtime mode keeps every command (none late, none lost) with p99 loop latency under one
+  period; ``max_agents_realtime`` the largest that does.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_protocol.bus import Inbox
+from swarm_protocol.keys import Keys
+from swarm_protocol.messages import EXAMPLES, Command, Join, Sense, Welcome, decode, encode
+
+_ZENOH_PONG = """
+import json, sys, zenoh
+c = zenoh.Config()
+c.insert_json5("mode", '"client"')
+c.insert_json5("scouting/multicast/enabled", "false")
+c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+with zenoh.open(c) as s:
+    pub = s.declare_publisher("bench/pong")
+    sub = s.declare_subscriber("bench/ping", zenoh.handlers.FifoChannel(1024))
+    print("ready", flush=True)
+    for sample in sub:
+        pub.put(sample.payload.to_bytes())
+"""
+
+_TCP_PONG = """
+import socket, struct, sys
+srv = socket.socket(); srv.bind(("127.0.0.1", 0)); srv.listen(1)
+print(srv.getsockname()[1], flush=True)
+c, _ = srv.accept(); c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+f = c.makefile("rb")
+while True:
+    h = f.read(4)
+    if len(h) < 4: break
+    n = struct.unpack("<I", h)[0]
+    c.sendall(h + f.read(n))
+"""
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def _stats(ms: list[float]) -> dict[str, float]:
+    a = np.asarray(ms)
+    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
+            "n": int(a.size)}
+
+
+def _loop(send, recv, n: int, paced_hz: float | None) -> list[float]:
+    out = []
+    period = 1.0 / paced_hz if paced_hz else 0.0
+    nxt = time.perf_counter()
+    for _ in range(n):
+        if period:
+            nxt += period
+            time.sleep(max(0.0, nxt - time.perf_counter()))
+        t0 = time.perf_counter()
+        send()
+        recv()
+        out.append(1e3 * (time.perf_counter() - t0))
+    return out
+
+
+def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
+    from swarm_protocol.zenoh_bus import ZenohBus, open_router
+
+    endpoint = _free_endpoint()
+    router = open_router(endpoint)
+    procs: list[subprocess.Popen] = []
+    out: dict[str, Any] = {"payload_bytes": len(encode(EXAMPLES["sense"]))}
+    try:
+        with ZenohBus(endpoint) as bus:
+            keys = Keys("bench")
+            inbox = Inbox()
+            # ---- ours: a real agent process; this process plays the world
+            bus.subscribe(keys.join, inbox)
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "swarm", "agent", "--connect", endpoint, "--swarm",
+                 "bench", "--id", "0", "--quiet"], stdin=subprocess.DEVNULL))
+            join = decode(inbox.get(60.0)[1], Join)
+            bus.subscribe(keys.cmd(0), inbox)
+            bus.subscribe(keys.heartbeat(0), inbox)
+            tables = EXAMPLES["welcome"].tables
+            bus.put(keys.welcome(join.nonce), encode(Welcome(
+                nonce=join.nonce, id=0, tick=0, t=0.0, model="point_mass", n_input=3,
+                tables=tables, formation=0, clock="lockstep", watchdog=1e9, heartbeat=10.0)))
+            inbox.get(30.0)  # the first heartbeat: ready
+            sense = EXAMPLES["sense"]
+            tick = [0]
+
+            def send_sense():
+                tick[0] += 1
+                bus.put(keys.sense(0), encode(Sense(
+                    tick=tick[0], t=0.0, t_now=0.0, id=0, pos=sense.pos, vel=sense.vel,
+                    nbr_ids=sense.nbr_ids, nbr_pos=sense.nbr_pos, nbr_vel=sense.nbr_vel,
+                    formation=0)))
+
+            def recv_cmd():
+                while True:
+                    key, payload = inbox.get(10.0)
+                    if key == keys.cmd(0):
+                        decode(payload, Command)
+                        return
+
+            _loop(send_sense, recv_cmd, 100, None)  # warm up
+            out["ours"] = {"back_to_back": _stats(_loop(send_sense, recv_cmd, n, None)),
+                           "paced_50hz": _stats(_loop(send_sense, recv_cmd, n_paced, 50.0))}
+            # ---- raw zenoh ping-pong (same payload size, no codec, no law)
+            pong = subprocess.Popen([sys.executable, "-c", _ZENOH_PONG, endpoint],
+                                    stdout=subprocess.PIPE, text=True)
+            procs.append(pong)
+            pong.stdout.readline()
+            pongs = Inbox()
+            bus.subscribe("bench/pong", pongs)
+            payload = encode(EXAMPLES["sense"])
+            time.sleep(0.5)  # the pong's subscription reaches the router
+            _loop(lambda: bus.put("bench/ping", payload), lambda: pongs.get(10.0), 100, None)
+            out["zenoh"] = {
+                "back_to_back": _stats(_loop(lambda: bus.put("bench/ping", payload),
+                                             lambda: pongs.get(10.0), n, None)),
+                "paced_50hz": _stats(_loop(lambda: bus.put("bench/ping", payload),
+                                           lambda: pongs.get(10.0), n_paced, 50.0))}
+        # ---- raw TCP echo
+        tcp = subprocess.Popen([sys.executable, "-c", _TCP_PONG], stdout=subprocess.PIPE,
+                               text=True)
+        procs.append(tcp)
+        port = int(tcp.stdout.readline())
+        with socket.create_connection(("127.0.0.1", port)) as c:
+            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            frame = len(payload).to_bytes(4, "little") + payload
+            f = c.makefile("rb")
+
+            def tsend():
+                c.sendall(frame)
+
+            def trecv():
+                f.read(len(frame))
+
+            _loop(tsend, trecv, 100, None)
+            out["tcp"] = {"back_to_back": _stats(_loop(tsend, trecv, n, None)),
+                          "paced_50hz": _stats(_loop(tsend, trecv, n_paced, 50.0))}
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        router.close()
+    out["rtt_ratio_vs_zenoh_p50"] = (out["ours"]["back_to_back"]["p50_ms"]
+                                     / out["zenoh"]["back_to_back"]["p50_ms"])
+    out["rtt_ratio_vs_zenoh_p50_paced"] = (out["ours"]["paced_50hz"]["p50_ms"]
+                                           / out["zenoh"]["paced_50hz"]["p50_ms"])
+    return out
+
+
+def _memory(pid: int) -> tuple[float, float]:
+    """(RSS, PSS) of a process [MB]."""
+    rss = pss = 0.0
+    with open(f"/proc/{pid}/smaps_rollup") as f:
+        for line in f:
+            if line.startswith("Rss:"):
+                rss = int(line.split()[1]) / 1024
+            elif line.startswith("Pss:"):
+                pss = int(line.split()[1]) / 1024
+    return rss, pss
+
+
+def _up(n: int, overrides: list[str], clock: str, run_dir: Path, measure=None):
+    import scenarios
+    from swarm.up import Launch, up
+    from swarm_protocol.scenario import load_scenario
+
+    over = [f"agents.n={n}", *overrides]
+    sc = load_scenario(scenarios.folder() / "fig4_14_ring.toml", over)
+    cfg = Launch(sc, "fig4_14_ring", over, _free_endpoint(), "default", clock,
+                 None, run_dir)
+    return up(cfg, on_start=measure)
+
+
+def bench_lockstep(n: int = 30, t_end: float = 10.0) -> dict[str, Any]:
+    mem: list[tuple[float, float]] = []
+
+    def measure(procs):
+        import threading
+
+        def sample():  # every agent's memory, the last reading while the run goes on
+            last: dict[str, tuple[float, float]] = {}
+            while procs.procs.get("world") is None or procs.procs["world"].poll() is None:
+                time.sleep(0.5)
+                for name, p in list(procs.procs.items()):
+                    if name.startswith("agent-") and p.poll() is None:
+                        try:
+                            last[name] = _memory(p.pid)
+                        except OSError:
+                            pass
+            mem.extend(last.values())
+
+        threading.Thread(target=sample, daemon=True).start()
+
+    with tempfile.TemporaryDirectory() as d:
+        out = _up(n, [f"t_end={t_end}"], "lockstep", Path(d), measure)
+    time.sleep(1.0)  # the sampler's last round
+    rt = out["runtime"]
+    rss = [m[0] for m in mem]
+    pss = [m[1] for m in mem]
+    return {"n": n, "ticks": rt["ticks"], "wall_s": rt["wall_s"],
+            "ticks_per_s": rt["ticks"] / rt["wall_s"] if rt["wall_s"] else None,
+            "rss_mb_per_agent": float(np.mean(rss)) if rss else None,
+            "pss_mb_per_agent": float(np.mean(pss)) if pss else None,
+            "agents_measured": len(mem)}
+
+
+#: Fig. 4.14's agents on the bounded ring of Eq. 5.6 (its force stays small at a 20 Hz
+#: sampled control, where the cubic pitchfork's far field would not)
+BOUNDED_20HZ = ['steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}', "control.dt=0.05",
+                "integration.dt=0.01", "runtime.join_timeout=600"]
+
+
+def bench_realtime(ns=(10, 25, 50, 100, 150), t_end: float = 10.0) -> dict[str, Any]:
+    """Realtime at 20 Hz: every command back (none lost), p99 loop latency (sense sent ->
+    command back) under one period. Stops at the first N that fails."""
+    period_ms = 50.0
+    out: dict[str, Any] = {"control_hz": 20.0, "runs": {}}
+    best = 0
+    for n in ns:
+        with tempfile.TemporaryDirectory() as d:
+            res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ], "realtime", Path(d))
+        rt = res["runtime"]
+        loop = rt["loop_ms"] or {"p99": math.inf}
+        lost = rt["sense_sent"] - rt["commands_received"]
+        ok = lost <= n and loop["p99"] < period_ms  # the last tick's commands may be cut
+        out["runs"][str(n)] = {"commands_received": rt["commands_received"],
+                               "sense_sent": rt["sense_sent"], "loop_ms": rt["loop_ms"],
+                               "ok": bool(ok)}
+        if not ok:
+            break
+        best = n
+    out["max_agents_realtime"] = best
+    return out
+
+
+def bench_latency(n: int = 10, latency: float = 0.05, t_end: float = 10.0) -> dict[str, Any]:
+    """Realtime with latency on every downlink: how late each packet left the world
+    against its scheduled arrival (measured minus configured delay)."""
+    with tempfile.TemporaryDirectory() as d:
+        res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ, f"network.latency={latency}",
+                      "network.uplink_latency=0.0"], "realtime", Path(d))
+    return {"n": n, "latency_s": latency,
+            "delivery_error_ms": res["runtime"]["delivery_error_ms"]}
+
+
+def bench_runtime(quick: bool = False) -> dict[str, Any]:
+    os.environ.setdefault("RERUN", "off")
+    out: dict[str, Any] = {"what": "runtime"}
+    out["rtt"] = bench_rtt(n=300 if quick else 2000, n_paced=50 if quick else 250)
+    out["rtt_ratio_vs_zenoh_p50"] = out["rtt"]["rtt_ratio_vs_zenoh_p50"]
+    out["lockstep"] = bench_lockstep(n=10 if quick else 30, t_end=4.0 if quick else 10.0)
+    out["rss_mb_per_agent"] = out["lockstep"]["rss_mb_per_agent"]
+    out["pss_mb_per_agent"] = out["lockstep"]["pss_mb_per_agent"]
+    rt = bench_realtime(ns=(5,) if quick else (10, 25, 50, 100, 150),
+                        t_end=4.0 if quick else 10.0)
+    out["realtime"] = rt
+    out["max_agents_realtime"] = rt["max_agents_realtime"]
+    out["latency"] = bench_latency(n=5 if quick else 10, t_end=4.0 if quick else 10.0)
+    err = out["latency"]["delivery_error_ms"]
+    out["latency_error_p50_ms"], out["latency_error_p99_ms"] = err["p50"], err["p99"]
+    return out
+
+
+def table(result: dict) -> str:
+    r = result["rtt"]
+    rows = ["| transport | back to back p50 / p99 [ms] | paced 50 Hz p50 / p99 [ms] |",
+            "|---|---:|---:|"]
+    for k in ("ours", "zenoh", "tcp"):
+        b, p = r[k]["back_to_back"], r[k]["paced_50hz"]
+        rows.append(f"| {k} | {b['p50_ms']:.3f} / {b['p99_ms']:.3f} | "
+                    f"{p['p50_ms']:.3f} / {p['p99_ms']:.3f} |")
+    ls = result["lockstep"]
+    rows.append("")
+    rows.append(f"rtt_ratio_vs_zenoh_p50 {result['rtt_ratio_vs_zenoh_p50']:.2f}; lockstep "
+                f"{ls['ticks_per_s']:.0f} ticks/s at N = {ls['n']}; rss "
+                f"{ls['rss_mb_per_agent']:.0f} MB (pss {ls['pss_mb_per_agent']:.0f} MB) per "
+                f"agent; max_agents_realtime {result['max_agents_realtime']}")
+    return "\n".join(rows)

@@ -1,0 +1,117 @@
+"""The zenoh key space, spelled in this one place (DESIGN.md section 3). Versioned: v1.
+
+::
+
+    swarm/v1/<swarm>/world/tick              world -> all      the clock (tick, sim time)
+    swarm/v1/<swarm>/world/join              agent -> world    join request
+    swarm/v1/<swarm>/world/join/<nonce>      world -> agent    welcome (id, law, clock)
+    swarm/v1/<swarm>/world/formation         world -> agents   the schedule's formation changes
+    swarm/v1/<swarm>/world/spawn             world -> launcher start agent processes (faults)
+    swarm/v1/<swarm>/world/done              world -> all      the run is over
+    swarm/v1/<swarm>/agent/<id>/sense        world -> agent    own state + sensed neighbours
+    swarm/v1/<swarm>/agent/<id>/cmd          agent -> world    control (force, velocity, ...)
+    swarm/v1/<swarm>/agent/<id>/ctl          world -> agent    leave
+    swarm/v1/<swarm>/agent/<id>/heartbeat    agent -> world    application heartbeat
+    swarm/v1/<swarm>/agent/<id>/ack          agent -> gs       command acknowledgements
+    swarm/v1/<swarm>/gs/cmd                  gs -> agents, world
+    swarm/v1/<swarm>/telemetry               world -> gs       swarm snapshot and metrics
+    swarm/v1/<swarm>/event                   any -> gs         join, leave, fault, collision
+    swarm/v1/<swarm>/alive/<role>/<id>       liveliness tokens
+
+A swarm name is one key chunk: letters, digits, ``_`` and ``-``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+__all__ = ["DEFAULT_ENDPOINT", "VERSION", "Keys", "id_from_key"]
+
+VERSION = "v1"
+#: the router's default endpoint (contract: every process takes --connect)
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+_NAME = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The keys of one swarm."""
+
+    swarm: str = "default"
+
+    def __post_init__(self) -> None:
+        if not _NAME.match(self.swarm):
+            raise ValueError(f"swarm name {self.swarm!r}: use 1-64 letters, digits, _ or -")
+
+    @property
+    def root(self) -> str:
+        return f"swarm/{VERSION}/{self.swarm}"
+
+    # world
+    @property
+    def tick(self) -> str:
+        return f"{self.root}/world/tick"
+
+    @property
+    def join(self) -> str:
+        return f"{self.root}/world/join"
+
+    def welcome(self, nonce: str) -> str:
+        return f"{self.root}/world/join/{nonce}"
+
+    @property
+    def formation(self) -> str:
+        return f"{self.root}/world/formation"
+
+    @property
+    def spawn(self) -> str:
+        return f"{self.root}/world/spawn"
+
+    @property
+    def done(self) -> str:
+        return f"{self.root}/world/done"
+
+    # agents
+    def agent(self, agent_id: int | str, leaf: str) -> str:
+        return f"{self.root}/agent/{agent_id}/{leaf}"
+
+    def sense(self, agent_id: int) -> str:
+        return self.agent(agent_id, "sense")
+
+    def cmd(self, agent_id: int | str = "*") -> str:
+        return self.agent(agent_id, "cmd")
+
+    def ctl(self, agent_id: int) -> str:
+        return self.agent(agent_id, "ctl")
+
+    def heartbeat(self, agent_id: int | str = "*") -> str:
+        return self.agent(agent_id, "heartbeat")
+
+    def ack(self, agent_id: int | str = "*") -> str:
+        return self.agent(agent_id, "ack")
+
+    # ground station, telemetry, events, liveliness
+    @property
+    def gs_cmd(self) -> str:
+        return f"{self.root}/gs/cmd"
+
+    @property
+    def telemetry(self) -> str:
+        return f"{self.root}/telemetry"
+
+    @property
+    def event(self) -> str:
+        return f"{self.root}/event"
+
+    def alive(self, role: str = "*", ident: int | str = "*") -> str:
+        return f"{self.root}/alive/{role}/{ident}"
+
+
+def id_from_key(key: str, after: str) -> str | None:
+    """The chunk after ``after`` in a key (``.../agent/7/cmd``, "agent" -> "7"), or None."""
+    parts = key.split("/")
+    try:
+        return parts[parts.index(after) + 1]
+    except (ValueError, IndexError):
+        return None

@@ -1,0 +1,464 @@
+"""The wire contract: versioned messages, a msgpack codec, strict decoding.
+
+Every message is a frozen dataclass; on the wire it is a msgpack map
+``{"v": 1, "type": <name>, <field>: <value>, ...}``. Arrays travel as
+``{"shape": [...], "data": <little-endian bytes>}`` (float64, or int64 for ids), one row per
+agent as everywhere else (SI units). ``EXAMPLES`` holds one canonical instance of every
+message (a test round-trips each and feeds every decoder garbage).
+
+:func:`decode` never trusts its input: size, msgpack syntax, the schema version, the type,
+the exact field set, every field's type and range, array shapes and dtypes, finiteness (no
+NaN or inf in a state or a command; tables may hold inf, as TOML does: Z_r = inf) and
+cross-field shapes. Anything wrong raises :class:`DecodeError`, whose text names the message
+type and the field; a process counts it, logs it once per sender, and drops the message.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import msgpack
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "EXAMPLES",
+    "MAX_BYTES",
+    "MESSAGES",
+    "SCHEMA_VERSION",
+    "Command",
+    "Control",
+    "DecodeError",
+    "Done",
+    "Event",
+    "Formation",
+    "Heartbeat",
+    "Join",
+    "Sense",
+    "Spawn",
+    "Telemetry",
+    "Tick",
+    "Welcome",
+    "decode",
+    "encode",
+]
+
+SCHEMA_VERSION = 1
+#: the largest message any decoder accepts [bytes] (a 10,000-agent telemetry frame is ~1 MB)
+MAX_BYTES = 8 * 1024 * 1024
+MAX_ID = 2**31 - 1
+MAX_STR = 4096
+MAX_DEPTH = 8
+
+Array = NDArray[np.float64]
+
+
+class DecodeError(ValueError):
+    """A message that does not meet the contract (the text names the type and field)."""
+
+
+# --------------------------------------------------------------------------------------
+# field kinds
+
+
+@dataclass(frozen=True)
+class _Kind:
+    name: str
+    dtype: str | None = None  # arrays: "<f8" or "<i8"
+    shape: tuple | None = None  # arrays: None for a free dimension
+    choices: tuple | None = None  # strings
+
+
+INT = _Kind("int")
+ID = _Kind("id")  # 0 <= id <= MAX_ID
+OPT_ID = _Kind("opt_id")  # an id or -1 (none)
+FLOAT = _Kind("float")  # finite
+STR = _Kind("str")
+TABLES = _Kind("tables")  # plain data: the scenario's tables (inf allowed, NaN not)
+
+
+def _array(dtype: str, *shape: int | None) -> _Kind:
+    return _Kind("array", dtype, tuple(shape))
+
+
+def _choice(*choices: str) -> _Kind:
+    return _Kind("choice", choices=choices)
+
+
+def _fail(msg: str, field: str, reason: str):
+    raise DecodeError(f"{msg}: {field}: {reason}")
+
+
+def _check_plain(msg: str, field: str, v: Any, depth: int = 0) -> Any:
+    if depth > MAX_DEPTH:
+        _fail(msg, field, f"nested deeper than {MAX_DEPTH}")
+    if v is None or isinstance(v, bool | int | str):
+        if isinstance(v, str) and len(v) > MAX_STR:
+            _fail(msg, field, f"string longer than {MAX_STR}")
+        return v
+    if isinstance(v, float):
+        if math.isnan(v):
+            _fail(msg, field, "NaN")
+        return v
+    if isinstance(v, list | tuple):
+        return [_check_plain(msg, field, x, depth + 1) for x in v]
+    if isinstance(v, dict):
+        out = {}
+        for k, x in v.items():
+            if not isinstance(k, str):
+                _fail(msg, field, f"a key of type {type(k).__name__}")
+            out[k] = _check_plain(msg, f"{field}.{k}", x, depth + 1)
+        return out
+    _fail(msg, field, f"{type(v).__name__} is not plain data")
+
+
+def _decode_field(msg: str, field: str, kind: _Kind, v: Any) -> Any:
+    if kind.name in ("int", "id", "opt_id"):
+        if not isinstance(v, int) or isinstance(v, bool):
+            _fail(msg, field, f"expected an integer, got {type(v).__name__}")
+        lo = {"int": -(2**53), "id": 0, "opt_id": -1}[kind.name]
+        hi = 2**53 if kind.name == "int" else MAX_ID
+        if not lo <= v <= hi:
+            _fail(msg, field, f"{v} is out of range [{lo}, {hi}]")
+        return v
+    if kind.name == "float":
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            _fail(msg, field, f"expected a number, got {type(v).__name__}")
+        v = float(v)
+        if not math.isfinite(v):
+            _fail(msg, field, f"{v} is not finite")
+        return v
+    if kind.name == "str":
+        if not isinstance(v, str) or len(v) > MAX_STR:
+            _fail(msg, field, f"expected a string of at most {MAX_STR} characters")
+        return v
+    if kind.name == "choice":
+        if v not in kind.choices:
+            _fail(msg, field, f"{v!r} is not one of {', '.join(kind.choices)}")
+        return v
+    if kind.name == "tables":
+        if not isinstance(v, dict):
+            _fail(msg, field, f"expected a map, got {type(v).__name__}")
+        return _check_plain(msg, field, v)
+    # arrays
+    if not isinstance(v, dict) or set(v) != {"shape", "data"}:
+        _fail(msg, field, "expected an array {shape, data}")
+    shape, data = v["shape"], v["data"]
+    if (not isinstance(shape, list) or len(shape) != len(kind.shape)
+            or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_ID
+                       for s in shape)):
+        _fail(msg, field, f"bad shape {shape!r}, expected {len(kind.shape)} dimensions")
+    for got, want in zip(shape, kind.shape, strict=True):
+        if want is not None and got != want:
+            _fail(msg, field, f"shape {tuple(shape)}, expected {kind.shape}")
+    if not isinstance(data, bytes) or len(data) != 8 * math.prod(shape):
+        _fail(msg, field, f"{len(data) if isinstance(data, bytes) else type(data).__name__} "
+              f"bytes of data for shape {tuple(shape)}")
+    a = np.frombuffer(data, dtype=kind.dtype).reshape(shape)
+    if kind.dtype == "<f8" and not np.all(np.isfinite(a)):
+        _fail(msg, field, "NaN or inf in the array")
+    if kind.dtype == "<i8" and a.size and (a.min() < 0 or a.max() > MAX_ID):
+        _fail(msg, field, "an id out of range")
+    return a.astype(np.float64 if kind.dtype == "<f8" else np.int64)  # own, writable copy
+
+
+def _encode_field(kind: _Kind, v: Any) -> Any:
+    if kind.name == "array":
+        a = np.ascontiguousarray(v, dtype=kind.dtype)
+        return {"shape": list(a.shape), "data": a.tobytes()}
+    if kind.name == "float":
+        return float(v)
+    if kind.name in ("int", "id", "opt_id"):
+        return int(v)
+    return v
+
+
+class _Message:
+    TYPE: ClassVar[str]
+    FIELDS: ClassVar[dict[str, _Kind]]
+
+    def check(self) -> None:
+        """Cross-field rules (shapes that must agree); raises DecodeError."""
+
+    def to_wire(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"v": SCHEMA_VERSION, "type": self.TYPE}
+        for name, kind in self.FIELDS.items():
+            out[name] = _encode_field(kind, getattr(self, name))
+        return out
+
+    def __eq__(self, other: object) -> bool:  # arrays compare by value
+        if type(other) is not type(self):
+            return NotImplemented
+        return all(np.array_equal(getattr(self, f), getattr(other, f))
+                   if isinstance(getattr(self, f), np.ndarray) else
+                   getattr(self, f) == getattr(other, f) for f in self.FIELDS)
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def _message(type_name: str, **fields: _Kind):
+    """Class decorator: register a message type and its field kinds."""
+
+    def wrap(cls):
+        cls = dataclass(frozen=True, eq=False)(cls)
+        cls.TYPE, cls.FIELDS = type_name, fields
+        names = [f.name for f in dataclasses.fields(cls)]
+        assert names == list(fields), (type_name, names)
+        MESSAGES[type_name] = cls
+        return cls
+
+    return wrap
+
+
+MESSAGES: dict[str, type] = {}
+
+
+# --------------------------------------------------------------------------------------
+# the messages
+
+
+@_message("tick", tick=INT, t=FLOAT)
+class Tick(_Message):
+    """The world's clock: control tick number and sim time [s]."""
+
+    tick: int
+    t: float
+
+
+@_message("join", nonce=STR, requested_id=OPT_ID, pid=INT)
+class Join(_Message):
+    """An agent asks to join; ``requested_id`` -1 lets the world choose."""
+
+    nonce: str
+    requested_id: int
+    pid: int
+
+
+@_message("welcome", nonce=STR, id=ID, tick=INT, t=FLOAT, model=STR, n_input=INT,
+          tables=TABLES, formation=INT, clock=_choice("lockstep", "realtime"), watchdog=FLOAT,
+          heartbeat=FLOAT)
+class Welcome(_Message):
+    """The world's answer to a join: the agent's id, the law's tables in force (steering,
+    repulsion, ..., dynamics), the formation sequence number they belong to, the clock
+    mode, the stale-data watchdog [s sim time] and the heartbeat period [s wall]."""
+
+    nonce: str
+    id: int
+    tick: int
+    t: float
+    model: str
+    n_input: int
+    tables: dict
+    formation: int
+    clock: str
+    watchdog: float
+    heartbeat: float
+
+
+@_message("formation", seq=INT, apply_at=FLOAT, tables=TABLES)
+class Formation(_Message):
+    """New law tables for every agent, applied at sim time ``apply_at`` [s] (the swarm
+    bifurcates at once); applying one twice changes nothing."""
+
+    seq: int
+    apply_at: float
+    tables: dict
+
+
+@_message("sense", tick=INT, t=FLOAT, t_now=FLOAT, id=ID, pos=_array("<f8", 3),
+          vel=_array("<f8", 3), nbr_ids=_array("<i8", None), nbr_pos=_array("<f8", None, 3),
+          nbr_vel=_array("<f8", None, 3), formation=INT)
+class Sense(_Message):
+    """What agent ``id`` senses: its own position [m] and velocity [m/s] and its neighbours
+    within Z_r (ids ascending), as the world saw them at sim time ``t``, delivered at
+    ``t_now`` (later by the link's latency); ``formation`` the latest formation issued."""
+
+    tick: int
+    t: float
+    t_now: float
+    id: int
+    pos: Array
+    vel: Array
+    nbr_ids: NDArray[np.int64]
+    nbr_pos: Array
+    nbr_vel: Array
+    formation: int
+
+    def check(self) -> None:
+        k = self.nbr_ids.shape[0]
+        if self.nbr_pos.shape[0] != k or self.nbr_vel.shape[0] != k:
+            raise DecodeError(f"sense: nbr_pos: {self.nbr_pos.shape[0]} rows for {k} ids")
+        if k > 1 and np.any(np.diff(self.nbr_ids) <= 0):
+            raise DecodeError("sense: nbr_ids: not strictly ascending")
+        if np.any(self.nbr_ids == self.id):
+            raise DecodeError("sense: nbr_ids: contains the agent itself")
+
+
+@_message("command", tick=INT, id=ID, u=_array("<f8", None), mode=_choice("law", "failsafe"),
+          formation=INT)
+class Command(_Message):
+    """Agent ``id``'s command for control tick ``tick`` (force [N], velocity [m/s], or
+    speed [m/s] and heading [rad]); ``mode`` "failsafe" asks the vehicle to brake (second
+    order) or slow down and hold heading (speed/heading) on its own."""
+
+    tick: int
+    id: int
+    u: Array
+    mode: str
+    formation: int
+
+    def check(self) -> None:
+        if not 1 <= self.u.shape[0] <= 3:
+            raise DecodeError(f"command: u: {self.u.shape[0]} components, expected 1-3")
+
+
+@_message("heartbeat", id=ID, seq=INT, state=_choice("ok", "failsafe"), t=FLOAT)
+class Heartbeat(_Message):
+    """The agent's application heartbeat (``t`` the last sim time it saw)."""
+
+    id: int
+    seq: int
+    state: str
+    t: float
+
+
+@_message("control", id=ID, action=_choice("leave"), reason=STR)
+class Control(_Message):
+    """The world tells an agent to leave (it was removed, or the run is over)."""
+
+    id: int
+    action: str
+    reason: str
+
+
+@_message("spawn", ids=_array("<i8", None), t=FLOAT)
+class Spawn(_Message):
+    """The world asks the launcher for agent processes with these ids (a fault adds them)."""
+
+    ids: NDArray[np.int64]
+    t: float
+
+
+@_message("done", t=FLOAT, reason=STR)
+class Done(_Message):
+    """The run is over at sim time ``t``."""
+
+    t: float
+    reason: str
+
+
+@_message("telemetry", tick=INT, t=FLOAT, ids=_array("<i8", None), pos=_array("<f8", None, 3),
+          vel=_array("<f8", None, 3), u=_array("<f8", None, None), min_separation=FLOAT)
+class Telemetry(_Message):
+    """A swarm snapshot at sim time ``t``: ids (N,), positions (N, 3) [m], velocities
+    (N, 3) [m/s], commands in force (N, k), and the smallest separation [m] (0 for N < 2)."""
+
+    tick: int
+    t: float
+    ids: NDArray[np.int64]
+    pos: Array
+    vel: Array
+    u: Array
+    min_separation: float
+
+    def check(self) -> None:
+        n = self.ids.shape[0]
+        if self.pos.shape[0] != n or self.vel.shape[0] != n or self.u.shape[0] != n:
+            raise DecodeError(f"telemetry: pos: rows do not match {n} ids")
+
+
+@_message("event", t=FLOAT, kind=STR, agent=OPT_ID, text=STR)
+class Event(_Message):
+    """Something that happened (join, leave, fail, hang, collision, fault, bad_message...)
+    at sim time ``t`` [s], about ``agent`` (-1: none)."""
+
+    t: float
+    kind: str
+    agent: int
+    text: str
+
+
+# --------------------------------------------------------------------------------------
+# codec
+
+
+def encode(msg: _Message) -> bytes:
+    """The message as msgpack bytes."""
+    return msgpack.packb(msg.to_wire(), use_bin_type=True)
+
+
+def decode(data: bytes, expect: type | tuple[type, ...] | None = None) -> Any:
+    """A message from msgpack bytes, validated (see the module docstring); ``expect`` the
+    type(s) this key may carry. Raises DecodeError."""
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise DecodeError(f"message: payload of type {type(data).__name__}")
+    if len(data) > MAX_BYTES:
+        raise DecodeError(f"message: {len(data)} bytes, more than the {MAX_BYTES} allowed")
+    try:
+        raw = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True,
+                              max_bin_len=MAX_BYTES, max_str_len=MAX_STR,
+                              max_array_len=100_000, max_map_len=1_000)
+    except Exception as exc:  # msgpack raises several types for bad input
+        raise DecodeError(f"message: not msgpack ({type(exc).__name__})") from None
+    if not isinstance(raw, dict):
+        raise DecodeError(f"message: expected a map, got {type(raw).__name__}")
+    if raw.get("v") != SCHEMA_VERSION:
+        raise DecodeError(f"message: schema version {raw.get('v')!r}, expected "
+                          f"{SCHEMA_VERSION}")
+    cls = MESSAGES.get(raw.get("type")) if isinstance(raw.get("type"), str) else None
+    if cls is None:
+        raise DecodeError(f"message: unknown type {raw.get('type')!r}")
+    if expect is not None and not issubclass(cls, expect):
+        raise DecodeError(f"{cls.TYPE}: not a message this key carries")
+    extra = set(raw) - set(cls.FIELDS) - {"v", "type"}
+    if extra:
+        raise DecodeError(f"{cls.TYPE}: {sorted(extra)[0]}: unknown field")
+    values = {}
+    for name, kind in cls.FIELDS.items():
+        if name not in raw:
+            raise DecodeError(f"{cls.TYPE}: {name}: missing")
+        values[name] = _decode_field(cls.TYPE, name, kind, raw[name])
+    msg = cls(**values)
+    msg.check()
+    return msg
+
+
+# --------------------------------------------------------------------------------------
+# one canonical example per message
+
+#: the law's tables as a scenario's stage holds them (Fig. 4.14's ring)
+_TABLES = {
+    "steering": {"kind": "pitchfork_ring", "mu": -5.0, "r": 10.0, "alpha": 5.0,
+                 "centre": [0.0, 0.0, 0.0], "phi_deg": 0.0, "theta_deg": 0.0},
+    "walls": None, "obstacles": [],
+    "repulsion": {"Cr": 1.0, "Lr": 0.5, "Zr": math.inf},
+    "attraction": {"Ca": 0.0, "La": 1.0}, "alignment": {"Co": 0.0, "Lo": 1.0},
+    "dynamics": {"model": "point_mass", "m": 1.0, "sigma": 2.0, "lambda_v": 0.5,
+                 "lambda_psi": 0.5, "Vdot_max": math.inf, "psidot_max_deg": math.inf,
+                 "V_max": math.inf, "u_c": 0.0, "R_t": None, "mu_g": None},
+}
+
+EXAMPLES: dict[str, _Message] = {
+    "tick": Tick(tick=42, t=4.2),
+    "join": Join(nonce="3f2a9c", requested_id=-1, pid=4242),
+    "welcome": Welcome(nonce="3f2a9c", id=7, tick=0, t=0.0, model="point_mass", n_input=3,
+                       tables=_TABLES, formation=0, clock="lockstep", watchdog=1.0,
+                       heartbeat=0.1),
+    "formation": Formation(seq=1, apply_at=30.0, tables=_TABLES),
+    "sense": Sense(tick=42, t=4.1, t_now=4.2, id=7, pos=np.array([1.0, 2.0, 0.0]),
+                   vel=np.array([0.1, 0.0, 0.0]), nbr_ids=np.array([2, 9]),
+                   nbr_pos=np.array([[1.5, 2.0, 0.0], [0.0, 2.5, 0.0]]),
+                   nbr_vel=np.zeros((2, 3)), formation=0),
+    "command": Command(tick=42, id=7, u=np.array([0.5, -0.25, 0.0]), mode="law", formation=0),
+    "heartbeat": Heartbeat(id=7, seq=120, state="ok", t=4.2),
+    "control": Control(id=7, action="leave", reason="removed by faults[0]"),
+    "spawn": Spawn(ids=np.array([30, 31]), t=40.0),
+    "done": Done(t=100.0, reason="t_end"),
+    "telemetry": Telemetry(tick=42, t=4.2, ids=np.array([0, 1]),
+                           pos=np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),
+                           vel=np.zeros((2, 3)), u=np.zeros((2, 3)), min_separation=1.0),
+    "event": Event(t=4.2, kind="join", agent=7, text="agent 7 joined (pid 4242)"),
+}

@@ -1,0 +1,108 @@
+"""The real transport: Eclipse Zenoh (the only module that imports zenoh).
+
+Every process but the router is a client of one router, multicast scouting off, explicit
+endpoints (default ``tcp/127.0.0.1:7447``, DESIGN.md section 3). Seen with eclipse-zenoh
+1.10: sessions are closed on exit (``with``), callbacks only append to an inbox (no zenoh
+call and no blocking inside a callback), processes are started with spawn, not fork.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import zenoh
+
+from swarm_protocol.bus import Inbox
+
+__all__ = ["BusError", "ZenohBus", "open_router"]
+
+
+class BusError(RuntimeError):
+    """The bus could not be opened (router unreachable, port in use, bad endpoint)."""
+
+
+def _config(mode: str, listen: list[str] | None = None,
+            connect: list[str] | None = None) -> zenoh.Config:
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false" if mode == "client" else "true")
+    if listen is not None:
+        c.insert_json5("listen/endpoints", json.dumps(listen))
+    if connect is not None:
+        c.insert_json5("connect/endpoints", json.dumps(connect))
+    return c
+
+
+def _reason(exc: Exception) -> str:
+    text = str(exc).split(" at /")[0].strip()
+    return text.rstrip(".!") or type(exc).__name__
+
+
+def open_router(endpoint: str, peers: list[str] | None = None) -> zenoh.Session:
+    """A zenoh session in router mode listening on ``endpoint`` (meshing with the routers
+    at ``peers``); BusError if it cannot."""
+    try:
+        return zenoh.open(_config("router", listen=[endpoint], connect=peers or None))
+    except zenoh.ZError as exc:
+        raise BusError(f"router on {endpoint}: {_reason(exc)}") from None
+
+
+class ZenohBus:
+    """A client session on the router at ``endpoint`` (retried for ``retry`` s wall, so a
+    process may start just before its router)."""
+
+    def __init__(self, endpoint: str, retry: float = 5.0):
+        self.endpoint = endpoint
+        deadline = time.monotonic() + retry
+        while True:
+            try:
+                self.session = zenoh.open(_config("client", connect=[endpoint]))
+                break
+            except zenoh.ZError as exc:
+                if time.monotonic() >= deadline:
+                    raise BusError(f"--connect {endpoint}: {_reason(exc)}") from None
+                time.sleep(0.1)
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._keep: list = []  # subscribers and tokens live as long as the session
+
+    def declare(self, key: str) -> None:
+        """Declare the publisher of ``key`` ahead of its first put."""
+        if key not in self._pubs:
+            self._pubs[key] = self.session.declare_publisher(key)
+
+    def put(self, key: str, payload: bytes) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self.session.declare_publisher(key)
+        pub.put(payload)
+
+    def subscribe(self, key_expr: str, inbox: Inbox) -> None:
+        def deliver(sample: zenoh.Sample) -> None:
+            inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+        self._keep.append(self.session.declare_subscriber(key_expr, deliver))
+
+    def token(self, key: str) -> None:
+        self._keep.append(self.session.liveliness().declare_token(key))
+
+    def watch(self, key_expr: str, inbox: Inbox) -> None:
+        def deliver(sample: zenoh.Sample) -> None:
+            inbox.put((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+        self._keep.append(self.session.liveliness().declare_subscriber(
+            key_expr, deliver, history=True))
+
+    def close(self) -> None:
+        if self.session.is_closed():
+            return
+        self._pubs.clear()
+        self._keep.clear()
+        self.session.close()
+
+    def __enter__(self) -> ZenohBus:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,133 @@
+"""Helpers for the distributed-runtime tests: a world and agents in threads over the
+in-memory bus (fast, in addition to the real thing), and ``swarm up`` with real processes
+and a real zenoh router on 127.0.0.1, driven at given sim times."""
+
+from __future__ import annotations
+
+import socket
+import threading
+from pathlib import Path
+
+import numpy as np
+
+import scenarios
+from agent.process import AgentConfig
+from agent.process import run as run_agent
+from swarm.run import run_scenario
+from swarm.up import Launch, Processes, _cmd, up
+from swarm_protocol.bus import Inbox, MemoryBus
+from swarm_protocol.keys import Keys
+from swarm_protocol.messages import DecodeError, Event, Telemetry, decode
+from swarm_protocol.scenario import load_scenario
+from world.process import WorldConfig, result_json
+from world.process import run as run_world
+
+
+def scenario(name, overrides=()):
+    return load_scenario(scenarios.folder() / f"{name}.toml", list(overrides))
+
+
+def batch_json(name, overrides=()):
+    return run_scenario(scenario(name, overrides)).to_json()
+
+
+def in_memory(name, overrides=(), clock="lockstep"):
+    """(result JSON, world) of a distributed run over MemoryBus, agents as threads."""
+    sc = scenario(name, overrides)
+    hub = MemoryBus()
+    threads = [threading.Thread(target=run_agent, daemon=True,
+                                args=(AgentConfig(requested_id=i, quiet=True), hub.peer()))
+               for i in range(sc["agents"]["n"])]
+    for th in threads:
+        th.start()
+    res, world = run_world(WorldConfig(sc, clock=clock, quiet=True), hub.peer())
+    for th in threads:
+        th.join(10.0)
+    return result_json(res, world), world
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def rel_diff(a, b) -> float:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.abs(a - b).max() / max(np.abs(a).max(), 1e-300))
+
+
+class Driver:
+    """Watches a running swarm's telemetry and events from the test (its own zenoh client)
+    and runs actions when sim time passes given marks: ``at(t, fn(procs, driver))``."""
+
+    def __init__(self, endpoint: str, swarm: str = "default"):
+        self.endpoint, self.keys = endpoint, Keys(swarm)
+        self.actions: list[tuple[float, object]] = []
+        self.events: list[tuple[float, Event]] = []  # (wall time received, event)
+        self.t = 0.0
+        self.procs: Processes | None = None
+        self.stop = threading.Event()
+        self.thread: threading.Thread | None = None
+        self.errors: list[BaseException] = []
+
+    def at(self, t: float, fn) -> Driver:
+        self.actions.append((t, fn))
+        self.actions.sort(key=lambda a: a[0])
+        return self
+
+    def start_agent(self, name: str, *extra: str) -> None:
+        self.procs.start(name, _cmd("agent", "--connect", self.endpoint, *extra))
+
+    def _loop(self) -> None:
+        import time
+
+        from swarm_protocol.zenoh_bus import ZenohBus
+
+        try:
+            with ZenohBus(self.endpoint, retry=20.0) as bus:
+                inbox = Inbox()
+                bus.subscribe(self.keys.telemetry, inbox)
+                bus.subscribe(self.keys.event, inbox)
+                while not self.stop.is_set():
+                    item = inbox.get(0.05)
+                    if item is None:
+                        continue
+                    try:
+                        msg = decode(item[1], (Telemetry, Event))
+                    except DecodeError:
+                        continue
+                    if isinstance(msg, Event):
+                        self.events.append((time.monotonic(), msg))
+                        continue
+                    self.t = msg.t
+                    while self.actions and self.actions[0][0] <= self.t:
+                        _, fn = self.actions.pop(0)
+                        fn(self.procs, self)
+        except BaseException as exc:  # surfaced by the test
+            self.errors.append(exc)
+
+    def on_start(self, procs: Processes) -> None:
+        self.procs = procs
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+        self.thread.start()
+
+    def done(self) -> None:
+        self.stop.set()
+        if self.thread is not None:
+            self.thread.join(10.0)
+        assert not self.errors, self.errors
+
+
+def swarm_up(name, overrides, tmp_path: Path, driver: Driver | None = None, clock=None,
+             speed=None, endpoint: str | None = None):
+    """Run `swarm up` (real processes) and return its JSON."""
+    endpoint = endpoint or (driver.endpoint if driver else free_endpoint())
+    sc = scenario(name, overrides)
+    cfg = Launch(sc, str(scenarios.folder() / f"{name}.toml"), list(overrides), endpoint,
+                 "default", clock, speed, tmp_path / "run")
+    try:
+        return up(cfg, on_start=driver.on_start if driver else None)
+    finally:
+        if driver is not None:
+            driver.done()

@@ -1,0 +1,226 @@
+"""The distributed runtime with real parts: `swarm up` starts a zenoh router on 127.0.0.1,
+the world and one OS process per agent; lockstep unless said (exact, never flaky).
+
+* faithful: Fig. 4.14's ring (N = 12) and Fig. 4.32's reconfiguration give the batch
+  simulator's final positions to 1e-9 relative (they are in fact equal bit for bit);
+* robust: a 20-agent ring under 100 ms latency, 20 ms jitter and 20 % loss on every link
+  forms (mean radius within 5 %) without collisions; with 100 % loss to one agent, that
+  agent goes failsafe and nobody collides;
+* SIGKILL of an agent is seen within 1 s and the agent removed; a new process joins;
+* a hung agent (SIGSTOP) is seen by its missing heartbeat, in both clock modes;
+* bad configuration (no router, port in use) is one line and exit 2.
+"""
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tests.runtime_util import Driver, batch_json, free_endpoint, rel_diff, swarm_up
+
+#: a ring whose force is bounded (Eq. 5.6, Ch = Cz = 2 N, r = 10 m) with Fig. 4.14's
+#: agents: under a ~0.25 s loop delay (100 ms each way plus the hold) the cubic pitchfork
+#: ring of Fig. 4.14 has almost no phase margin near the ring (8 deg at mu = -5) and its
+#: unbounded far-field force wrecks it; the bounded one keeps a wide margin.
+BOUNDED = ['steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}', "control.dt=0.1"]
+IMPAIRED = ["network.latency=0.1", "network.jitter=0.02", "network.loss=0.2"]
+
+
+def _radius(out):
+    p = np.asarray(out["final"]["positions"])
+    return np.hypot(p[:, 0], p[:, 1])
+
+
+def test_fig4_14_distributed_equals_the_batch_run(tmp_path):
+    """Fig. 4.14, N = 12, to t = 20 s (1,000 control ticks; the full 800 s adds nothing to
+    the comparison): tolerance 1e-9 relative (DESIGN.md section 4)."""
+    over = ["agents.n=12", "t_end=20.0"]
+    got = swarm_up("fig4_14_ring", over, tmp_path)
+    ref = batch_json("fig4_14_ring", over)
+    assert got["final"]["ids"] == ref["final"]["ids"]
+    assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) <= 1e-9
+    assert got["runtime"]["late_commands"] == 0 and got["runtime"]["bad_messages"] == 0
+    assert got["metrics"]["min_separation"] == ref["metrics"]["min_separation"]
+
+
+def test_fig4_32_reconfiguration_distributed_equals_the_batch_run(tmp_path):
+    """Fig. 4.32: double ring -> cluster -> ring, the formation commands applied at their
+    sim time by every agent; 12 agents, control at 20 Hz (1,200 ticks): 1e-9 relative."""
+    over = ["agents.n=12", "control.dt=0.05"]
+    got = swarm_up("fig4_32_pitchfork", over, tmp_path)
+    ref = batch_json("fig4_32_pitchfork", over)
+    assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) <= 1e-9
+    for g, r in zip(got["stages"], ref["stages"], strict=True):
+        assert g["pattern"]["pattern_error"] == pytest.approx(r["pattern"]["pattern_error"],
+                                                              rel=1e-9, abs=1e-12)
+
+
+def test_ring_forms_under_latency_jitter_and_loss(tmp_path):
+    """20 agents, 100 ms latency, 20 ms jitter, 20 % loss on every link (both ways): the
+    ring forms, mean radius within 5 % of 10 m, no collisions."""
+    got = swarm_up("fig4_14_ring", ["agents.n=20", "t_end=40.0", *BOUNDED, *IMPAIRED],
+                   tmp_path)
+    rt = got["runtime"]
+    assert 0.15 < rt["sense_lost"] / rt["sense_sent"] < 0.25  # the loss was there
+    assert abs(_radius(got).mean() - 10.0) < 0.5
+    assert got["metrics"]["collisions"] == 0
+
+
+def test_total_loss_to_one_agent_puts_it_in_failsafe_and_the_rest_stay_safe(tmp_path):
+    driver = Driver(free_endpoint())
+    got = swarm_up("fig4_14_ring", ["agents.n=8", "t_end=15.0", *BOUNDED,
+                                    'links=[{agent = 3, direction = "down", loss = 1.0}]'],
+                   tmp_path, driver)
+    states = [(e.agent, e.text) for _, e in driver.events if e.kind == "state"]
+    assert (3, "agent 3 is failsafe") in states
+    assert got["runtime"]["failsafe_ticks"] > 0
+    assert got["metrics"]["collisions"] == 0
+    others = np.array([r for i, r in zip(got["final"]["ids"], _radius(got), strict=True)
+                       if i != 3])
+    assert abs(others.mean() - 10.0) < 0.5
+
+
+def test_sigkill_is_detected_within_a_second_and_a_new_process_joins(tmp_path):
+    """Agent 3 is SIGKILLed at t = 5 s: the world removes it (its liveliness token goes)
+    within 1 s; a new agent process started right after joins (when it is up: a fresh
+    interpreter takes seconds, lockstep does not wait for it) as agent 10; the ring of 10
+    re-forms without collisions."""
+    killed = {}
+
+    def kill(procs, d):
+        killed["wall"] = time.monotonic()
+        procs.procs["agent-3"].send_signal(signal.SIGKILL)
+
+    driver = Driver(free_endpoint()).at(5.0, kill).at(5.5, lambda p, d: d.start_agent("new"))
+    got = swarm_up("fig4_14_ring", ["agents.n=10", "t_end=80.0", *BOUNDED], tmp_path, driver)
+    fails = [(w, e) for w, e in driver.events if e.kind == "fail" and e.agent == 3]
+    assert fails and "liveliness" in fails[0][1].text
+    assert fails[0][0] - killed["wall"] < 1.0
+    joins = [e.agent for _, e in driver.events if e.kind == "join"]
+    assert 10 in joins
+    assert 3 not in got["final"]["ids"] and 10 in got["final"]["ids"] and got["n"] == 10
+    assert got["metrics"]["collisions"] == 0
+    assert abs(_radius(got).mean() - 10.0) < 0.5
+
+
+@pytest.mark.parametrize(("clock", "speed"), [("lockstep", None), ("realtime", 2.0)])
+def test_a_hung_agent_is_detected_by_its_missing_heartbeat(tmp_path, clock, speed):
+    """SIGSTOP keeps the process (and its liveliness token) alive: only the application
+    heartbeat (runtime.heartbeat_timeout = 1 s) can tell. SIGCONT afterwards lets it see
+    it was removed and leave."""
+    def stop(procs, d):
+        procs.procs["agent-2"].send_signal(signal.SIGSTOP)
+
+    def cont(procs, d):
+        procs.procs["agent-2"].send_signal(signal.SIGCONT)
+
+    driver = Driver(free_endpoint()).at(3.0, stop).at(9.0, cont)
+    got = swarm_up("fig4_14_ring", ["agents.n=6", "t_end=12.0", *BOUNDED], tmp_path,
+                   driver, clock=clock, speed=speed)
+    fails = [e for _, e in driver.events if e.kind == "fail" and e.agent == 2]
+    assert fails and "heartbeat" in fails[0].text
+    assert 2 not in got["final"]["ids"] and got["n"] == 5
+    assert got["runtime"]["clock"] == clock
+
+
+def _swarm(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "swarm", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_unreachable_router_is_one_line_and_exit_2():
+    r = _swarm("agent", "--connect", free_endpoint(), "--join-timeout", "1")
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--connect tcp/127.0.0.1:" in lines[0]
+    assert "Traceback" not in r.stderr
+
+
+def test_port_in_use_is_one_line_and_exit_2(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        for args in (("router", "--listen", endpoint),
+                     ("up", "fig4_14_ring", "--headless", "--connect", endpoint,
+                      "--run-dir", str(tmp_path / "run"))):
+            r = _swarm(*args)
+            assert r.returncode == 2, r.stderr
+            last = r.stderr.strip().splitlines()[-1]
+            assert "Address already in use" in last and "Traceback" not in r.stderr
+
+
+def test_scheduled_faults_spawn_and_remove_processes_and_still_equal_the_batch_run(tmp_path):
+    """A fault schedule in lockstep: at t = 1 s two agents are added (the world asks the
+    launcher for two new processes and waits for them), at t = 2 s agent 1 is removed (its
+    process is told to leave). The same random draws as the batch run: equal to 1e-9."""
+    over = ["agents.n=4", "t_end=3.0", "control.dt=0.02",
+            "faults=[{t = 1.0, add = 2}, {t = 2.0, ids = [1]}]"]
+    got = swarm_up("fig4_14_ring", over, tmp_path)
+    ref = batch_json("fig4_14_ring", over)
+    assert got["final"]["ids"] == ref["final"]["ids"] == [0, 2, 3, 4, 5]
+    assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) <= 1e-9
+    assert "leaving: removed by the scenario's fault schedule" in (
+        tmp_path / "run" / "agent-1.log").read_text()
+
+
+def test_garbage_on_the_real_bus_is_counted_and_changes_nothing(tmp_path):
+    """During a lockstep run a rogue client puts malformed msgpack, a wrong schema version,
+    NaN, an oversized payload, an impersonated id and an unknown id on the world's and the
+    agents' keys: the world counts them, logs once per sender, and the result still equals
+    the batch run."""
+    import msgpack
+
+    from swarm_protocol.keys import Keys
+    from swarm_protocol.messages import EXAMPLES, MAX_BYTES, encode
+    from swarm_protocol.zenoh_bus import ZenohBus
+
+    k = Keys()
+    wrong_version = EXAMPLES["command"].to_wire() | {"v": 9}
+    nan_cmd = EXAMPLES["command"].to_wire() | {"id": 0, "u": {
+        "shape": [3], "data": np.array([np.nan, 0.0, 0.0]).tobytes()}}
+    junk = [(k.cmd(0), b"\xc1\xc1"), (k.cmd(1), msgpack.packb(wrong_version)),
+            (k.cmd(0), msgpack.packb(nan_cmd)), (k.cmd(2), b"\x00" * (MAX_BYTES + 10)),
+            (k.cmd(3), encode(EXAMPLES["command"])),  # id 7 on agent 3's key
+            (k.heartbeat(42), encode(EXAMPLES["heartbeat"])), (k.join, b"junk"),
+            (k.sense(0), b"\xff"), (k.formation, b"\x01"), (k.tick, b"")]
+
+    def flood(procs, d):
+        with ZenohBus(d.endpoint) as rogue:
+            for key, payload in junk:
+                rogue.put(key, payload)
+            time.sleep(0.5)
+
+    over = ["agents.n=4", "t_end=6.0"]
+    driver = Driver(free_endpoint()).at(1.0, flood)
+    got = swarm_up("fig4_14_ring", over, tmp_path, driver)
+    ref = batch_json("fig4_14_ring", over)
+    assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) <= 1e-9
+    assert got["runtime"]["bad_messages"] >= 6 and got["runtime"]["bad_senders"] >= 5
+    bad_events = [e for _, e in driver.events if e.kind == "bad_message"]
+    assert len(bad_events) == got["runtime"]["bad_senders"]  # once per sender
+    assert "dropped a bad message" in (tmp_path / "run" / "agent-0.log").read_text()
+
+
+def test_ctrl_c_stops_every_process_and_leaves_no_orphan(tmp_path):
+    endpoint = free_endpoint()
+    run = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "swarm", "up", "fig4_14_ring", "--headless",
+                          "--set", "agents.n=4", "--set", "runtime.clock=\"realtime\"",
+                          "--connect", endpoint, "--run-dir", str(run)],
+                         stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (run / "agent-3.log").exists():
+        time.sleep(0.2)
+    time.sleep(3.0)  # running (realtime: 800 s of sim time ahead)
+    p.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    _, err = p.communicate(timeout=30)
+    assert time.monotonic() - t0 < 10.0
+    assert p.returncode == 130 and "interrupted" in err
+    left = subprocess.run(["pgrep", "-f", endpoint], capture_output=True, text=True)
+    assert left.stdout.strip() == "", left.stdout

@@ -1,0 +1,163 @@
+"""The wire contract (swarm_protocol.messages, keys) and the in-memory bus.
+
+* every message's canonical example round-trips exactly;
+* every decoder survives hypothesis-generated garbage and mutated examples: it returns a
+  message or raises DecodeError (never anything else), and what it returns re-encodes;
+* strictness: a wrong schema version, unknown type or field, wrong types, NaN, bad shapes,
+  oversized payloads and impersonation-shaped ids are refused, each naming the field;
+* key expressions match as zenoh's do.
+"""
+
+import math
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from swarm_protocol.bus import Inbox, MemoryBus, key_matches
+from swarm_protocol.keys import Keys, id_from_key
+from swarm_protocol.messages import (
+    EXAMPLES,
+    MAX_BYTES,
+    MESSAGES,
+    Command,
+    DecodeError,
+    Sense,
+    decode,
+    encode,
+)
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_every_example_round_trips(name):
+    msg = EXAMPLES[name]
+    assert msg.TYPE == name and type(msg) is MESSAGES[name]
+    assert decode(encode(msg)) == msg
+    assert decode(encode(msg), type(msg)) == msg
+
+
+def test_every_message_type_has_an_example():
+    assert set(EXAMPLES) == set(MESSAGES)
+
+
+def _decode_or_reject(data, expect=None):
+    try:
+        msg = decode(data, expect)
+    except DecodeError as exc:
+        assert str(exc)  # a reason, one line
+        assert "\n" not in str(exc)
+        return None
+    assert decode(encode(msg)) == msg  # whatever is accepted is a valid message
+    return msg
+
+
+@settings(max_examples=300)
+@given(st.binary(max_size=2000))
+def test_decoders_survive_random_bytes(data):
+    for expect in (None, *MESSAGES.values()):
+        _decode_or_reject(data, expect)
+
+
+plain = st.recursive(
+    st.none() | st.booleans() | st.integers(-2**63, 2**64 - 1) | st.floats(allow_nan=True)
+    | st.text(max_size=20) | st.binary(max_size=40),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner,
+                                                               max_size=4),
+    max_leaves=20)
+
+
+@settings(max_examples=300)
+@given(st.sampled_from(sorted(EXAMPLES)), st.data())
+def test_decoders_survive_mutated_examples(name, data):
+    """One field of a valid message replaced by arbitrary msgpack data, or dropped."""
+    wire = EXAMPLES[name].to_wire()
+    field = data.draw(st.sampled_from(sorted(wire)))
+    if data.draw(st.booleans()):
+        wire[field] = data.draw(plain)
+    else:
+        del wire[field]
+    _decode_or_reject(msgpack.packb(wire, use_bin_type=True))
+
+
+def _wire(name, **changes):
+    w = EXAMPLES[name].to_wire()
+    w.update(changes)
+    return msgpack.packb(w, use_bin_type=True)
+
+
+@pytest.mark.parametrize(("payload", "reason"), [
+    (b"\xc1", "not msgpack"),
+    (msgpack.packb([1, 2]), "expected a map"),
+    (_wire("tick", v=2), "schema version 2"),
+    (_wire("tick", type="nope"), "unknown type 'nope'"),
+    (_wire("tick", extra=1), "extra: unknown field"),
+    (_wire("tick", t="soon"), "tick: t: expected a number"),
+    (_wire("tick", t=math.nan), "tick: t: nan is not finite"),
+    (_wire("tick", tick=True), "tick: tick: expected an integer"),
+    (_wire("command", id=-3), "command: id: -3 is out of range"),
+    (_wire("command", mode="turbo"), "command: mode: 'turbo' is not one of law, failsafe"),
+    (_wire("command", u={"shape": [3], "data": np.array([1.0, math.nan, 0.0]).tobytes()}),
+     "command: u: NaN or inf"),
+    (_wire("command", u={"shape": [3], "data": b"\x00" * 8}), "command: u: 8 bytes"),
+    (_wire("sense", pos={"shape": [2], "data": b"\x00" * 16}), "sense: pos: shape (2,)"),
+    (_wire("sense", nbr_ids={"shape": [2], "data": np.array([9, 2]).tobytes()}),
+     "sense: nbr_ids: not strictly ascending"),
+    (_wire("sense", nbr_ids={"shape": [1], "data": np.array([2]).tobytes()}),
+     "sense: nbr_pos: 2 rows for 1 ids"),
+    (_wire("welcome", tables={"repulsion": {"Zr": math.nan}}), "welcome: tables.repulsion.Zr"),
+    (b"\x00" * (MAX_BYTES + 1), "more than the"),
+])
+def test_bad_messages_are_refused_naming_the_field(payload, reason):
+    with pytest.raises(DecodeError, match=reason.replace("(", r"\(").replace(")", r"\)")):
+        decode(payload)
+
+
+def test_a_key_carries_only_its_types():
+    with pytest.raises(DecodeError, match="not a message this key carries"):
+        decode(encode(EXAMPLES["tick"]), (Command, Sense))
+
+
+def test_tables_may_hold_infinity_as_toml_does():
+    msg = decode(encode(EXAMPLES["welcome"]))
+    assert msg.tables["repulsion"]["Zr"] == math.inf
+
+
+def test_keys_are_versioned_and_validated():
+    k = Keys("alpha")
+    assert k.cmd(7) == "swarm/v1/alpha/agent/7/cmd"
+    assert id_from_key(k.cmd(7), "agent") == "7"
+    assert k.alive("agent", 3) == "swarm/v1/alpha/alive/agent/3"
+    with pytest.raises(ValueError, match="swarm name"):
+        Keys("a/b")
+
+
+@pytest.mark.parametrize(("expr", "key", "match"), [
+    ("a/*/c", "a/b/c", True), ("a/*/c", "a/b/x/c", False), ("a/**", "a/b/c", True),
+    ("a/**/c", "a/c", True), ("a/**/c", "a/x/y/c", True), ("a/b", "a/b/c", False),
+])
+def test_memory_bus_matches_keys_as_zenoh_does(expr, key, match):
+    assert key_matches(expr, key) is match
+
+
+def test_memory_bus_delivers_and_reports_liveliness():
+    with MemoryBus() as a:
+        b = a.peer()
+        inbox, alive = Inbox(), Inbox()
+        b.subscribe("x/*", inbox)
+        b.watch("alive/**", alive)
+        a.token("alive/agent/1")
+        a.put("x/1", b"hi")
+        assert inbox.get(1.0) == ("x/1", b"hi")
+        assert alive.get(1.0) == ("alive/agent/1", True)
+        a.close()
+        assert alive.get(1.0) == ("alive/agent/1", False)
+        b.close()
+
+
+def test_inbox_is_bounded_and_keeps_the_latest():
+    box = Inbox(capacity=3)
+    for i in range(5):
+        box.put(i)
+    assert box.dropped == 2 and box.drain() == [2, 3, 4]

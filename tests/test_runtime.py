@@ -1,0 +1,65 @@
+"""The world and agent processes' logic over the in-memory bus (threads, fast): the same
+code as the real processes, with MemoryBus for zenoh (STYLE.md 6). The real thing, with
+OS processes and a zenoh router, is tests/test_distributed.py."""
+
+import numpy as np
+
+from swarm_protocol.bus import MemoryBus
+from swarm_protocol.keys import Keys
+from swarm_protocol.messages import EXAMPLES, encode
+from tests.runtime_util import batch_json, in_memory, scenario
+from world.process import World, WorldConfig, _Agent
+
+RING = "fig4_14_ring"
+
+
+def test_the_example_tables_build_the_law_an_agent_runs():
+    """The welcome and formation examples carry tables an agent can build its law from."""
+    from agent.core.build import build_law
+
+    for name in ("welcome", "formation"):
+        law = build_law("point_mass", EXAMPLES[name].tables)
+        assert law.n_input == 3 and law.steering.r == 10.0
+
+
+def test_lockstep_over_the_memory_bus_equals_the_batch_run_bit_for_bit():
+    """Fig. 4.14's ring, 12 agents, 2 s (100 control ticks), no impairment, rk4: each
+    agent's command from its own sense message equals its row of the batch command."""
+    over = ["agents.n=12", "t_end=2.0"]
+    got, world = in_memory(RING, over)
+    ref = batch_json(RING, over)
+    assert got["final"]["positions"] == ref["final"]["positions"]
+    assert got["final"]["velocities"] == ref["final"]["velocities"]
+    assert world.stats.late == 0 and world.stats.cmd_received == 12 * 100
+
+
+def test_total_downlink_loss_puts_that_agent_in_failsafe_and_the_vehicle_brakes():
+    """Agent 2 hears nothing (100 % loss on its downlink): after the 0.5 s watchdog it asks
+    for failsafe and the world brakes it (u = -m v / 1 s): its speed decays."""
+    over = ["agents.n=6", "t_end=6.0",
+            "links=[{agent = 2, direction = \"down\", loss = 1.0}]"]
+    got, world = in_memory(RING, over)
+    assert world.stats.failsafe > 0 and 2 in world.failsafe
+    row = got["final"]["ids"].index(2)
+    assert np.linalg.norm(got["final"]["velocities"][row]) < 0.05
+    assert got["metrics"]["collisions"] == 0
+
+
+def test_bad_messages_on_the_bus_are_counted_and_dropped():
+    """Garbage, impersonation (id 7 on agent 1's key) and an unknown id on the world's keys:
+    each counted, logged once per sender as an event, dropped."""
+    world = World(WorldConfig(scenario(RING, ["agents.n=2", "t_end=1.0"]), quiet=True),
+                  MemoryBus())
+    world.agents = {0: _Agent("n0", 1, 0.0), 1: _Agent("n1", 2, 0.0)}
+    k = Keys()
+    junk = [(k.cmd(0), b"\x00garbage"), (k.cmd(1), encode(EXAMPLES["command"])),
+            (k.heartbeat(99), encode(EXAMPLES["heartbeat"])), (k.join, b"\xff" * 10)]
+    for item in junk:
+        world._handle(item)
+    assert sum(world.stats.bad.values()) == 4 and len(world.stats.bad) == 4
+    assert sum(1 for e in world.events if e["event"] == "bad_message") == 4
+    for item in junk:  # logged once per sender: counted, but no new events
+        world._handle(item)
+    assert sum(world.stats.bad.values()) == 8
+    assert sum(1 for e in world.events if e["event"] == "bad_message") == 4
+    assert world.stats.cmd_received == 0 and not world.up

@@ -1,0 +1,627 @@
+"""``swarm world SCENARIO``: the world process (DESIGN.md sections 4-5).
+
+The world owns sim time and the true state. It runs the scenario through the same
+orchestration as the batch simulator (:func:`swarm.run.run_scenario`: stages, faults, every
+metric, the JSON contract), plugged in as its :class:`~swarm.run.Runtime`, so the two
+cannot drift apart: only where the commands come from differs. Each control tick it
+
+1. publishes the clock (``world/tick``);
+2. computes every agent's neighbours within Z_r (the O(N) cell list) and sends each agent
+   one ``sense`` message through its downlink (delay, jitter, Bernoulli and
+   Gilbert-Elliott loss, :mod:`world.core.impairment`, scheduled in sim time);
+3. ``lockstep``: waits for a command from every agent it delivered to (up to
+   ``runtime.deadline`` wall seconds; a missing one is held and counted); ``realtime``:
+   paces sim time against the wall clock and takes what has arrived;
+4. passes each command through that agent's uplink, applies it when it arrives (at the
+   first integration step at or after its arrival), saturated to the actuator limit, and
+   holds it (zero-order hold); a failsafe request makes the vehicle brake on its own;
+5. integrates (the model's compiled RK4 hold), detects collisions, publishes telemetry.
+
+Membership: a join request gets an id (the requested one if free) and the law in force;
+a lost liveliness token (a killed process, seen in milliseconds) or a heartbeat silent for
+``runtime.heartbeat_timeout`` (a hung process) removes the agent at the next tick; a new
+agent joins at the next tick. A scheduled fault that adds agents asks the launcher for new
+processes (``world/spawn``) and waits for them. Bad messages are counted, logged once per
+sender and dropped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.core.guarantees import energy
+from swarm.run import RunResult, build_plan, run_scenario
+from swarm.sim import SimConfig, saturate
+from swarm_protocol.bus import Bus, Inbox
+from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys, id_from_key
+from swarm_protocol.messages import (
+    Command,
+    Control,
+    DecodeError,
+    Done,
+    Event,
+    Formation,
+    Heartbeat,
+    Join,
+    Sense,
+    Spawn,
+    Telemetry,
+    Tick,
+    Welcome,
+    decode,
+    encode,
+)
+from swarm_protocol.scenario import Scenario, ScenarioError
+from world.core.build import initial_state
+from world.core.dynamics import failsafe_input
+from world.core.impairment import DOWN, UP, DelayLine, LinkSpec, Network
+from world.core.neighbours import closest_pair, neighbours_within
+
+Array = NDArray[np.float64]
+_SAMPLES = 200_000  # latency samples kept per run
+SPIN = 2e-3  # [s] realtime: how long before a packet falls due the world stops sleeping
+
+__all__ = ["World", "WorldConfig", "WorldError", "main", "network_from", "run"]
+
+
+class WorldError(RuntimeError):
+    """The run cannot go on (agents did not join in time); one line for the user."""
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Everything the world process needs, built once (scenario < flags)."""
+
+    scenario: Scenario
+    connect: str = DEFAULT_ENDPOINT
+    swarm: str = "default"
+    clock: str = "lockstep"
+    speed: float = 1.0
+    json_out: str | None = None
+    quiet: bool = False
+
+    @property
+    def runtime(self) -> dict[str, Any]:
+        return self.scenario["runtime"]
+
+
+def network_from(sc: Scenario) -> Network:
+    """The scenario's [network] and [[links]] as a Network."""
+    net = sc["network"]
+    keys = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
+    down = LinkSpec(**{k: net[k] for k in keys})
+    up = LinkSpec(**{k: (net[f"uplink_{k}"] if net.get(f"uplink_{k}") is not None else net[k])
+                     for k in keys})
+    overrides: dict[tuple[int, int], LinkSpec] = {}
+    for ln in sc["links"]:
+        dirs = {"down": (DOWN,), "up": (UP,), "both": (DOWN, UP)}[ln["direction"]]
+        for d in dirs:
+            base = overrides.get((d, ln["agent"]), down if d == DOWN else up)
+            changes = {k: ln[k] for k in keys if ln[k] is not None}
+            overrides[(d, ln["agent"])] = LinkSpec(**{**base.__dict__, **changes})
+    return Network(down, up, net["seed"], overrides)
+
+
+@dataclass
+class _Agent:
+    nonce: str
+    pid: int
+    last_seen: float  # wall time of the last heartbeat or command
+    state: str = "ok"
+    live: bool = True
+    ready: bool = False  # its first heartbeat came: its subscriptions are in place
+
+
+@dataclass
+class _Stats:
+    bad: Counter = field(default_factory=Counter)  # per sender
+    late: int = 0  # lockstep: commands missing at the deadline
+    sense_sent: int = 0
+    sense_lost: int = 0
+    cmd_received: int = 0
+    cmd_lost: int = 0
+    failsafe: int = 0
+    #: [s wall] sense sent -> its command back (per command), and, in realtime, how late a
+    #: packet left against its scheduled arrival (the injected latency's fidelity)
+    loop: list = field(default_factory=list)
+    delivery_error: list = field(default_factory=list)
+
+
+class World:
+    """The Runtime of a distributed run (see the module docstring)."""
+
+    def __init__(self, cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic,
+                 log: Callable[[str], None] | None = None):
+        self.cfg, self.bus, self.clock = cfg, bus, clock
+        self.sc = cfg.scenario
+        self.keys = Keys(cfg.swarm)
+        self.rt = cfg.runtime
+        self.log = log or (lambda s: None if cfg.quiet else print(f"world: {s}",
+                                                                   file=sys.stderr))
+        self.model, self.mparams, self.plan = build_plan(self.sc)
+        self.law = self.plan[0][1]
+        self.tables = self.plan[0][0].tables
+        self.formation = 0
+        self.period = self.sc["control"]["dt"] or self.sc["integration"]["dt"]
+        self.net = network_from(self.sc)
+        self.down, self.up = DelayLine(), DelayLine()
+        self.agents: dict[int, _Agent] = {}
+        self.joins: list[Join] = []  # waiting for the next tick
+        self.by_nonce: dict[str, int] = {}  # join requests answered (a resend is no new agent)
+        self.failed: dict[int, str] = {}  # id -> reason, removed at the next tick
+        self.spawned: set[int] = set()  # ids requested from the launcher, not yet joined
+        self.failsafe: set[int] = set()  # agents whose vehicle is in failsafe
+        self.collided: set[tuple[int, int]] = set()
+        self.answered: dict[int, int] = {}  # agent -> last tick answered
+        self.sent_at: dict[tuple[int, int], float] = {}  # (agent, tick) -> wall time sent
+        self.stats = _Stats()
+        self.events: list[dict] = []
+        self.rng_join = np.random.default_rng([self.sc["agents"]["seed"], 1])
+        self.inbox = Inbox()
+        self.t = 0.0
+        self.tick = 0
+        self.wall0: float | None = None
+        self.next_telemetry = 0.0
+        k = self.keys
+        for expr in (k.join, k.cmd("*"), k.heartbeat("*")):
+            bus.subscribe(expr, self.inbox)
+        bus.watch(k.alive("agent", "*"), self.inbox)
+        bus.token(k.alive("world", "0"))
+        for key in (k.tick, k.formation, k.spawn, k.done, k.telemetry, k.event):
+            bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
+
+    # ---------------------------------------------------------------- messages
+
+    def _event(self, kind: str, agent: int, text: str, **data: Any) -> None:
+        ev = {"t": self.t, "event": kind, "agent": agent, "text": text, **data}
+        self.events.append(ev)
+        self.bus.put(self.keys.event, encode(Event(t=self.t, kind=kind, agent=agent, text=text)))
+        self.log(f"t={self.t:g} {kind}: {text}")
+
+    def _bad(self, sender: str, exc: Exception) -> None:
+        self.stats.bad[sender] += 1
+        if self.stats.bad[sender] == 1:  # logged once per sender
+            self._event("bad_message", -1, f"from {sender}: {exc}")
+
+    def _handle(self, item: tuple[str, Any]) -> None:
+        key, payload = item
+        if isinstance(payload, bool):  # a liveliness token appeared or vanished
+            ident = id_from_key(key, "agent")
+            if not payload and ident is not None and ident.isdigit():
+                a = int(ident)
+                if a in self.agents and self.agents[a].live and a not in self.failed:
+                    self.failed[a] = "process gone (liveliness token lost)"
+            return
+        if key == self.keys.join:
+            try:
+                j = decode(payload, Join)
+            except DecodeError as exc:
+                self._bad(key, exc)
+                return
+            a = self.by_nonce.get(j.nonce)
+            if a is None:
+                if all(q.nonce != j.nonce for q in self.joins):
+                    self.joins.append(j)
+            elif self.agents[a].live and not self.agents[a].ready:
+                self._send_welcome(j.nonce, a)  # it asked again: the welcome was lost
+            return
+        sender = id_from_key(key, "agent") or key
+        try:
+            msg = decode(payload, (Command, Heartbeat))
+            if str(msg.id) != sender:
+                raise DecodeError(f"{msg.TYPE}: id: {msg.id} on agent {sender}'s key")
+            if msg.id not in self.agents or not self.agents[msg.id].live:
+                raise DecodeError(f"{msg.TYPE}: id: unknown agent id {msg.id}")
+            if isinstance(msg, Command) and msg.u.shape[0] != self.law.n_input:
+                raise DecodeError(f"command: u: {msg.u.shape[0]} components, the model takes "
+                                  f"{self.law.n_input}")
+        except DecodeError as exc:
+            self._bad(f"agent/{sender}", exc)
+            return
+        agent = self.agents[msg.id]
+        agent.last_seen = self.clock()
+        agent.ready = True
+        if isinstance(msg, Heartbeat):
+            if msg.state != agent.state:
+                agent.state = msg.state
+                self._event("state", msg.id, f"agent {msg.id} is {msg.state}")
+            return
+        self.stats.cmd_received += 1
+        sent = self.sent_at.pop((msg.id, msg.tick), None)
+        if sent is not None and len(self.stats.loop) < _SAMPLES:
+            self.stats.loop.append(agent.last_seen - sent)
+        self.answered[msg.id] = max(self.answered.get(msg.id, -1), msg.tick)
+        arrival = self.net.link(UP, msg.id).send(self.t)
+        if arrival is None:
+            self.stats.cmd_lost += 1
+            return
+        self.up.push(max(arrival, self.t), msg)
+
+    def pump(self, timeout: float = 0.0, limit: int | None = None) -> None:
+        """Handle what has arrived (waiting up to timeout [s wall] for the first item; at
+        most ``limit`` items)."""
+        item = self.inbox.get(timeout)
+        n = 0
+        while item is not None:
+            self._handle(item)
+            n += 1
+            item = self.inbox.get(0) if limit is None or n < limit else None
+
+    def _check_heartbeats(self) -> None:
+        now = self.clock()
+        for a, ag in self.agents.items():
+            if (ag.live and a not in self.failed
+                    and now - ag.last_seen > self.rt["heartbeat_timeout"]):
+                self.failed[a] = (f"no heartbeat for {now - ag.last_seen:.2f} s "
+                                  f"(hung, runtime.heartbeat_timeout = "
+                                  f"{self.rt['heartbeat_timeout']:g} s)")
+
+    # ---------------------------------------------------------------- joining
+
+    def _welcome(self, j: Join, agent_id: int) -> None:
+        self.agents[agent_id] = _Agent(j.nonce, j.pid, self.clock())
+        self.by_nonce[j.nonce] = agent_id
+        self._send_welcome(j.nonce, agent_id)
+
+    def _send_welcome(self, nonce: str, agent_id: int) -> None:
+        self.bus.put(self.keys.welcome(nonce), encode(Welcome(
+            nonce=nonce, id=agent_id, tick=self.tick, t=self.t, model=self.model.name,
+            n_input=self.law.n_input, tables=_plain(self.tables), formation=self.formation,
+            clock=self.cfg.clock, watchdog=self.rt["watchdog"],
+            heartbeat=self.rt["heartbeat"])))
+
+    def _admit(self, wanted: list[int], timeout: float, what: str) -> None:
+        """Welcome joiners into the ids ``wanted`` (the requested id if free, else the
+        lowest free one) and wait until each is ready (its first heartbeat: its
+        subscriptions are declared, so the first sense message reaches it); WorldError
+        after timeout [s wall]."""
+        free = sorted(set(wanted))
+        deadline = self.clock() + timeout
+        while True:
+            rest = []
+            for j in self.joins:
+                if not free:
+                    rest.append(j)  # for a later tick
+                    continue
+                a = j.requested_id if j.requested_id in free else free[0]
+                self._welcome(j, a)
+                free.remove(a)
+            self.joins = rest
+            ready = sum(1 for a in wanted if a in self.agents and self.agents[a].ready)
+            if ready == len(wanted):
+                return
+            left = deadline - self.clock()
+            if left <= 0:
+                raise WorldError(f"{what}: {ready} of {len(wanted)} agents joined within "
+                                 f"runtime.join_timeout = {timeout:g} s")
+            self.pump(min(left, 0.05))
+
+    def _warm_up(self, x: Array) -> None:
+        """Load the compiled kernels a tick uses now, while the agents start, not on the
+        first tick (that would be a late first tick in realtime)."""
+        pos = self.model.positions(x)
+        u = np.zeros((x.shape[0], self.law.n_input))
+        vel = self.model.velocities(x) if self.model.velocities is not None else u
+        neighbours_within(pos, self.law.pair.Zr)
+        closest_pair(pos)
+        self.model.hold(0.0, x, u, self.mparams.vector(), self.sc["integration"]["dt"], 1)
+        energy(0.0, pos, vel, self.sc["dynamics"]["m"], self.law.steering, self.law.pair)
+
+    def start(self, x: Array, ids: NDArray[np.int64], plan: list) -> None:
+        self._warm_up(x)
+        self.log(f"waiting for {ids.size} agents on {self.cfg.connect} "
+                 f"(swarm {self.cfg.swarm!r}, {self.cfg.clock})")
+        self._admit(ids.tolist(), self.rt["join_timeout"], "start")
+        for a in ids.tolist():
+            self._event("join", a, f"agent {a} joined (pid {self.agents[a].pid})")
+        self.wall0 = self.clock()
+
+    def begin_stage(self, stage, law) -> None:
+        self.law, self.tables = law, stage.tables
+        self.formation += 1
+        self.bus.put(self.keys.formation, encode(Formation(
+            seq=self.formation, apply_at=stage.t0, tables=_plain(stage.tables))))
+        self._event("formation", -1, f"formation {self.formation} at t = {stage.t0:g} s")
+
+    def fault(self, t: float, event: dict, x: Array, ids: NDArray[np.int64]) -> None:
+        self.t = t
+        if event["event"] == "remove":
+            for a in event["ids"]:
+                self._leave(a, "removed by the scenario's fault schedule")
+            return
+        new = [int(a) for a in event["ids"]]
+        self.bus.put(self.keys.spawn, encode(Spawn(ids=np.array(new), t=t)))
+        self._admit(new, self.rt["join_timeout"], f"faults at t = {t:g} s")
+        for a in new:
+            self._event("join", a, f"agent {a} joined (pid {self.agents[a].pid})")
+
+    def _leave(self, a: int, reason: str) -> None:
+        if a in self.agents:
+            self.agents[a].live = False
+        self.bus.put(self.keys.ctl(a), encode(Control(id=a, action="leave", reason=reason)))
+
+    def membership(self, t, x, ids, u, next_id):
+        events = []
+        gone = sorted(a for a in self.failed if a in ids)
+        if gone:
+            keep = ~np.isin(ids, gone)
+            for a in gone:
+                self._event("fail", a, f"agent {a} removed: {self.failed[a]}")
+                self._leave(a, self.failed[a])
+            events.append({"t": t, "event": "fail", "ids": gone})
+            x, ids, u = x[keep], ids[keep], u[keep]
+        self.failed.clear()
+        if self.joins:
+            k = len(self.joins)
+            new_ids = list(range(next_id, next_id + k))
+            where = dict(self.sc["agents"])
+            new = initial_state(where, self.model, k, self.rng_join, self.mparams,
+                                avoid=self.model.positions(x))
+            self._admit(new_ids, self.rt["join_timeout"], "join")
+            for a in new_ids:
+                self._event("join", a, f"agent {a} joined mid-run (pid {self.agents[a].pid})")
+            events.append({"t": t, "event": "join", "ids": new_ids})
+            x = np.concatenate([x, new])
+            ids = np.concatenate([ids, np.array(new_ids, dtype=np.int64)])
+            u = np.concatenate([u, np.zeros((k, u.shape[1]))])
+            next_id += k
+        return x, ids, u, next_id, events
+
+    # ---------------------------------------------------------------- ticks
+
+    def observe(self, t: float, x: Array, u: Array, ids: NDArray[np.int64]) -> None:
+        d_col = self.sc["safety"]["d_collision"]
+        if ids.size > 1 and d_col > 0:
+            pos = self.model.positions(x)
+            if closest_pair(pos) < d_col:
+                nb = neighbours_within(pos, d_col)
+                for i in range(ids.size):
+                    for j in nb.of(i):
+                        pair = (int(ids[i]), int(ids[j]))
+                        if pair[0] < pair[1] and pair not in self.collided:
+                            self.collided.add(pair)
+                            self._event("collision", pair[0], f"agents {pair[0]} and "
+                                        f"{pair[1]} closer than {d_col:g} m")
+        if t + 1e-9 < self.next_telemetry:
+            return
+        self.next_telemetry = t + self.rt["telemetry_dt"]
+        pos = self.model.positions(x)
+        vel = self.model.velocities(x) if self.model.velocities is not None else u
+        sep = closest_pair(pos) if pos.shape[0] > 1 else 0.0
+        self.bus.put(self.keys.telemetry, encode(Telemetry(
+            tick=self.tick, t=t, ids=ids, pos=pos, vel=vel, u=u, min_separation=sep)))
+
+    def source(self, cfg: SimConfig, live: dict) -> _Source:
+        return _Source(self, cfg, live)
+
+    def finish(self, t: float, reason: str) -> None:
+        self.t = t
+        self.wall_run = self.clock() - self.wall0 if self.wall0 is not None else 0.0
+        done = encode(Done(t=t, reason=reason))
+        self.bus.put(self.keys.done, done)
+
+    def stats_json(self) -> dict[str, Any]:
+        s = self.stats
+        return {"clock": self.cfg.clock, "bad_messages": sum(s.bad.values()),
+                "bad_senders": len(s.bad), "late_commands": s.late,
+                "sense_sent": s.sense_sent, "sense_lost": s.sense_lost,
+                "commands_received": s.cmd_received, "commands_lost": s.cmd_lost,
+                "failsafe_ticks": s.failsafe, "ticks": self.tick,
+                "wall_s": getattr(self, "wall_run", 0.0),
+                "loop_ms": _percentiles(s.loop), "delivery_error_ms":
+                _percentiles(s.delivery_error)}
+
+
+def _percentiles(samples: list[float]) -> dict[str, float] | None:
+    """p50, p99 and max of wall-time samples [s], in ms."""
+    if not samples:
+        return None
+    a = 1e3 * np.asarray(samples)
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "n": int(a.size)}
+
+
+class _Source:
+    """The CommandSource of one segment: the agents over the bus."""
+
+    def __init__(self, world: World, cfg: SimConfig, live: dict):
+        self.w, self.cfg, self.live = world, cfg, live
+        self.u_cmd: dict[int, Array] = {}  # the last command that arrived, per agent
+
+    def _pace(self, t: float) -> None:
+        """realtime: wait until the wall clock reaches t, delivering packets as they fall
+        due (so each arrives at its own time, not at the next tick)."""
+        w = self.w
+        target = w.wall0 + t / w.cfg.speed
+        while True:
+            now = w.clock()
+            self._deliver(t_now=(now - w.wall0) * w.cfg.speed)
+            if now >= target:
+                return
+            nxt = w.down.next_arrival()
+            wake = target if nxt is None else min(target, w.wall0 + nxt / w.cfg.speed)
+            # sleep until SPIN before the due time, then poll: a timed wait here wakes up
+            # to 1.3 ms late (p99, measured on this VM), the poll within microseconds
+            if wake - now > SPIN:
+                w.pump(wake - now - SPIN)
+            else:
+                w.pump(0.0, limit=1)  # one message at a time: back to the clock soon
+
+    def _deliver(self, t_now: float) -> dict[int, int]:
+        """Put every packet due by t_now (only each agent's newest: an older one that
+        arrives late is superseded); returns {agent: tick} of what went out."""
+        w = self.w
+        latest: dict[int, tuple] = {}
+        for pkt in w.down.due(t_now + 1e-9):
+            arrival, tick, a, payload = pkt
+            if a in w.agents and w.agents[a].live:
+                if a not in latest or tick > latest[a][1]:
+                    latest[a] = pkt
+        realtime = w.cfg.clock == "realtime"
+        for a, (arrival, tick, _, payload) in latest.items():
+            w.bus.put(w.keys.sense(a), payload)
+            now = w.clock()
+            w.sent_at[(a, tick)] = now
+            if realtime and len(w.stats.delivery_error) < _SAMPLES:
+                w.stats.delivery_error.append(now - (w.wall0 + arrival / w.cfg.speed))
+        return {a: p[1] for a, p in latest.items()}
+
+    def _await(self, expected: dict[int, int]) -> None:
+        """lockstep: until every agent delivered to has answered that tick, or deadline."""
+        w = self.w
+        deadline = w.clock() + w.rt["deadline"]
+        while True:
+            missing = [a for a, k in expected.items()
+                       if w.answered.get(a, -1) < k and a not in w.failed]
+            if not missing:
+                return
+            left = deadline - w.clock()
+            if left <= 0:
+                w.stats.late += len(missing)
+                return
+            w.pump(min(left, 0.05))
+
+    def _apply(self, t: float, u: Array) -> Array:
+        """Commands whose uplink delivered them by t, into the rows of u (a copy)."""
+        w = self.w
+        due = w.up.due(t + 1e-9)
+        if not due:
+            return u
+        u = u.copy()
+        row = {int(a): i for i, a in enumerate(self.live["ids"])}
+        for cmd in due:
+            i = row.get(cmd.id)
+            if i is None:
+                continue
+            if cmd.mode == "failsafe":
+                w.failsafe.add(cmd.id)
+            else:
+                w.failsafe.discard(cmd.id)
+                u[i] = cmd.u
+        return u if u.shape[1] == 2 else saturate(u, self.cfg.u_max)
+
+    def command(self, t: float, x: Array, u: Array) -> Array:
+        w = self.w
+        w.t, w.tick = t, round(t / w.period)
+        if w.cfg.clock == "realtime":
+            self._pace(t)
+        w.pump(0.0)
+        expected = self._deliver(t)  # what fell due by now goes first
+        w.bus.put(w.keys.tick, encode(Tick(tick=w.tick, t=t)))
+        ids = self.live["ids"]
+        pos = w.model.positions(x)
+        vel = w.model.velocities(x) if w.model.velocities is not None else u
+        nb = neighbours_within(pos, w.law.pair.Zr)
+        for i, a in enumerate(ids.tolist()):
+            js = nb.of(i)
+            w.stats.sense_sent += 1
+            arrival = w.net.link(DOWN, a).send(t)
+            if arrival is None:
+                w.stats.sense_lost += 1
+                continue
+            # encoded now, so that delivery is one put at the arrival time; t_now is when
+            # it will be delivered: its arrival (realtime) or the first tick after (lockstep)
+            t_now = (arrival if w.cfg.clock == "realtime"
+                     else w.period * math.ceil(arrival / w.period - 1e-9))
+            w.down.push(arrival, (arrival, w.tick, a, encode(Sense(
+                tick=w.tick, t=t, t_now=max(t_now, t), id=a, pos=pos[i], vel=vel[i],
+                nbr_ids=ids[js], nbr_pos=pos[js], nbr_vel=vel[js], formation=w.formation))))
+        expected.update(self._deliver(t))
+        if len(w.sent_at) > 4 * len(ids) + 1000:  # commands that never came (lost, failed)
+            w.sent_at = {k: v for k, v in w.sent_at.items() if k[1] >= w.tick - 50}
+        if w.cfg.clock == "lockstep":
+            self._await(expected)
+        else:
+            w.pump(0.0)
+        u = self._apply(t, u)
+        fs = [i for i, a in enumerate(ids.tolist()) if a in w.failsafe]
+        if fs:
+            w.stats.failsafe += len(fs)
+            u = u.copy()
+            u[fs] = failsafe_input(w.model, x[fs], w.mparams)
+            u = u if u.shape[1] == 2 else saturate(u, self.cfg.u_max)
+        return u
+
+    def next_change(self, t: float, t_next: float) -> float | None:
+        a = self.w.up.next_arrival()
+        return a if a is not None and t < a < t_next else None
+
+    def changed(self, t: float, u: Array) -> Array:
+        self.w.t = t
+        return self._apply(t, u)
+
+    def interrupted(self, t: float) -> bool:
+        w = self.w
+        w.t = t
+        w.pump(0.0)
+        w._check_heartbeats()
+        return bool(w.failed or w.joins)
+
+
+def _plain(tables: Any) -> Any:
+    """Scenario tables as msgpack-able plain data (tuples become lists)."""
+    if isinstance(tables, dict):
+        return {k: _plain(v) for k, v in tables.items()}
+    if isinstance(tables, list | tuple):
+        return [_plain(v) for v in tables]
+    if isinstance(tables, np.ndarray):
+        return tables.tolist()
+    return tables
+
+
+def run(cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic
+        ) -> tuple[RunResult, World]:
+    """Run the scenario as the world of a distributed swarm."""
+    world = World(cfg, bus, clock)
+    try:
+        result = run_scenario(cfg.scenario, runtime=world)
+    finally:
+        world.finish(world.t, "t_end")
+    world.t = cfg.scenario.t_end
+    return result, world
+
+
+def result_json(result: RunResult, world: World) -> dict[str, Any]:
+    """The JSON contract of `swarm sim` plus the runtime's counters."""
+    out = result.to_json()
+    out["events"] = [e for e in out["events"]] + [
+        e for e in world.events if e["event"] not in ("formation",)]
+    out["runtime"] = world.stats_json()
+    return out
+
+
+def main(args: argparse.Namespace, scenario: Scenario) -> int:
+    """`swarm world` (the CLI has parsed and loaded the scenario)."""
+    from swarm_protocol.zenoh_bus import ZenohBus
+
+    clock = args.clock or scenario["runtime"]["clock"]
+    speed = args.speed if args.speed is not None else scenario["runtime"]["speed"]
+    if not speed > 0:
+        raise ScenarioError("--speed", "speed", f"must be > 0, got {speed}")
+    cfg = WorldConfig(scenario, args.connect, args.swarm, clock, speed,
+                      getattr(args, "json_out", None))
+    if clock == "realtime":
+        # the pacing loop competes for the GIL with zenoh's callback threads: hand it over
+        # within 0.5 ms instead of 5 ms, so a packet leaves when it falls due
+        sys.setswitchinterval(5e-4)
+    with ZenohBus(cfg.connect) as bus:
+        result, world = run(cfg, bus)
+        out = result_json(result, world)
+    if cfg.json_out:
+        with open(cfg.json_out, "w", encoding="utf-8") as f:
+            json.dump(out, f)
+    else:
+        json.dump(out, sys.stdout)
+        sys.stdout.write("\n")
+    return 0
