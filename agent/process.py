@@ -8,8 +8,8 @@ publishes it. Formation changes apply at their sim time (the swarm bifurcates at
 applying one twice changes nothing. A stale-data watchdog: when no sense message has come
 for ``watchdog`` seconds of sim time (the world's clock ticks), the agent asks its vehicle
 for failsafe (brake, or slow down and hold heading) until data comes back. An application
-heartbeat goes out every ``heartbeat`` wall seconds, so a hung process is seen even though
-its liveliness token lives on.
+heartbeat goes out whenever ``heartbeat`` wall seconds pass without a command (a command
+says as much), so a hung process is seen even though its liveliness token lives on.
 """
 
 from __future__ import annotations
@@ -150,6 +150,7 @@ class Agent:
         self.bus.put(self.keys.cmd(self.id), encode(Command(
             tick=s.tick, id=self.id, u=u, mode="law", formation=self.formation)))
         self.commands += 1
+        self.next_hb = self.clock() + self.heartbeat  # a command says "alive" as well
         self.t_sensed = max(self.t_sensed, s.t_now)
         if self.state != "ok":
             self.state = "ok"

@@ -5,7 +5,8 @@ orchestration as the batch simulator (:func:`swarm.run.run_scenario`: stages, fa
 metric, the JSON contract), plugged in as its :class:`~swarm.run.Runtime`, so the two
 cannot drift apart: only where the commands come from differs. Each control tick it
 
-1. publishes the clock (``world/tick``);
+1. publishes the clock (``world/tick``, at most every 0.1 s of sim time: the agents'
+   watchdogs need no more);
 2. computes every agent's neighbours within Z_r (the O(N) cell list) and sends each agent
    one ``sense`` message through its downlink (delay, jitter, Bernoulli and
    Gilbert-Elliott loss, :mod:`world.core.impairment`, scheduled in sim time);
@@ -71,6 +72,7 @@ from world.core.neighbours import closest_pair, neighbours_within
 Array = NDArray[np.float64]
 _SAMPLES = 200_000  # latency samples kept per run
 SPIN = 2e-3  # [s] realtime: how long before a packet falls due the world stops sleeping
+CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
 
 __all__ = ["World", "WorldConfig", "WorldError", "main", "network_from", "run"]
 
@@ -173,6 +175,7 @@ class World:
         self.tick = 0
         self.wall0: float | None = None
         self.next_telemetry = 0.0
+        self.next_clock = 0.0
         k = self.keys
         for expr in (k.join, k.cmd("*"), k.heartbeat("*")):
             bus.subscribe(expr, self.inbox)
@@ -518,7 +521,9 @@ class _Source:
             self._pace(t)
         w.pump(0.0)
         expected = self._deliver(t)  # what fell due by now goes first
-        w.bus.put(w.keys.tick, encode(Tick(tick=w.tick, t=t)))
+        if t + 1e-9 >= w.next_clock:  # the agents' clock (for their watchdog): <= 10 Hz
+            w.bus.put(w.keys.tick, encode(Tick(tick=w.tick, t=t)))
+            w.next_clock = t + CLOCK_DT
         ids = self.live["ids"]
         pos = w.model.positions(x)
         vel = w.model.velocities(x) if w.model.velocities is not None else u
