@@ -23,11 +23,22 @@ def swarm(*args, timeout=600, cwd=None):
 def test_help_lists_the_verbs():
     proc = swarm("--help")
     assert proc.returncode == 0
-    for verb in ("sim", "bench"):
+    for verb in ("sim", "up", "router", "world", "agent", "bench"):
         assert verb in proc.stdout
     proc = swarm("sim", "--help")
     for flag in ("--set", "--json", "--plot", "--out", "--list"):
         assert flag in proc.stdout
+    # DESIGN.md section 9: every process takes --connect (the router: --listen, and
+    # --connect for the routers it meshes with); up takes the flags
+    for verb, flags in (("up", ("--set", "--headless", "--json", "--clock", "--speed",
+                                "--agents", "--connect")),
+                        ("router", ("--listen", "--connect")),
+                        ("world", ("--set", "--connect", "--clock", "--speed")),
+                        ("agent", ("--connect", "--id"))):
+        proc = swarm(verb, "--help")
+        assert proc.returncode == 0
+        for flag in flags:
+            assert flag in proc.stdout, (verb, flag)
 
 
 def test_list_prints_every_scenario_name_first():
