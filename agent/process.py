@@ -6,8 +6,9 @@ law's tables and the clock mode), declares its liveliness token, and then, for e
 (:func:`agent.core.control.agent_command`, bit for bit the batch simulator's row) and
 publishes it. Formation changes apply at their sim time (the swarm bifurcates at once);
 applying one twice changes nothing. A stale-data watchdog: when no sense message has come
-for ``watchdog`` seconds of sim time (the world's clock ticks), the agent asks its vehicle
-for failsafe (brake, or slow down and hold heading) until data comes back. An application
+for ``watchdog`` seconds of sim time (lockstep: by the world's clock messages; realtime:
+by the agent's own wall clock at the run's speed), the agent asks its vehicle for failsafe
+(brake, or slow down and hold heading) until data comes back. An application
 heartbeat goes out whenever ``heartbeat`` wall seconds pass without a command (a command
 says as much), so a hung process is seen even though its liveliness token lives on.
 """
@@ -82,6 +83,7 @@ class Agent:
         self.next_hb = 0.0
         self.commands = 0
         self.deferred: list[tuple[str, bytes]] = []
+        self.last_tick = 0
 
     def _log(self, text: str) -> None:
         if not self.cfg.quiet:
@@ -152,22 +154,31 @@ class Agent:
         self.commands += 1
         self.next_hb = self.clock() + self.heartbeat  # a command says "alive" as well
         self.t_sensed = max(self.t_sensed, s.t_now)
+        self.sensed_wall, self.last_tick = self.clock(), s.tick
         if self.state != "ok":
             self.state = "ok"
             self._log(f"data again at t = {s.t_now:g} s: failsafe off")
             self._heartbeat(force=True)
 
     def _on_tick(self, tick: Tick) -> None:
+        if self.realtime:  # the start: the wall-clock watchdog runs from here
+            if self.sensed_wall is None:
+                self.sensed_wall = self.clock()
+            return
         self.t_seen = max(self.t_seen, tick.t)
         if self.t_seen - self.t_sensed > self.watchdog + 1e-9:
-            if self.state != "failsafe":
-                self.state = "failsafe"
-                self._log(f"no data for {self.t_seen - self.t_sensed:g} s at t = "
-                          f"{self.t_seen:g} s: failsafe")
-                self._heartbeat(force=True)
-            self.bus.put(self.keys.cmd(self.id), encode(Command(
-                tick=tick.tick, id=self.id, u=np.zeros(self.n_input), mode="failsafe",
-                formation=self.formation)))
+            self._failsafe(tick.tick)
+
+    def _failsafe(self, tick: int) -> None:
+        if self.state != "failsafe":
+            self.state = "failsafe"
+            self._log(f"no data for {self.t_seen - self.t_sensed:g} s at t = "
+                      f"{self.t_seen:g} s: failsafe")
+            self._heartbeat(force=True)
+        self.bus.put(self.keys.cmd(self.id), encode(Command(
+            tick=tick, id=self.id, u=np.zeros(self.n_input), mode="failsafe",
+            formation=self.formation)))
+        self.next_hb = self.clock() + self.heartbeat
 
     def _heartbeat(self, force: bool = False) -> None:
         now = self.clock()
@@ -184,7 +195,11 @@ class Agent:
         self.formation = w.formation
         self.watchdog, self.heartbeat = w.watchdog, w.heartbeat
         self.t_seen = self.t_sensed = w.t
+        self.realtime, self.speed = w.clock == "realtime", w.speed
+        self.sensed_wall: float | None = None  # realtime: armed by the world's start
         k = self.keys
+        # lockstep: the watchdog counts sim time by the world's clock messages; realtime:
+        # by the agent's own wall clock (sim time runs at `speed`) from the world's start
         for expr in (k.sense(self.id), k.ctl(self.id), k.formation, k.tick, k.done):
             self.bus.subscribe(expr, self.inbox)
         self.bus.token(k.alive("agent", self.id))
@@ -197,9 +212,22 @@ class Agent:
         while True:
             item = (self.deferred.pop(0) if self.deferred
                     else self.inbox.get(max(0.0, self.next_hb - self.clock())))
+            if self.realtime:
+                self._watch_wall_clock()
             self._heartbeat()
             if item is not None and self._dispatch(item):
                 return 0
+
+    def _watch_wall_clock(self) -> None:
+        """realtime: no sense message for ``watchdog`` sim seconds of wall time -> failsafe,
+        asked for again every heartbeat period while it lasts."""
+        now = self.clock()
+        if self.sensed_wall is None:
+            return
+        stale = (now - self.sensed_wall) * self.speed
+        if stale > self.watchdog and now >= self.next_hb:
+            self.t_seen = self.t_sensed + stale
+            self._failsafe(self.last_tick)
 
     def _dispatch(self, item: tuple[str, bytes]) -> bool:
         """Handle one message; True when the agent must stop (removed, or the run ended)."""

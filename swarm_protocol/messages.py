@@ -115,54 +115,72 @@ def _check_plain(msg: str, field: str, v: Any, depth: int = 0) -> Any:
     _fail(msg, field, f"{type(v).__name__} is not plain data")
 
 
-def _decode_field(msg: str, field: str, kind: _Kind, v: Any) -> Any:
-    if kind.name in ("int", "id", "opt_id"):
-        if not isinstance(v, int) or isinstance(v, bool):
-            _fail(msg, field, f"expected an integer, got {type(v).__name__}")
-        lo = {"int": -(2**53), "id": 0, "opt_id": -1}[kind.name]
-        hi = 2**53 if kind.name == "int" else MAX_ID
-        if not lo <= v <= hi:
-            _fail(msg, field, f"{v} is out of range [{lo}, {hi}]")
-        return v
-    if kind.name == "float":
-        if isinstance(v, bool) or not isinstance(v, int | float):
+_INT_RANGE = {"int": (-(2**53), 2**53), "id": (0, MAX_ID), "opt_id": (-1, MAX_ID)}
+
+
+def _dec_int(msg: str, field: str, kind: _Kind, v: Any) -> int:
+    if type(v) is not int:  # bool is a subclass of int: refused too
+        _fail(msg, field, f"expected an integer, got {type(v).__name__}")
+    lo, hi = _INT_RANGE[kind.name]
+    if not lo <= v <= hi:
+        _fail(msg, field, f"{v} is out of range [{lo}, {hi}]")
+    return v
+
+
+def _dec_float(msg: str, field: str, kind: _Kind, v: Any) -> float:
+    if type(v) is not float:
+        if type(v) is not int:
             _fail(msg, field, f"expected a number, got {type(v).__name__}")
         v = float(v)
-        if not math.isfinite(v):
-            _fail(msg, field, f"{v} is not finite")
-        return v
-    if kind.name == "str":
-        if not isinstance(v, str) or len(v) > MAX_STR:
-            _fail(msg, field, f"expected a string of at most {MAX_STR} characters")
-        return v
-    if kind.name == "choice":
-        if v not in kind.choices:
-            _fail(msg, field, f"{v!r} is not one of {', '.join(kind.choices)}")
-        return v
-    if kind.name == "tables":
-        if not isinstance(v, dict):
-            _fail(msg, field, f"expected a map, got {type(v).__name__}")
-        return _check_plain(msg, field, v)
-    # arrays
-    if not isinstance(v, dict) or set(v) != {"shape", "data"}:
+    if not math.isfinite(v):
+        _fail(msg, field, f"{v} is not finite")
+    return v
+
+
+def _dec_str(msg: str, field: str, kind: _Kind, v: Any) -> str:
+    if not isinstance(v, str) or len(v) > MAX_STR:
+        _fail(msg, field, f"expected a string of at most {MAX_STR} characters")
+    return v
+
+
+def _dec_choice(msg: str, field: str, kind: _Kind, v: Any) -> str:
+    if v not in kind.choices:
+        _fail(msg, field, f"{v!r} is not one of {', '.join(kind.choices)}")
+    return v
+
+
+def _dec_tables(msg: str, field: str, kind: _Kind, v: Any) -> dict:
+    if not isinstance(v, dict):
+        _fail(msg, field, f"expected a map, got {type(v).__name__}")
+    return _check_plain(msg, field, v)
+
+
+def _dec_array(msg: str, field: str, kind: _Kind, v: Any) -> NDArray:
+    if type(v) is not dict or len(v) != 2 or "shape" not in v or "data" not in v:
         _fail(msg, field, "expected an array {shape, data}")
     shape, data = v["shape"], v["data"]
-    if (not isinstance(shape, list) or len(shape) != len(kind.shape)
-            or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_ID
-                       for s in shape)):
+    if (type(shape) is not list or len(shape) != len(kind.shape)
+            or not all(type(s) is int and 0 <= s <= MAX_ID for s in shape)):
         _fail(msg, field, f"bad shape {shape!r}, expected {len(kind.shape)} dimensions")
     for got, want in zip(shape, kind.shape, strict=True):
         if want is not None and got != want:
             _fail(msg, field, f"shape {tuple(shape)}, expected {kind.shape}")
-    if not isinstance(data, bytes) or len(data) != 8 * math.prod(shape):
+    if type(data) is not bytes or len(data) != 8 * math.prod(shape):
         _fail(msg, field, f"{len(data) if isinstance(data, bytes) else type(data).__name__} "
               f"bytes of data for shape {tuple(shape)}")
     a = np.frombuffer(data, dtype=kind.dtype).reshape(shape)
-    if kind.dtype == "<f8" and not np.all(np.isfinite(a)):
-        _fail(msg, field, "NaN or inf in the array")
-    if kind.dtype == "<i8" and a.size and (a.min() < 0 or a.max() > MAX_ID):
+    if kind.dtype == "<f8":
+        if not np.isfinite(a).all():
+            _fail(msg, field, "NaN or inf in the array")
+    elif a.size and (a.min() < 0 or a.max() > MAX_ID):
         _fail(msg, field, "an id out of range")
-    return a.astype(np.float64 if kind.dtype == "<f8" else np.int64)  # own, writable copy
+    return a.copy()  # its own, writable memory (little-endian float64 / int64 here)
+
+
+#: one decoder per field kind (looked up once per message type, at registration)
+_DECODERS = {"int": _dec_int, "id": _dec_int, "opt_id": _dec_int, "float": _dec_float,
+             "str": _dec_str, "choice": _dec_choice, "tables": _dec_tables,
+             "array": _dec_array}
 
 
 def _encode_field(kind: _Kind, v: Any) -> Any:
@@ -179,6 +197,7 @@ def _encode_field(kind: _Kind, v: Any) -> Any:
 class _Message:
     TYPE: ClassVar[str]
     FIELDS: ClassVar[dict[str, _Kind]]
+    DECODE: ClassVar[tuple]
 
     def check(self) -> None:
         """Cross-field rules (shapes that must agree); raises DecodeError."""
@@ -205,6 +224,7 @@ def _message(type_name: str, **fields: _Kind):
     def wrap(cls):
         cls = dataclass(frozen=True, eq=False)(cls)
         cls.TYPE, cls.FIELDS = type_name, fields
+        cls.DECODE = tuple((name, _DECODERS[kind.name], kind) for name, kind in fields.items())
         names = [f.name for f in dataclasses.fields(cls)]
         assert names == list(fields), (type_name, names)
         MESSAGES[type_name] = cls
@@ -238,12 +258,13 @@ class Join(_Message):
 
 
 @_message("welcome", nonce=STR, id=ID, tick=INT, t=FLOAT, model=STR, n_input=INT,
-          tables=TABLES, formation=INT, clock=_choice("lockstep", "realtime"), watchdog=FLOAT,
-          heartbeat=FLOAT)
+          tables=TABLES, formation=INT, clock=_choice("lockstep", "realtime"), speed=FLOAT,
+          watchdog=FLOAT, heartbeat=FLOAT)
 class Welcome(_Message):
     """The world's answer to a join: the agent's id, the law's tables in force (steering,
     repulsion, ..., dynamics), the formation sequence number they belong to, the clock
-    mode, the stale-data watchdog [s sim time] and the heartbeat period [s wall]."""
+    mode and speed (sim s per wall s, realtime), the stale-data watchdog [s sim time] and
+    the heartbeat period [s wall]."""
 
     nonce: str
     id: int
@@ -254,6 +275,7 @@ class Welcome(_Message):
     tables: dict
     formation: int
     clock: str
+    speed: float
     watchdog: float
     heartbeat: float
 
@@ -417,10 +439,10 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None) -> Any:
     if extra:
         raise DecodeError(f"{cls.TYPE}: {sorted(extra)[0]}: unknown field")
     values = {}
-    for name, kind in cls.FIELDS.items():
+    for name, dec, kind in cls.DECODE:
         if name not in raw:
             raise DecodeError(f"{cls.TYPE}: {name}: missing")
-        values[name] = _decode_field(cls.TYPE, name, kind, raw[name])
+        values[name] = dec(cls.TYPE, name, kind, raw[name])
     msg = cls(**values)
     msg.check()
     return msg
@@ -445,7 +467,7 @@ EXAMPLES: dict[str, _Message] = {
     "tick": Tick(tick=42, t=4.2),
     "join": Join(nonce="3f2a9c", requested_id=-1, pid=4242),
     "welcome": Welcome(nonce="3f2a9c", id=7, tick=0, t=0.0, model="point_mass", n_input=3,
-                       tables=_TABLES, formation=0, clock="lockstep", watchdog=1.0,
+                       tables=_TABLES, formation=0, clock="lockstep", speed=1.0, watchdog=1.0,
                        heartbeat=0.1),
     "formation": Formation(seq=1, apply_at=30.0, tables=_TABLES),
     "sense": Sense(tick=42, t=4.1, t_now=4.2, id=7, pos=np.array([1.0, 2.0, 0.0]),

@@ -70,11 +70,15 @@ def test_ring_forms_under_latency_jitter_and_loss(tmp_path):
     assert got["metrics"]["collisions"] == 0
 
 
-def test_total_loss_to_one_agent_puts_it_in_failsafe_and_the_rest_stay_safe(tmp_path):
+@pytest.mark.parametrize(("clock", "speed"), [("lockstep", None), ("realtime", 3.0)])
+def test_total_loss_to_one_agent_puts_it_in_failsafe_and_the_rest_stay_safe(tmp_path, clock,
+                                                                            speed):
+    """The watchdog counts sim time by the world's clock (lockstep) or by the agent's own
+    wall clock at the run's speed (realtime)."""
     driver = Driver(free_endpoint())
     got = swarm_up("fig4_14_ring", ["agents.n=8", "t_end=15.0", *BOUNDED,
                                     'links=[{agent = 3, direction = "down", loss = 1.0}]'],
-                   tmp_path, driver)
+                   tmp_path, driver, clock=clock, speed=speed)
     states = [(e.agent, e.text) for _, e in driver.events if e.kind == "state"]
     assert (3, "agent 3 is failsafe") in states
     assert got["runtime"]["failsafe_ticks"] > 0
@@ -96,7 +100,7 @@ def test_sigkill_is_detected_within_a_second_and_a_new_process_joins(tmp_path):
         procs.procs["agent-3"].send_signal(signal.SIGKILL)
 
     driver = Driver(free_endpoint()).at(5.0, kill).at(5.5, lambda p, d: d.start_agent("new"))
-    got = swarm_up("fig4_14_ring", ["agents.n=10", "t_end=80.0", *BOUNDED], tmp_path, driver)
+    got = swarm_up("fig4_14_ring", ["agents.n=10", "t_end=120.0", *BOUNDED], tmp_path, driver)
     fails = [(w, e) for w, e in driver.events if e.kind == "fail" and e.agent == 3]
     assert fails and "liveliness" in fails[0][1].text
     assert fails[0][0] - killed["wall"] < 1.0
@@ -189,15 +193,22 @@ def test_garbage_on_the_real_bus_is_counted_and_changes_nothing(tmp_path):
             (k.heartbeat(42), encode(EXAMPLES["heartbeat"])), (k.join, b"junk"),
             (k.sense(0), b"\xff"), (k.formation, b"\x01"), (k.tick, b"")]
 
-    def flood(procs, d):
-        with ZenohBus(d.endpoint) as rogue:
-            for key, payload in junk:
-                rogue.put(key, payload)
-            time.sleep(0.5)
+    rogue: list = []
 
-    over = ["agents.n=4", "t_end=6.0"]
-    driver = Driver(free_endpoint()).at(1.0, flood)
-    got = swarm_up("fig4_14_ring", over, tmp_path, driver)
+    def connect(procs, d):  # at the first telemetry: the router is up
+        rogue.append(ZenohBus(d.endpoint))
+
+    def flood(procs, d):  # sent at t = 1 s of 20 (a thousand ticks): seconds to spare
+        for key, payload in junk:
+            rogue[0].put(key, payload)
+
+    over = ["agents.n=4", "t_end=20.0"]
+    driver = Driver(free_endpoint()).at(0.0, connect).at(1.0, flood)
+    try:
+        got = swarm_up("fig4_14_ring", over, tmp_path, driver)
+    finally:
+        for bus in rogue:
+            bus.close()
     ref = batch_json("fig4_14_ring", over)
     assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) <= 1e-9
     assert got["runtime"]["bad_messages"] >= 6 and got["runtime"]["bad_senders"] >= 5

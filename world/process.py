@@ -5,8 +5,8 @@ orchestration as the batch simulator (:func:`swarm.run.run_scenario`: stages, fa
 metric, the JSON contract), plugged in as its :class:`~swarm.run.Runtime`, so the two
 cannot drift apart: only where the commands come from differs. Each control tick it
 
-1. publishes the clock (``world/tick``, at most every 0.1 s of sim time: the agents'
-   watchdogs need no more);
+1. publishes the clock (``world/tick``; lockstep: at most every 0.1 s of sim time, the
+   agents' watchdogs need no more; realtime: once, at the start, to arm them);
 2. computes every agent's neighbours within Z_r (the O(N) cell list) and sends each agent
    one ``sense`` message through its downlink (delay, jitter, Bernoulli and
    Gilbert-Elliott loss, :mod:`world.core.impairment`, scheduled in sim time);
@@ -134,6 +134,7 @@ class _Stats:
     cmd_received: int = 0
     cmd_lost: int = 0
     failsafe: int = 0
+    unanswered: int = 0  # sense messages delivered whose command never came
     #: [s wall] sense sent -> its command back (per command), and, in realtime, how late a
     #: packet left against its scheduled arrival (the injected latency's fidelity)
     loop: list = field(default_factory=list)
@@ -281,7 +282,7 @@ class World:
         self.bus.put(self.keys.welcome(nonce), encode(Welcome(
             nonce=nonce, id=agent_id, tick=self.tick, t=self.t, model=self.model.name,
             n_input=self.law.n_input, tables=_plain(self.tables), formation=self.formation,
-            clock=self.cfg.clock, watchdog=self.rt["watchdog"],
+            clock=self.cfg.clock, speed=self.cfg.speed, watchdog=self.rt["watchdog"],
             heartbeat=self.rt["heartbeat"])))
 
     def _admit(self, wanted: list[int], timeout: float, what: str) -> None:
@@ -411,6 +412,9 @@ class World:
     def finish(self, t: float, reason: str) -> None:
         self.t = t
         self.wall_run = self.clock() - self.wall0 if self.wall0 is not None else 0.0
+        self.pump(0.0)  # the last commands in
+        # unanswered: delivered before the last tick and never answered
+        self.stats.unanswered += sum(1 for (_, k) in self.sent_at if k < self.tick)
         done = encode(Done(t=t, reason=reason))
         self.bus.put(self.keys.done, done)
 
@@ -420,6 +424,7 @@ class World:
                 "bad_senders": len(s.bad), "late_commands": s.late,
                 "sense_sent": s.sense_sent, "sense_lost": s.sense_lost,
                 "commands_received": s.cmd_received, "commands_lost": s.cmd_lost,
+                "commands_unanswered": s.unanswered,
                 "failsafe_ticks": s.failsafe, "ticks": self.tick,
                 "wall_s": getattr(self, "wall_run", 0.0),
                 "loop_ms": _percentiles(s.loop), "delivery_error_ms":
@@ -521,9 +526,9 @@ class _Source:
             self._pace(t)
         w.pump(0.0)
         expected = self._deliver(t)  # what fell due by now goes first
-        if t + 1e-9 >= w.next_clock:  # the agents' clock (for their watchdog): <= 10 Hz
-            w.bus.put(w.keys.tick, encode(Tick(tick=w.tick, t=t)))
-            w.next_clock = t + CLOCK_DT
+        if t + 1e-9 >= w.next_clock:  # the agents' clock (for their watchdog): <= 10 Hz;
+            w.bus.put(w.keys.tick, encode(Tick(tick=w.tick, t=t)))  # realtime: once, the
+            w.next_clock = t + CLOCK_DT if w.cfg.clock == "lockstep" else math.inf  # start
         ids = self.live["ids"]
         pos = w.model.positions(x)
         vel = w.model.velocities(x) if w.model.velocities is not None else u
@@ -544,7 +549,9 @@ class _Source:
                 nbr_ids=ids[js], nbr_pos=pos[js], nbr_vel=vel[js], formation=w.formation))))
         expected.update(self._deliver(t))
         if len(w.sent_at) > 4 * len(ids) + 1000:  # commands that never came (lost, failed)
-            w.sent_at = {k: v for k, v in w.sent_at.items() if k[1] >= w.tick - 50}
+            keep = {k: v for k, v in w.sent_at.items() if k[1] >= w.tick - 50}
+            w.stats.unanswered += len(w.sent_at) - len(keep)
+            w.sent_at = keep
         if w.cfg.clock == "lockstep":
             self._await(expected)
         else:

@@ -3,7 +3,8 @@
 * ``rtt``: the sense -> command round trip through a real ``swarm agent`` process (decode,
   the law, encode, over a zenoh router on 127.0.0.1), against raw zenoh-python ping-pong
   (a pong process echoing through a FIFO channel: no codec, no law) and a raw TCP socket
-  echo, back to back and paced at 50 Hz; p50 and p99 [ms]; ``rtt_ratio_vs_zenoh_p50``.
+  echo, back to back and paced at 50 Hz, in interleaved rounds (a slow spell of the
+  machine hits all three alike); p50 and p99 [ms]; ``rtt_ratio_vs_zenoh_p50``.
 * ``lockstep``: control ticks per second of a 30-agent lockstep run (Fig. 4.14's ring) and
   ``rss_mb_per_agent``: each agent process's resident and proportional set size (PSS counts
   shared pages, such as the interpreter's and numba's, once per sharer) [MB].
@@ -58,6 +59,9 @@ while True:
 """
 
 
+ROUNDS = 5  # the round-trip figures are gathered in this many interleaved rounds
+
+
 def _free_endpoint() -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -107,7 +111,8 @@ def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
             tables = EXAMPLES["welcome"].tables
             bus.put(keys.welcome(join.nonce), encode(Welcome(
                 nonce=join.nonce, id=0, tick=0, t=0.0, model="point_mass", n_input=3,
-                tables=tables, formation=0, clock="lockstep", watchdog=1e9, heartbeat=10.0)))
+                tables=tables, formation=0, clock="lockstep", speed=1.0, watchdog=1e9,
+                heartbeat=10.0)))
             inbox.get(30.0)  # the first heartbeat: ready
             sense = EXAMPLES["sense"]
             tick = [0]
@@ -126,9 +131,6 @@ def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
                         decode(payload, Command)
                         return
 
-            _loop(send_sense, recv_cmd, 100, None)  # warm up
-            out["ours"] = {"back_to_back": _stats(_loop(send_sense, recv_cmd, n, None)),
-                           "paced_50hz": _stats(_loop(send_sense, recv_cmd, n_paced, 50.0))}
             # ---- raw zenoh ping-pong (same payload size, no codec, no law)
             pong = subprocess.Popen([sys.executable, "-c", _ZENOH_PONG, endpoint],
                                     stdout=subprocess.PIPE, text=True)
@@ -138,31 +140,30 @@ def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
             bus.subscribe("bench/pong", pongs)
             payload = encode(EXAMPLES["sense"])
             time.sleep(0.5)  # the pong's subscription reaches the router
-            _loop(lambda: bus.put("bench/ping", payload), lambda: pongs.get(10.0), 100, None)
-            out["zenoh"] = {
-                "back_to_back": _stats(_loop(lambda: bus.put("bench/ping", payload),
-                                             lambda: pongs.get(10.0), n, None)),
-                "paced_50hz": _stats(_loop(lambda: bus.put("bench/ping", payload),
-                                           lambda: pongs.get(10.0), n_paced, 50.0))}
-        # ---- raw TCP echo
-        tcp = subprocess.Popen([sys.executable, "-c", _TCP_PONG], stdout=subprocess.PIPE,
-                               text=True)
-        procs.append(tcp)
-        port = int(tcp.stdout.readline())
-        with socket.create_connection(("127.0.0.1", port)) as c:
-            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            frame = len(payload).to_bytes(4, "little") + payload
-            f = c.makefile("rb")
-
-            def tsend():
-                c.sendall(frame)
-
-            def trecv():
-                f.read(len(frame))
-
-            _loop(tsend, trecv, 100, None)
-            out["tcp"] = {"back_to_back": _stats(_loop(tsend, trecv, n, None)),
-                          "paced_50hz": _stats(_loop(tsend, trecv, n_paced, 50.0))}
+            # ---- raw TCP echo
+            tcp = subprocess.Popen([sys.executable, "-c", _TCP_PONG], stdout=subprocess.PIPE,
+                                   text=True)
+            procs.append(tcp)
+            port = int(tcp.stdout.readline())
+            with socket.create_connection(("127.0.0.1", port)) as c:
+                c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                frame = len(payload).to_bytes(4, "little") + payload
+                f = c.makefile("rb")
+                pairs = {
+                    "ours": (send_sense, recv_cmd),
+                    "zenoh": (lambda: bus.put("bench/ping", payload), lambda: pongs.get(10.0)),
+                    "tcp": (lambda: c.sendall(frame), lambda: f.read(len(frame))),
+                }
+                # interleaved rounds: a slow spell of this shared machine hits all three
+                samples = {k: {"back_to_back": [], "paced_50hz": []} for k in pairs}
+                for snd, rcv in pairs.values():
+                    _loop(snd, rcv, 100, None)  # warm up
+                for _ in range(ROUNDS):
+                    for k, (snd, rcv) in pairs.items():
+                        samples[k]["back_to_back"] += _loop(snd, rcv, n // ROUNDS, None)
+                        samples[k]["paced_50hz"] += _loop(snd, rcv, n_paced // ROUNDS, 50.0)
+                for k, modes in samples.items():
+                    out[k] = {m: _stats(v) for m, v in modes.items()}
     finally:
         for p in procs:
             p.terminate()
@@ -242,9 +243,10 @@ BOUNDED_20HZ = ['steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}', "contr
                 "integration.dt=0.01", "runtime.join_timeout=600"]
 
 
-def bench_realtime(ns=(10, 25, 50, 100, 150), t_end: float = 10.0) -> dict[str, Any]:
-    """Realtime at 20 Hz: every command back (none lost), p99 loop latency (sense sent ->
-    command back) under one period. Stops at the first N that fails."""
+def bench_realtime(ns=(10, 20, 30, 40, 50, 60, 80, 100), t_end: float = 10.0) -> dict[str, Any]:
+    """Realtime at 20 Hz: every command back (none unanswered before the last tick), p99
+    loop latency (sense sent -> command back) under one period. Stops at the first N that
+    fails."""
     period_ms = 50.0
     out: dict[str, Any] = {"control_hz": 20.0, "runs": {}}
     best = 0
@@ -253,11 +255,11 @@ def bench_realtime(ns=(10, 25, 50, 100, 150), t_end: float = 10.0) -> dict[str, 
             res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ], "realtime", Path(d))
         rt = res["runtime"]
         loop = rt["loop_ms"] or {"p99": math.inf}
-        lost = rt["sense_sent"] - rt["commands_received"]
-        ok = lost <= n and loop["p99"] < period_ms  # the last tick's commands may be cut
+        ok = rt["commands_unanswered"] == 0 and loop["p99"] < period_ms
         out["runs"][str(n)] = {"commands_received": rt["commands_received"],
-                               "sense_sent": rt["sense_sent"], "loop_ms": rt["loop_ms"],
-                               "ok": bool(ok)}
+                               "sense_sent": rt["sense_sent"],
+                               "commands_unanswered": rt["commands_unanswered"],
+                               "loop_ms": rt["loop_ms"], "ok": bool(ok)}
         if not ok:
             break
         best = n
@@ -283,7 +285,7 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
     out["lockstep"] = bench_lockstep(n=10 if quick else 30, t_end=4.0 if quick else 10.0)
     out["rss_mb_per_agent"] = out["lockstep"]["rss_mb_per_agent"]
     out["pss_mb_per_agent"] = out["lockstep"]["pss_mb_per_agent"]
-    rt = bench_realtime(ns=(5,) if quick else (10, 25, 50, 100, 150),
+    rt = bench_realtime(ns=(5,) if quick else (10, 20, 30, 40, 50, 60, 80, 100),
                         t_end=4.0 if quick else 10.0)
     out["realtime"] = rt
     out["max_agents_realtime"] = rt["max_agents_realtime"]
