@@ -163,7 +163,6 @@ class World:
         self.joins: list[Join] = []  # waiting for the next tick
         self.by_nonce: dict[str, int] = {}  # join requests answered (a resend is no new agent)
         self.failed: dict[int, str] = {}  # id -> reason, removed at the next tick
-        self.spawned: set[int] = set()  # ids requested from the launcher, not yet joined
         self.failsafe: set[int] = set()  # agents whose vehicle is in failsafe
         self.collided: set[tuple[int, int]] = set()
         self.answered: dict[int, int] = {}  # agent -> last tick answered
