@@ -235,10 +235,12 @@ def _up_parser(sub) -> None:
 def _up_main(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from swarm.run import build_plan
     from swarm.up import Launch, up
 
     sc = _load(args.scenario, args.overrides + ([f"agents.n={args.agents}"]
                                                 if args.agents is not None else []))
+    build_plan(sc)  # every stage's law and the model: a bad value stops here, not in a process
     run_dir = Path(args.run_dir or f"runs/{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     cfg = Launch(sc, args.scenario, args.overrides, args.connect, args.swarm, args.clock,
                  args.speed, run_dir, args.agents, not args.no_router)

@@ -144,6 +144,15 @@ def test_unreachable_router_is_one_line_and_exit_2():
     assert "Traceback" not in r.stderr
 
 
+def test_a_bad_law_parameter_stops_swarm_up_before_any_process_starts(tmp_path):
+    r = _swarm("up", "fig4_14_ring", "--headless", "--set", "steering.mu=oops",
+               "--connect", free_endpoint(), "--run-dir", str(tmp_path / "run"))
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "swarm up: --set: steering.mu: must be a number, got 'oops'"]
+    assert not (tmp_path / "run").exists()
+
+
 def test_port_in_use_is_one_line_and_exit_2(tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
