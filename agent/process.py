@@ -45,11 +45,12 @@ from swarm_protocol.messages import (
     decode,
     encode,
 )
+from swarm_protocol.validate import RunFailure
 
 __all__ = ["Agent", "AgentConfig", "AgentError", "main", "run"]
 
 
-class AgentError(RuntimeError):
+class AgentError(RunFailure):
     """The agent cannot run (no world answered); one line for the user."""
 
 

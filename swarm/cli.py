@@ -15,11 +15,9 @@ import time
 from collections.abc import Sequence
 
 from swarm_protocol.scenario import ScenarioError
-from swarm_protocol.validate import ParameterError
+from swarm_protocol.validate import ParameterError, RunFailure
 
 DEFAULT_SCENARIO = "fig4_14_ring"
-#: errors that are the user's or the environment's, reported in one line (no traceback)
-_RUNTIME_ERRORS = ("BusError", "WorldError", "AgentError", "UpError")
 
 
 def _sim_parser(sub) -> None:
@@ -238,12 +236,14 @@ def _up_main(args: argparse.Namespace) -> int:
     from swarm.run import build_plan
     from swarm.up import Launch, up
 
-    sc = _load(args.scenario, args.overrides + ([f"agents.n={args.agents}"]
-                                                if args.agents is not None else []))
+    overrides = args.overrides + ([f"agents.n={args.agents}"] if args.agents is not None
+                                  else [])
+    sc = _load(args.scenario, overrides)
     build_plan(sc)  # every stage's law and the model: a bad value stops here, not in a process
     run_dir = Path(args.run_dir or f"runs/{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    cfg = Launch(sc, args.scenario, args.overrides, args.connect, args.swarm, args.clock,
-                 args.speed, run_dir, args.agents, not args.no_router)
+    cfg = Launch(sc, args.scenario, overrides, run_dir, connect=args.connect,
+                 swarm=args.swarm, clock=args.clock, speed=args.speed,
+                 router=not args.no_router)
     print(f"swarm up: {sc.name}, {sc['agents']['n']} agents, logs in {run_dir}",
           file=sys.stderr)
     wall0 = time.perf_counter()
@@ -283,11 +283,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ParameterError, ScenarioError) as exc:
         print(f"swarm {args.verb}: {exc}", file=sys.stderr)
         return 2
-    except Exception as exc:  # the runtime's one-line errors (bus, join, launch)
-        if type(exc).__name__ not in _RUNTIME_ERRORS:
-            raise
+    except RunFailure as exc:  # the runtime's one-line errors (bus, join, launch)
         print(f"swarm {args.verb}: {exc}", file=sys.stderr)
-        return 2 if type(exc).__name__ == "BusError" else 1
+        return exc.exit_code
     except KeyboardInterrupt:
         print(f"swarm {args.verb}: interrupted", file=sys.stderr)
         return 130

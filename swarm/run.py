@@ -247,8 +247,10 @@ class Runtime(Protocol):
         """The command source of one segment (``live["ids"]``: the rows' agent ids)."""
         ...
 
-    def observe(self, t: float, x: Array, u: Array, ids: NDArray[np.int64]) -> None:
-        """Every control tick: the true state and the commands in force (telemetry)."""
+    def observe(self, t: float, x: Array, u: Array, ids: NDArray[np.int64], min_sep: float,
+                close: list[tuple[int, int]]) -> None:
+        """Every control tick: the true state, the commands in force, the smallest
+        separation [m] (inf for one agent) and the id pairs closer than d_collision."""
 
     def fault(self, t: float, event: dict, x: Array, ids: NDArray[np.int64]) -> None:
         """A scheduled fault was applied (agents removed or added)."""
@@ -301,24 +303,25 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
         def monitor(t, xs, u, acc=acc, law=law, claim=claim, d_col=d_col, m=m, live=live,
                     ticks=ticks, every=every):
             pos = model.positions(xs)
-            vel = model.velocities(xs) if model.velocities is not None else u
+            vel = model.velocity(xs, u)
             if u.shape[1] == 3:
                 acc.max_force = max(acc.max_force, float(np.sqrt((u * u).sum(1)).max()))
             else:  # speed/heading: the commanded speed V_d
                 acc.max_force = max(acc.max_force, float(u[:, 0].max()))
             acc.max_speed = max(acc.max_speed, float(np.sqrt((vel * vel).sum(1)).max()))
+            sep, close = math.inf, []
             if pos.shape[0] > 1:
                 sep = closest_pair(pos)
                 acc.min_sep = min(acc.min_sep, sep)
                 if sep < d_col:
                     nb = neighbours_within(pos, d_col) if d_col > 0 else None
                     if nb is not None:
-                        for i in range(pos.shape[0]):
-                            for j in nb.of(i):
-                                if i < j:
-                                    acc.collided.add((int(live["ids"][i]), int(live["ids"][j])))
+                        ids_now = live["ids"]
+                        close = [(int(ids_now[i]), int(ids_now[j]))
+                                 for i in range(pos.shape[0]) for j in nb.of(i) if i < j]
+                        acc.collided.update(close)
             if runtime is not None:
-                runtime.observe(t, xs, u, live["ids"])
+                runtime.observe(t, xs, u, live["ids"], sep, close)
             if claim and (integ["method"] == "dopri5" or ticks[0] % every == 0):
                 acc.energies[-1].append(energy(t, pos, vel, m, law.steering, law.pair))
             ticks[0] += 1
@@ -368,10 +371,10 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                     runtime.fault(t, ev, x, ids)
 
         pos_end = model.positions(x)
-        vel_end = model.velocities(x) if model.velocities is not None else u_prev
+        vel_end = model.velocity(x, u_prev)
         stage_out.append(_stage_metrics(sc, stage, law, model.name, pos_end, vel_end, acc))
 
-    vel_final = model.velocities(x) if model.velocities is not None else u_prev
+    vel_final = model.velocity(x, u_prev)
     return RunResult(sc, t_s, pos_s, id_s, u_s, x, ids, stage_out, events, model.name,
                      np.asarray(vel_final), x_s)
 

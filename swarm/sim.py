@@ -36,7 +36,8 @@ from world.core.neighbours import neighbours_within
 
 Array = NDArray[np.float64]
 
-__all__ = ["CommandSource", "LawSource", "SimConfig", "SimResult", "saturate", "simulate"]
+__all__ = ["CommandSource", "LawSource", "SimConfig", "SimResult", "actuator_limit", "saturate",
+           "simulate"]
 
 
 def saturate(u: Array, u_max: float) -> Array:
@@ -46,6 +47,13 @@ def saturate(u: Array, u_max: float) -> Array:
     norm = np.sqrt(np.einsum("ij,ij->i", u, u))
     scale = np.minimum(1.0, np.divide(u_max, norm, out=np.ones_like(norm), where=norm > 0))
     return u * scale[:, None]
+
+
+def actuator_limit(u: Array, u_max: float) -> Array:
+    """Commands as the actuators deliver them: a force or velocity command (N, 3) scaled
+    to |u| <= u_max; a speed/heading command (N, 2) as it is (its limits are the vehicle
+    model's)."""
+    return u if u.shape[1] == 2 else saturate(u, u_max)
 
 
 @dataclass(frozen=True)
@@ -131,16 +139,10 @@ class NeighbourCache:
         return self.lists
 
 
-def _velocities(model: Model, x: Array, u_last: Array) -> Array:
-    if model.velocities is not None:
-        return model.velocities(x)
-    return u_last  # first-order: the velocity is the command
-
-
 def _command(cfg: SimConfig, t: float, x: Array, u_last: Array,
              cache: NeighbourCache | None = None) -> Array:
     pos = cfg.model.positions(x)
-    vel = _velocities(cfg.model, x, u_last)
+    vel = cfg.model.velocity(x, u_last)
     if not math.isfinite(cfg.law.pair.Zr):
         nbrs = None
     elif cache is not None:
@@ -148,7 +150,7 @@ def _command(cfg: SimConfig, t: float, x: Array, u_last: Array,
     else:
         nbrs = neighbours_within(pos, cfg.law.pair.Zr)
     u = swarm_command(cfg.law, t, pos, vel, nbrs)
-    return u if u.shape[1] == 2 else saturate(u, cfg.u_max)
+    return actuator_limit(u, cfg.u_max)
 
 
 class CommandSource(Protocol):

@@ -15,6 +15,7 @@ import contextlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -23,16 +24,17 @@ from pathlib import Path
 from typing import Any
 
 from swarm_protocol.bus import Inbox
-from swarm_protocol.keys import Keys
+from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
 from swarm_protocol.messages import DecodeError, Spawn, decode
 from swarm_protocol.scenario import Scenario
+from swarm_protocol.validate import RunFailure
 
-__all__ = ["Launch", "UpError", "up"]
+__all__ = ["Launch", "UpError", "free_endpoint", "up", "up_scenario"]
 
 GRACE = 3.0  # [s] between SIGTERM and SIGKILL
 
 
-class UpError(RuntimeError):
+class UpError(RunFailure):
     """The swarm could not run (a process failed); one line for the user."""
 
 
@@ -40,20 +42,38 @@ class UpError(RuntimeError):
 class Launch:
     """What `swarm up` starts (one typed config, built once by the CLI)."""
 
-    scenario: Scenario
+    scenario: Scenario  # loaded from source with overrides (the world loads the same)
     source: str  # the scenario name or path, as given
     overrides: list[str]
-    connect: str
-    swarm: str
-    clock: str | None
-    speed: float | None
     run_dir: Path
-    agents: int | None = None  # --agents N: override agents.n
+    connect: str = DEFAULT_ENDPOINT
+    swarm: str = "default"
+    clock: str | None = None  # None: the scenario's runtime.clock
+    speed: float | None = None
     router: bool = True  # start a router (else use the one at --connect)
     #: agents run at this niceness above the world and the router: on a loaded machine
     #: the radio's timing (the world delivering each packet when it falls due) goes first
     agent_nice: int = 5
     env: dict[str, str] = field(default_factory=dict)
+
+
+def free_endpoint() -> str:
+    """A TCP endpoint on 127.0.0.1 whose port is free now (for runs side by side)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def up_scenario(source: str, overrides: list[str], run_dir: Path, on_start: Any = None,
+                **options: Any) -> dict[str, Any]:
+    """Load a scenario (a name from scenarios/ or a path) and run it with `swarm up`;
+    ``options`` are Launch's (connect defaults to a free port)."""
+    import scenarios
+    from swarm_protocol.scenario import find_scenario, load_scenario
+
+    sc = load_scenario(find_scenario(source, scenarios.folder()), list(overrides))
+    options.setdefault("connect", free_endpoint())
+    return up(Launch(sc, source, list(overrides), run_dir, **options), on_start=on_start)
 
 
 def _cmd(*args: str) -> list[str]:
@@ -110,9 +130,7 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
     with contextlib.suppress(FileNotFoundError):
         result_path.unlink()
     sets = [a for o in cfg.overrides for a in ("--set", o)]
-    if cfg.agents is not None:
-        sets += ["--set", f"agents.n={cfg.agents}"]
-    n = cfg.agents if cfg.agents is not None else cfg.scenario["agents"]["n"]
+    n = cfg.scenario["agents"]["n"]
     common = ["--connect", cfg.connect, "--swarm", cfg.swarm]
     try:
         if cfg.router:

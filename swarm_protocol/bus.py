@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import collections
 import threading
-import time
-from collections.abc import Callable
 from typing import Any, Protocol
 
 __all__ = ["Bus", "Inbox", "MemoryBus", "key_matches"]
@@ -163,12 +161,3 @@ class MemoryBus:
     def __exit__(self, *exc) -> None:
         self.close()
 
-
-def wait_until(pred: Callable[[], bool], timeout: float, step: float = 0.005) -> bool:
-    """Poll pred for up to timeout [s wall] (for code paths that have nothing to await)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()

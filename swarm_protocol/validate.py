@@ -14,6 +14,7 @@ from typing import Any
 
 __all__ = [
     "ParameterError",
+    "RunFailure",
     "check_choice",
     "check_finite",
     "check_kwargs",
@@ -21,6 +22,13 @@ __all__ = [
     "check_positive",
     "check_positive_or_inf",
 ]
+
+
+class RunFailure(RuntimeError):
+    """A run cannot go on for a reason the user can act on (the bus, a process, a join):
+    one line, no traceback, exit ``exit_code``."""
+
+    exit_code = 1
 
 
 class ParameterError(ValueError):

@@ -14,12 +14,15 @@ import time
 import zenoh
 
 from swarm_protocol.bus import Inbox
+from swarm_protocol.validate import RunFailure
 
 __all__ = ["BusError", "ZenohBus", "open_router"]
 
 
-class BusError(RuntimeError):
+class BusError(RunFailure):
     """The bus could not be opened (router unreachable, port in use, bad endpoint)."""
+
+    exit_code = 2  # a configuration mistake, as a bad scenario value
 
 
 def _config(mode: str, listen: list[str] | None = None,

@@ -4,7 +4,6 @@ and a real zenoh router on 127.0.0.1, driven at given sim times."""
 
 from __future__ import annotations
 
-import socket
 import threading
 from pathlib import Path
 
@@ -14,7 +13,7 @@ import scenarios
 from agent.process import AgentConfig
 from agent.process import run as run_agent
 from swarm.run import run_scenario
-from swarm.up import Launch, Processes, _cmd, up
+from swarm.up import Processes, _cmd, up_scenario
 from swarm_protocol.bus import Inbox, MemoryBus
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import DecodeError, Event, Telemetry, decode
@@ -44,12 +43,6 @@ def in_memory(name, overrides=(), clock="lockstep"):
     for th in threads:
         th.join(10.0)
     return result_json(res, world), world
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def rel_diff(a, b) -> float:
@@ -120,14 +113,13 @@ class Driver:
 
 
 def swarm_up(name, overrides, tmp_path: Path, driver: Driver | None = None, clock=None,
-             speed=None, endpoint: str | None = None):
+             speed=None):
     """Run `swarm up` (real processes) and return its JSON."""
-    endpoint = endpoint or (driver.endpoint if driver else free_endpoint())
-    sc = scenario(name, overrides)
-    cfg = Launch(sc, str(scenarios.folder() / f"{name}.toml"), list(overrides), endpoint,
-                 "default", clock, speed, tmp_path / "run")
+    options = {"connect": driver.endpoint} if driver else {}
     try:
-        return up(cfg, on_start=driver.on_start if driver else None)
+        return up_scenario(name, list(overrides), tmp_path / "run",
+                           on_start=driver.on_start if driver else None, clock=clock,
+                           speed=speed, **options)
     finally:
         if driver is not None:
             driver.done()

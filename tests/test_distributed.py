@@ -20,7 +20,8 @@ import time
 import numpy as np
 import pytest
 
-from tests.runtime_util import Driver, batch_json, free_endpoint, rel_diff, swarm_up
+from swarm.up import free_endpoint
+from tests.runtime_util import Driver, batch_json, rel_diff, swarm_up
 
 #: a ring whose force is bounded (Eq. 5.6, Ch = Cz = 2 N, r = 10 m) with Fig. 4.14's
 #: agents: under a ~0.25 s loop delay (100 ms each way plus the hold) the cubic pitchfork

@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 
 from agent.core.guarantees import energy
 from swarm.run import RunResult, build_plan, run_scenario
-from swarm.sim import SimConfig, saturate
+from swarm.sim import SimConfig, actuator_limit
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys, id_from_key
 from swarm_protocol.messages import (
@@ -64,6 +64,7 @@ from swarm_protocol.messages import (
     encode,
 )
 from swarm_protocol.scenario import Scenario, ScenarioError
+from swarm_protocol.validate import RunFailure
 from world.core.build import initial_state
 from world.core.dynamics import failsafe_input
 from world.core.impairment import DOWN, UP, DelayLine, LinkSpec, Network
@@ -77,7 +78,7 @@ CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
 __all__ = ["World", "WorldConfig", "WorldError", "main", "network_from", "run"]
 
 
-class WorldError(RuntimeError):
+class WorldError(RunFailure):
     """The run cannot go on (agents did not join in time); one line for the user."""
 
 
@@ -165,8 +166,8 @@ class World:
         self.failed: dict[int, str] = {}  # id -> reason, removed at the next tick
         self.failsafe: set[int] = set()  # agents whose vehicle is in failsafe
         self.collided: set[tuple[int, int]] = set()
-        self.answered: dict[int, int] = {}  # agent -> last tick answered
-        self.sent_at: dict[tuple[int, int], float] = {}  # (agent, tick) -> wall time sent
+        #: (agent, tick) -> wall time its sense message went out, until the command comes
+        self.sent_at: dict[tuple[int, int], float] = {}
         self.stats = _Stats()
         self.events: list[dict] = []
         self.rng_join = np.random.default_rng([self.sc["agents"]["seed"], 1])
@@ -244,7 +245,6 @@ class World:
         sent = self.sent_at.pop((msg.id, msg.tick), None)
         if sent is not None and len(self.stats.loop) < _SAMPLES:
             self.stats.loop.append(agent.last_seen - sent)
-        self.answered[msg.id] = max(self.answered.get(msg.id, -1), msg.tick)
         arrival = self.net.link(UP, msg.id).send(self.t)
         if arrival is None:
             self.stats.cmd_lost += 1
@@ -280,7 +280,7 @@ class World:
     def _send_welcome(self, nonce: str, agent_id: int) -> None:
         self.bus.put(self.keys.welcome(nonce), encode(Welcome(
             nonce=nonce, id=agent_id, tick=self.tick, t=self.t, model=self.model.name,
-            n_input=self.law.n_input, tables=_plain(self.tables), formation=self.formation,
+            n_input=self.law.n_input, tables=self.tables, formation=self.formation,
             clock=self.cfg.clock, speed=self.cfg.speed, watchdog=self.rt["watchdog"],
             heartbeat=self.rt["heartbeat"])))
 
@@ -315,7 +315,7 @@ class World:
         first tick (that would be a late first tick in realtime)."""
         pos = self.model.positions(x)
         u = np.zeros((x.shape[0], self.law.n_input))
-        vel = self.model.velocities(x) if self.model.velocities is not None else u
+        vel = self.model.velocity(x, u)
         neighbours_within(pos, self.law.pair.Zr)
         closest_pair(pos)
         self.model.hold(0.0, x, u, self.mparams.vector(), self.sc["integration"]["dt"], 1)
@@ -334,7 +334,7 @@ class World:
         self.law, self.tables = law, stage.tables
         self.formation += 1
         self.bus.put(self.keys.formation, encode(Formation(
-            seq=self.formation, apply_at=stage.t0, tables=_plain(stage.tables))))
+            seq=self.formation, apply_at=stage.t0, tables=stage.tables)))
         self._event("formation", -1, f"formation {self.formation} at t = {stage.t0:g} s")
 
     def fault(self, t: float, event: dict, x: Array, ids: NDArray[np.int64]) -> None:
@@ -383,27 +383,22 @@ class World:
 
     # ---------------------------------------------------------------- ticks
 
-    def observe(self, t: float, x: Array, u: Array, ids: NDArray[np.int64]) -> None:
-        d_col = self.sc["safety"]["d_collision"]
-        if ids.size > 1 and d_col > 0:
-            pos = self.model.positions(x)
-            if closest_pair(pos) < d_col:
-                nb = neighbours_within(pos, d_col)
-                for i in range(ids.size):
-                    for j in nb.of(i):
-                        pair = (int(ids[i]), int(ids[j]))
-                        if pair[0] < pair[1] and pair not in self.collided:
-                            self.collided.add(pair)
-                            self._event("collision", pair[0], f"agents {pair[0]} and "
-                                        f"{pair[1]} closer than {d_col:g} m")
+    def observe(self, t: float, x: Array, u: Array, ids: NDArray[np.int64], min_sep: float,
+                close: list[tuple[int, int]]) -> None:
+        """A collision event for each pair the first time it comes too close; telemetry
+        every runtime.telemetry_dt (the run's monitor measured both)."""
+        for pair in close:
+            if pair not in self.collided:
+                self.collided.add(pair)
+                self._event("collision", pair[0], f"agents {pair[0]} and {pair[1]} closer "
+                            f"than {self.sc['safety']['d_collision']:g} m")
         if t + 1e-9 < self.next_telemetry:
             return
         self.next_telemetry = t + self.rt["telemetry_dt"]
-        pos = self.model.positions(x)
-        vel = self.model.velocities(x) if self.model.velocities is not None else u
-        sep = closest_pair(pos) if pos.shape[0] > 1 else 0.0
         self.bus.put(self.keys.telemetry, encode(Telemetry(
-            tick=self.tick, t=t, ids=ids, pos=pos, vel=vel, u=u, min_separation=sep)))
+            tick=self.tick, t=t, ids=ids, pos=self.model.positions(x),
+            vel=self.model.velocity(x, u), u=u,
+            min_separation=min_sep if math.isfinite(min_sep) else 0.0)))
 
     def source(self, cfg: SimConfig, live: dict) -> _Source:
         return _Source(self, cfg, live)
@@ -490,7 +485,7 @@ class _Source:
         deadline = w.clock() + w.rt["deadline"]
         while True:
             missing = [a for a, k in expected.items()
-                       if w.answered.get(a, -1) < k and a not in w.failed]
+                       if (a, k) in w.sent_at and a not in w.failed]
             if not missing:
                 return
             left = deadline - w.clock()
@@ -516,7 +511,7 @@ class _Source:
             else:
                 w.failsafe.discard(cmd.id)
                 u[i] = cmd.u
-        return u if u.shape[1] == 2 else saturate(u, self.cfg.u_max)
+        return actuator_limit(u, self.cfg.u_max)
 
     def command(self, t: float, x: Array, u: Array) -> Array:
         w = self.w
@@ -530,7 +525,7 @@ class _Source:
             w.next_clock = t + CLOCK_DT if w.cfg.clock == "lockstep" else math.inf  # start
         ids = self.live["ids"]
         pos = w.model.positions(x)
-        vel = w.model.velocities(x) if w.model.velocities is not None else u
+        vel = w.model.velocity(x, u)
         nb = neighbours_within(pos, w.law.pair.Zr)
         for i, a in enumerate(ids.tolist()):
             js = nb.of(i)
@@ -561,7 +556,7 @@ class _Source:
             w.stats.failsafe += len(fs)
             u = u.copy()
             u[fs] = failsafe_input(w.model, x[fs], w.mparams)
-            u = u if u.shape[1] == 2 else saturate(u, self.cfg.u_max)
+            u = actuator_limit(u, self.cfg.u_max)
         return u
 
     def next_change(self, t: float, t_next: float) -> float | None:
@@ -578,17 +573,6 @@ class _Source:
         w.pump(0.0)
         w._check_heartbeats()
         return bool(w.failed or w.joins)
-
-
-def _plain(tables: Any) -> Any:
-    """Scenario tables as msgpack-able plain data (tuples become lists)."""
-    if isinstance(tables, dict):
-        return {k: _plain(v) for k, v in tables.items()}
-    if isinstance(tables, list | tuple):
-        return [_plain(v) for v in tables]
-    if isinstance(tables, np.ndarray):
-        return tables.tolist()
-    return tables
 
 
 def run(cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm.up import free_endpoint, up_scenario
 from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import EXAMPLES, Command, Join, Sense, Welcome, decode, encode
@@ -62,12 +63,6 @@ while True:
 ROUNDS = 5  # the round-trip figures are gathered in this many interleaved rounds
 
 
-def _free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
 def _stats(ms: list[float]) -> dict[str, float]:
     a = np.asarray(ms)
     return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
@@ -92,7 +87,7 @@ def _loop(send, recv, n: int, paced_hz: float | None) -> list[float]:
 def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
     from swarm_protocol.zenoh_bus import ZenohBus, open_router
 
-    endpoint = _free_endpoint()
+    endpoint = free_endpoint()
     router = open_router(endpoint)
     procs: list[subprocess.Popen] = []
     out: dict[str, Any] = {"payload_bytes": len(encode(EXAMPLES["sense"]))}
@@ -193,15 +188,8 @@ def _memory(pid: int) -> tuple[float, float]:
 
 
 def _up(n: int, overrides: list[str], clock: str, run_dir: Path, measure=None):
-    import scenarios
-    from swarm.up import Launch, up
-    from swarm_protocol.scenario import load_scenario
-
-    over = [f"agents.n={n}", *overrides]
-    sc = load_scenario(scenarios.folder() / "fig4_14_ring.toml", over)
-    cfg = Launch(sc, "fig4_14_ring", over, _free_endpoint(), "default", clock,
-                 None, run_dir)
-    return up(cfg, on_start=measure)
+    return up_scenario("fig4_14_ring", [f"agents.n={n}", *overrides], run_dir,
+                       on_start=measure, clock=clock)
 
 
 def bench_lockstep(n: int = 30, t_end: float = 10.0) -> dict[str, Any]:

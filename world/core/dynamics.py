@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from swarm_protocol.validate import check_choice, check_positive, check_positive_or_inf
 from world.core.orbital import SunEarth, sun_earth_l2
-from world.core.uav import UAVParams, uav_state, uav_velocity, vector_offsets
+from world.core.uav import U0, UAVParams, uav_state, uav_velocity, vector_offsets
 
 Array = NDArray[np.float64]
 
@@ -485,6 +485,11 @@ class Model:
         """f(t, x (N, n_state), u (N, n_input), params) -> dx/dt (N, n_state)."""
         return _NUMPY_RHS[self.kind]
 
+    def velocity(self, x: Array, u: Array) -> Array:
+        """Velocities (N, 3) [m/s] of states x: from the state, or, for a first-order model
+        (whose state does not hold it), the command u in force."""
+        return self.velocities(x) if self.velocities is not None else u
+
     def hold(self, t: float, x: Array, u: Array, vector: Array, h: float, n: int) -> Array:
         """x after n RK4 steps of h [s] from t with u held (compiled; ``vector`` =
         params.vector()). Equals n calls of integrate.rk4_step(self.f, ...)."""
@@ -539,5 +544,5 @@ def failsafe_input(model: Model, x: Array, params: Any) -> Array:
     if model.name == "speed_heading":
         return np.column_stack([0.5 * x[:, 3], x[:, 4]])
     if model.name == "uav":
-        return np.column_stack([np.full(n, 12.5), x[:, 11]])
+        return np.column_stack([np.full(n, U0), x[:, 11]])
     return -params.m * x[:, 3:6] / T_BRAKE
