@@ -197,16 +197,21 @@ def test_garbage_on_the_real_bus_is_counted_and_changes_nothing(tmp_path):
     wrong_version = EXAMPLES["command"].to_wire() | {"v": 9}
     nan_cmd = EXAMPLES["command"].to_wire() | {"id": 0, "u": {
         "shape": [3], "data": np.array([np.nan, 0.0, 0.0]).tobytes()}}
+    # the oversized payload goes last: zenoh drops what queues behind 8 MB (its default
+    # congestion control for a put), so only the six before it are sure to be counted
     junk = [(k.cmd(0), b"\xc1\xc1"), (k.cmd(1), msgpack.packb(wrong_version)),
-            (k.cmd(0), msgpack.packb(nan_cmd)), (k.cmd(2), b"\x00" * (MAX_BYTES + 10)),
+            (k.cmd(0), msgpack.packb(nan_cmd)),
             (k.cmd(3), encode(EXAMPLES["command"])),  # id 7 on agent 3's key
             (k.heartbeat(42), encode(EXAMPLES["heartbeat"])), (k.join, b"junk"),
-            (k.sense(0), b"\xff"), (k.formation, b"\x01"), (k.tick, b"")]
+            (k.sense(0), b"\xff"), (k.formation, b"\x01"), (k.tick, b""),
+            (k.cmd(2), b"\x00" * (MAX_BYTES + 10))]
 
     rogue: list = []
 
     def connect(procs, d):  # at the first telemetry: the router is up
         rogue.append(ZenohBus(d.endpoint))
+        for key, _ in junk:
+            rogue[0].declare(key)  # routes settle before the flood
 
     def flood(procs, d):  # sent at t = 1 s of 20 (a thousand ticks): seconds to spare
         for key, payload in junk:
@@ -222,6 +227,7 @@ def test_garbage_on_the_real_bus_is_counted_and_changes_nothing(tmp_path):
     ref = batch_json("fig4_14_ring", over)
     assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) <= 1e-9
     assert got["runtime"]["bad_messages"] >= 6 and got["runtime"]["bad_senders"] >= 5
+    assert got["runtime"]["commands_received"] == 4 * 1000  # every agent, every tick
     bad_events = [e for _, e in driver.events if e.kind == "bad_message"]
     assert len(bad_events) == got["runtime"]["bad_senders"]  # once per sender
     assert "dropped a bad message" in (tmp_path / "run" / "agent-0.log").read_text()
