@@ -4,10 +4,12 @@ The agent knows only what it senses. It joins (a join request, answered with its
 law's tables and the clock mode), declares its liveliness token, and then, for every
 ``sense`` message, computes its command with the pure law
 (:func:`agent.core.control.agent_command`, bit for bit the batch simulator's row) and
-publishes it. Formation changes apply at their sim time (the swarm bifurcates at once);
-applying one twice changes nothing. A stale-data watchdog: when no sense message has come
-for ``watchdog`` seconds of sim time (lockstep: by the world's clock messages; realtime:
-by the agent's own wall clock at the run's speed), the agent asks its vehicle for failsafe
+publishes it. Formation changes come over the agent's command path (relayed by the world,
+which re-sends each until it is acknowledged); every copy is acknowledged, each applies once,
+at its sim time (the swarm bifurcates at once), in the order of those times. A stale-data
+watchdog: when no sense message has come for ``watchdog`` seconds of sim time (lockstep: by
+the world's clock messages; realtime: by the agent's own wall clock at the run's speed),
+the agent asks its vehicle for failsafe
 (brake, or slow down and hold heading) until data comes back. An application
 heartbeat goes out whenever ``heartbeat`` wall seconds pass without a command (a command
 says as much), so a hung process is seen even though its liveliness token lives on.
@@ -16,9 +18,11 @@ says as much), so a hung process is seen even though its liveliness token lives 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import secrets
 import signal
+import socket
 import sys
 import time
 from collections.abc import Callable
@@ -32,6 +36,7 @@ from agent.core.control import agent_command
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
 from swarm_protocol.messages import (
+    Ack,
     Command,
     Control,
     DecodeError,
@@ -79,11 +84,12 @@ class Agent:
         self.t_sensed = 0.0  # sim time of the latest sense message
         self.pending: dict[int, Formation] = {}
         self.formation = 0
+        self.applied_at = -math.inf  # [s sim] apply time of the formation in force
+        self.applications: dict[int, int] = {}  # formation -> times applied (once each)
         self.bad = 0
         self.hb_seq = 0
         self.next_hb = 0.0
         self.commands = 0
-        self.deferred: list[tuple[str, bytes]] = []
         self.last_tick = 0
 
     def _log(self, text: str) -> None:
@@ -94,7 +100,7 @@ class Agent:
         self.bus.subscribe(self.keys.welcome(self.nonce), self.inbox)
         deadline = self.clock() + self.cfg.join_timeout
         request = encode(Join(nonce=self.nonce, requested_id=self.cfg.requested_id,
-                              pid=os.getpid()))
+                              pid=os.getpid(), host=socket.gethostname()))
         while True:
             self.bus.put(self.keys.join, request)
             resend = self.clock() + 1.0  # the world may not be up yet
@@ -115,38 +121,29 @@ class Agent:
         if self.bad == 1:  # logged once
             self._log(f"dropped a bad message: {exc}")
 
+    def _on_formation(self, f: Formation) -> None:
+        """Keep it for its time (a copy of one already held or applied, or one older than
+        the formation in force, changes nothing); acknowledge every copy."""
+        if (f.seq not in self.pending and f.seq not in self.applications
+                and f.apply_at > self.applied_at + 1e-9):
+            self.pending[f.seq] = f
+        self.bus.put(self.keys.ack(self.id), encode(Ack(
+            id=self.id, seq=f.seq, state="received", t=f.apply_at)))
+
     def _apply_formations(self, t: float) -> None:
-        for seq in sorted(self.pending):
-            f = self.pending[seq]
+        for f in sorted(self.pending.values(), key=lambda f: f.apply_at):
             if f.apply_at <= t + 1e-9:
                 self.law = build_law(self.model, f.tables)
-                self.formation = seq
-                del self.pending[seq]
-
-    def _await_formation(self, seq: int, timeout: float = 2.0) -> None:
-        """The world says formation ``seq`` is out, but it has not come yet (it travels on
-        another key, so it may arrive after this sense message): wait for it, keeping
-        everything else that arrives meanwhile for afterwards."""
-        deadline = self.clock() + timeout
-        while self.formation < seq and seq not in self.pending:
-            left = deadline - self.clock()
-            if left <= 0:
-                self._log(f"formation {seq} did not arrive: keeping formation "
-                          f"{self.formation}")
-                return
-            item = self.inbox.get(min(left, 0.05))
-            if item is None:
-                continue
-            if item[0] == self.keys.formation:
-                self._dispatch(item)
-            else:
-                self.deferred.append(item)
+                self.formation, self.applied_at = f.seq, f.apply_at
+                self.applications[f.seq] = self.applications.get(f.seq, 0) + 1
+                del self.pending[f.seq]
+                self._log(f"formation {f.seq} applied at t = {t:g} s")
+                self.bus.put(self.keys.ack(self.id), encode(Ack(
+                    id=self.id, seq=f.seq, state="applied", t=t)))
 
     def _on_sense(self, s: Sense) -> None:
         if s.id != self.id:
             raise DecodeError(f"sense: id: {s.id} on agent {self.id}'s key")
-        if s.formation > self.formation:
-            self._await_formation(s.formation)
         self._apply_formations(s.t_now)
         u = agent_command(self.law, s.t, self.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos,
                           s.nbr_vel)
@@ -193,7 +190,7 @@ class Agent:
         w = self.join()
         self.id, self.model, self.n_input = w.id, w.model, w.n_input
         self.law = build_law(self.model, w.tables)
-        self.formation = w.formation
+        self.formation, self.applied_at = w.formation, w.t
         self.watchdog, self.heartbeat = w.watchdog, w.heartbeat
         self.t_seen = self.t_sensed = w.t
         self.realtime, self.speed = w.clock == "realtime", w.speed
@@ -201,8 +198,10 @@ class Agent:
         k = self.keys
         # lockstep: the watchdog counts sim time by the world's clock messages; realtime:
         # by the agent's own wall clock (sim time runs at `speed`) from the world's start
-        for expr in (k.sense(self.id), k.ctl(self.id), k.formation, k.tick, k.done):
+        for expr in (k.sense(self.id), k.ctl(self.id), k.formation(self.id), k.tick, k.done):
             self.bus.subscribe(expr, self.inbox)
+        for key in (k.cmd(self.id), k.ack(self.id), k.heartbeat(self.id)):
+            self.bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
         self.bus.token(k.alive("agent", self.id))
         # compile and load the law's kernels now, not on the first tick (a fresh process
         # takes about a second for that): the first heartbeat says "ready"
@@ -211,8 +210,7 @@ class Agent:
         self._log(f"joined (pid {os.getpid()}, {w.clock})")
         self._heartbeat(force=True)
         while True:
-            item = (self.deferred.pop(0) if self.deferred
-                    else self.inbox.get(max(0.0, self.next_hb - self.clock())))
+            item = self.inbox.get(max(0.0, self.next_hb - self.clock()))
             if self.realtime:
                 self._watch_wall_clock()
             self._heartbeat()
@@ -239,10 +237,8 @@ class Agent:
                 self._on_sense(decode(payload, Sense))
             elif key == k.tick:
                 self._on_tick(decode(payload, Tick))
-            elif key == k.formation:
-                f = decode(payload, Formation)
-                if f.seq > self.formation:
-                    self.pending[f.seq] = f  # idempotent: keyed by sequence number
+            elif key == k.formation(self.id):
+                self._on_formation(decode(payload, Formation))
             elif key == k.ctl(self.id):
                 c = decode(payload, Control)
                 if c.id == self.id and c.action == "leave":

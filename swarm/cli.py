@@ -182,6 +182,8 @@ def _world_parser(sub) -> None:
                    help="clock mode (default: the scenario's runtime.clock)")
     p.add_argument("--speed", type=float, default=None, help="realtime: sim s per wall s")
     p.add_argument("--json-out", metavar="FILE", help="write the JSON result here, not stdout")
+    p.add_argument("--paused", action="store_true",
+                   help="start paused: sim time waits for a console's resume")
     p.set_defaults(func=_world_main)
 
 
@@ -227,7 +229,64 @@ def _up_parser(sub) -> None:
     p.add_argument("--no-router", action="store_true", help="use a router already running")
     p.add_argument("--swarm", default="default", help="swarm name (key prefix)")
     p.add_argument("--run-dir", metavar="DIR", help="logs and result (default runs/NAME-TIME)")
+    p.add_argument("--mission", metavar="FILE",
+                   help="fly a mission: its scenario without the schedule, the mission's "
+                   "commands sent by a ground station (the world starts paused for it)")
+    p.add_argument("--paused", action="store_true",
+                   help="the world starts paused: `swarm gs exec resume` starts sim time")
     p.set_defaults(func=_up_main)
+
+
+def _gs_parser(sub) -> None:
+    p = sub.add_parser("gs", help="the ground station: console, commands, missions",
+                       description="The ground station on a running swarm. Without ACTION: "
+                       "the interactive console (history, tab completion, inline help). "
+                       "exec CMD...: run commands, exit 1 if one fails. mission FILE: send a "
+                       "mission's commands (and wait until they have applied).")
+    p.add_argument("action", nargs="?", choices=("exec", "mission"), default=None)
+    p.add_argument("rest", nargs="*", metavar="CMD|FILE")
+    _bus_args(p)
+    p.add_argument("--wait", type=float, default=None, metavar="S",
+                   help="mission: wait up to S wall seconds until every step has applied")
+    p.add_argument("--lead", type=float, default=1.0, metavar="S",
+                   help="a formation without at= applies S sim seconds ahead (default 1)")
+    p.add_argument("--history", metavar="FILE", default=None,
+                   help="console history file (default ~/.swarm_gs_history)")
+    p.set_defaults(func=_gs_main)
+
+
+def _gs_main(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ground_station.core.mission import load_mission
+    from ground_station.station import Station
+    from swarm_protocol.zenoh_bus import ZenohBus
+
+    if args.action and not args.rest:
+        raise ParameterError(args.action, "give the command(s)" if args.action == "exec"
+                             else "give the mission file")
+    mission = load_mission(args.rest[0]) if args.action == "mission" else None
+    with ZenohBus(args.connect) as bus:
+        station = Station(bus, args.swarm, lead=args.lead)
+        try:
+            station.wait_world(120.0)  # a swarm up may still be starting its agents
+            if args.action == "exec":
+                ok = True
+                for line in args.rest:
+                    out = station.run(line)
+                    print(out.text)
+                    ok = ok and out.ok
+                return 0 if ok else 1
+            if mission is not None:
+                out = station.run_mission(mission, wait=args.wait)
+                print(out.text)
+                return 0 if out.ok else 1
+            from ground_station.console import run_console
+
+            history = Path(args.history) if args.history else Path.home() / ".swarm_gs_history"
+            return run_console(station, history)
+        finally:
+            station.close()
 
 
 def _up_main(args: argparse.Namespace) -> int:
@@ -238,12 +297,19 @@ def _up_main(args: argparse.Namespace) -> int:
 
     overrides = args.overrides + ([f"agents.n={args.agents}"] if args.agents is not None
                                   else [])
+    mission = None
+    if args.mission:
+        from ground_station.core.mission import load_mission
+
+        mission = load_mission(args.mission)
+        args.scenario = mission.scenario
+        overrides = [*overrides, "schedule=[]"]  # the mission's commands instead
     sc = _load(args.scenario, overrides)
     build_plan(sc)  # every stage's law and the model: a bad value stops here, not in a process
     run_dir = Path(args.run_dir or f"runs/{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     cfg = Launch(sc, args.scenario, overrides, run_dir, connect=args.connect,
                  swarm=args.swarm, clock=args.clock, speed=args.speed,
-                 router=not args.no_router)
+                 router=not args.no_router, mission=args.mission, paused=args.paused)
     print(f"swarm up: {sc.name}, {sc['agents']['n']} agents, logs in {run_dir}",
           file=sys.stderr)
     wall0 = time.perf_counter()
@@ -270,6 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     _router_parser(sub)
     _world_parser(sub)
     _agent_parser(sub)
+    _gs_parser(sub)
     _bench_parser(sub)
     return parser
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -47,7 +47,7 @@ from agent.core.guarantees import (
 )
 from agent.core.steering import PCO, Rotated, SteeringTerm
 from swarm.sim import CommandSource, SimConfig, simulate
-from swarm_protocol.scenario import Scenario, ScenarioError, Stage, stages
+from swarm_protocol.scenario import Scenario, ScenarioError, Stage, merge_change, stages
 from swarm_protocol.validate import ParameterError
 from world.core.build import build_model, initial_state
 from world.core.dynamics import Model
@@ -260,6 +260,11 @@ class Runtime(Protocol):
         """Apply the pending joins and failures: (x, ids, u, next_id, events)."""
         ...
 
+    def reconfigure(self, t: float) -> tuple[dict, str] | None:
+        """A console's formation order due at t: (the law's new tables, a label for
+        errors); the run starts a stage with them (and :meth:`begin_stage`)."""
+        ...
+
 
 def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                  runtime: Runtime | None = None) -> RunResult:
@@ -288,7 +293,10 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
 
     if runtime is not None:
         runtime.start(x, ids, plan)
-    for stage, law in plan:
+    queue = list(plan)
+    while queue:
+        stage, law = queue.pop(0)
+        stage = replace(stage, index=len(stage_out))
         if runtime is not None and stage.index > 0:
             runtime.begin_stage(stage, law)
         acc = _StageAcc()
@@ -326,12 +334,17 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                 acc.energies[-1].append(energy(t, pos, vel, m, law.steering, law.pair))
             ticks[0] += 1
 
-        # segments of this stage, split at faults
+        # segments of this stage, split at faults and at a console's formation orders
         t = stage.t0
         cuts = [f for f in faults if stage.t0 <= f[1]["t"] < stage.t1]
         bounds = [f[1]["t"] for f in cuts] + [stage.t1]
+        change = None
         for k, t_next in enumerate(bounds):
             while t_next > t + 1e-9:
+                change = runtime.reconfigure(t) if runtime is not None else None
+                if change is not None and t > stage.t0 + 1e-9:
+                    break
+                change = None
                 live["ids"] = ids
                 acc.energies.append([])
                 cfg = SimConfig(law=law, model=model, model_params=mparams, t_end=t_next,
@@ -358,10 +371,12 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                     pos_s.append(model.positions(x).copy())
                     id_s.append(ids.copy())
                     u_s.append(u_prev.copy())
-                if interrupted:  # distributed: agents failed or joined
+                if interrupted:  # distributed: agents failed or joined, or an order is due
                     x, ids, u_prev, next_id, evs = runtime.membership(t, x, ids, u_prev,
                                                                       next_id)
                     events.extend(evs)
+            if change is not None:
+                break
             if k < len(cuts):
                 fi, f = cuts[k]
                 x, ids, u_prev, next_id, ev = _apply_fault(sc, fi, f, x, ids, u_prev, next_id,
@@ -372,11 +387,38 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
 
         pos_end = model.positions(x)
         vel_end = model.velocity(x, u_prev)
+        if change is not None:  # the stage ends here; the order's stage takes the rest
+            ended = replace(stage, t1=t)
+            stage_out.append(_stage_metrics(sc, ended, law, model.name, pos_end, vel_end, acc))
+            queue = _insert_stage(sc, model, Stage(-1, t, stage.t1, change[0], change[1]),
+                                  queue)
+            continue
         stage_out.append(_stage_metrics(sc, stage, law, model.name, pos_end, vel_end, acc))
 
     vel_final = model.velocity(x, u_prev)
     return RunResult(sc, t_s, pos_s, id_s, u_s, x, ids, stage_out, events, model.name,
                      np.asarray(vel_final), x_s)
+
+
+def _insert_stage(sc: Scenario, model: Model, stage: Stage,
+                  later: list[tuple[Stage, Any]]) -> list[tuple[Stage, Any]]:
+    """A console's order starts ``stage``; the schedule's later changes then merge into
+    its tables (they change what they name, and keep the order's other values)."""
+    out = [(stage, _law_for(sc, model, stage))]
+    tables = stage.tables
+    for st, _ in later:
+        i = int(st.key_prefix.removeprefix("schedule[").split("]")[0])
+        tables = merge_change(tables, sc["schedule"][i])
+        st = replace(st, tables=tables)
+        out.append((st, _law_for(sc, model, st)))
+    return out
+
+
+def _law_for(sc: Scenario, model: Model, stage: Stage):
+    try:
+        return build_law(model.name, dict(stage.tables))
+    except ParameterError as exc:
+        raise sc.error(f"{stage.key_prefix}{exc.key}", exc.reason) from None
 
 
 def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng):

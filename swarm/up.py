@@ -55,6 +55,10 @@ class Launch:
     #: the radio's timing (the world delivering each packet when it falls due) goes first
     agent_nice: int = 5
     env: dict[str, str] = field(default_factory=dict)
+    #: a mission file: the world starts paused and a ground station (``swarm gs mission``)
+    #: sends its commands, then resumes it
+    mission: str | None = None
+    paused: bool = False  # the world starts paused (a console resumes it)
 
 
 def free_endpoint() -> str:
@@ -147,13 +151,21 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
                 world_args += ["--clock", cfg.clock]
             if cfg.speed is not None:
                 world_args += ["--speed", str(cfg.speed)]
+            if cfg.mission or cfg.paused:
+                world_args += ["--paused"]
             world = procs.start("world", _cmd(*world_args))
+            gs = None
+            if cfg.mission:
+                gs = procs.start("gs", _cmd("gs", "mission", cfg.mission, *common))
             agent = ["nice", "-n", str(cfg.agent_nice)] if cfg.agent_nice else []
             for i in range(n):
                 procs.start(f"agent-{i}", agent + _cmd("agent", *common, "--id", str(i)))
             if on_start is not None:
                 on_start(procs)
             while world.poll() is None:
+                if gs is not None and gs.poll() not in (None, 0):
+                    raise UpError(f"the mission failed (exit {gs.returncode}): "
+                                  f"{procs.tail('gs', 2)} (logs in {cfg.run_dir})")
                 item = inbox.get(0.1)
                 if item is None:
                     continue
@@ -166,6 +178,9 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
         if world.returncode != 0:
             raise UpError(f"the world stopped (exit {world.returncode}): "
                           f"{procs.tail('world')} (logs in {cfg.run_dir})")
+        if gs is not None and gs.wait(30.0) != 0:
+            raise UpError(f"the mission failed (exit {gs.returncode}): {procs.tail('gs')} "
+                          f"(logs in {cfg.run_dir})")
         try:
             return json.loads(result_path.read_text())
         except (OSError, ValueError) as exc:

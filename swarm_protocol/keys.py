@@ -5,18 +5,24 @@
     swarm/v1/<swarm>/world/tick              world -> all      the clock (tick, sim time)
     swarm/v1/<swarm>/world/join              agent -> world    join request
     swarm/v1/<swarm>/world/join/<nonce>      world -> agent    welcome (id, law, clock)
-    swarm/v1/<swarm>/world/formation         world -> agents   the schedule's formation changes
+    swarm/v1/<swarm>/world/status            world -> gs       fleet, law in force, clock
+    swarm/v1/<swarm>/world/order             world -> gs       a command's delivery state
     swarm/v1/<swarm>/world/spawn             world -> launcher start agent processes (faults)
     swarm/v1/<swarm>/world/done              world -> all      the run is over
     swarm/v1/<swarm>/agent/<id>/sense        world -> agent    own state + sensed neighbours
     swarm/v1/<swarm>/agent/<id>/cmd          agent -> world    control (force, velocity, ...)
     swarm/v1/<swarm>/agent/<id>/ctl          world -> agent    leave
+    swarm/v1/<swarm>/agent/<id>/formation    world -> agent    a formation change (its radio)
     swarm/v1/<swarm>/agent/<id>/heartbeat    agent -> world    application heartbeat
-    swarm/v1/<swarm>/agent/<id>/ack          agent -> gs       command acknowledgements
-    swarm/v1/<swarm>/gs/cmd                  gs -> agents, world
+    swarm/v1/<swarm>/agent/<id>/ack          agent -> world    formation acknowledgements
+    swarm/v1/<swarm>/gs/cmd                  gs -> world       orders (formation, net, faults)
     swarm/v1/<swarm>/telemetry               world -> gs       swarm snapshot and metrics
     swarm/v1/<swarm>/event                   any -> gs         join, leave, fault, collision
     swarm/v1/<swarm>/alive/<role>/<id>       liveliness tokens
+
+The world is the radio (DESIGN.md section 5): formation changes reach an agent, and its
+acknowledgements come back, through that agent's command-path impairment, relayed by the
+world; the ground station talks to the world.
 
 A swarm name is one key chunk: letters, digits, ``_`` and ``-``.
 """
@@ -61,8 +67,12 @@ class Keys:
         return f"{self.root}/world/join/{nonce}"
 
     @property
-    def formation(self) -> str:
-        return f"{self.root}/world/formation"
+    def status(self) -> str:
+        return f"{self.root}/world/status"
+
+    @property
+    def order(self) -> str:
+        return f"{self.root}/world/order"
 
     @property
     def spawn(self) -> str:
@@ -84,6 +94,9 @@ class Keys:
 
     def ctl(self, agent_id: int) -> str:
         return self.agent(agent_id, "ctl")
+
+    def formation(self, agent_id: int | str = "*") -> str:
+        return self.agent(agent_id, "formation")
 
     def heartbeat(self, agent_id: int | str = "*") -> str:
         return self.agent(agent_id, "heartbeat")

@@ -28,7 +28,10 @@ __all__ = [
     "EXAMPLES",
     "MAX_BYTES",
     "MESSAGES",
+    "ORDER_ACTIONS",
+    "ORDER_STATES",
     "SCHEMA_VERSION",
+    "Ack",
     "Command",
     "Control",
     "DecodeError",
@@ -37,8 +40,11 @@ __all__ = [
     "Formation",
     "Heartbeat",
     "Join",
+    "Order",
+    "OrderStatus",
     "Sense",
     "Spawn",
+    "Status",
     "Telemetry",
     "Tick",
     "Welcome",
@@ -77,6 +83,7 @@ ID = _Kind("id")  # 0 <= id <= MAX_ID
 OPT_ID = _Kind("opt_id")  # an id or -1 (none)
 FLOAT = _Kind("float")  # finite
 STR = _Kind("str")
+BOOL = _Kind("bool")
 TABLES = _Kind("tables")  # plain data: the scenario's tables (inf allowed, NaN not)
 
 
@@ -137,6 +144,12 @@ def _dec_float(msg: str, field: str, kind: _Kind, v: Any) -> float:
     return v
 
 
+def _dec_bool(msg: str, field: str, kind: _Kind, v: Any) -> bool:
+    if type(v) is not bool:
+        _fail(msg, field, f"expected true or false, got {type(v).__name__}")
+    return v
+
+
 def _dec_str(msg: str, field: str, kind: _Kind, v: Any) -> str:
     if not isinstance(v, str) or len(v) > MAX_STR:
         _fail(msg, field, f"expected a string of at most {MAX_STR} characters")
@@ -179,7 +192,7 @@ def _dec_array(msg: str, field: str, kind: _Kind, v: Any) -> NDArray:
 
 #: one decoder per field kind (looked up once per message type, at registration)
 _DECODERS = {"int": _dec_int, "id": _dec_int, "opt_id": _dec_int, "float": _dec_float,
-             "str": _dec_str, "choice": _dec_choice, "tables": _dec_tables,
+             "str": _dec_str, "bool": _dec_bool, "choice": _dec_choice, "tables": _dec_tables,
              "array": _dec_array}
 
 
@@ -248,13 +261,15 @@ class Tick(_Message):
     t: float
 
 
-@_message("join", nonce=STR, requested_id=OPT_ID, pid=INT)
+@_message("join", nonce=STR, requested_id=OPT_ID, pid=INT, host=STR)
 class Join(_Message):
-    """An agent asks to join; ``requested_id`` -1 lets the world choose."""
+    """An agent asks to join; ``requested_id`` -1 lets the world choose; ``pid`` and
+    ``host`` name its process (a console's ``kill`` signals it where the world runs)."""
 
     nonce: str
     requested_id: int
     pid: int
+    host: str
 
 
 @_message("welcome", nonce=STR, id=ID, tick=INT, t=FLOAT, model=STR, n_input=INT,
@@ -283,11 +298,89 @@ class Welcome(_Message):
 @_message("formation", seq=INT, apply_at=FLOAT, tables=TABLES)
 class Formation(_Message):
     """New law tables for every agent, applied at sim time ``apply_at`` [s] (the swarm
-    bifurcates at once); applying one twice changes nothing."""
+    bifurcates at once); applying one twice changes nothing. The world re-sends it to each
+    agent, over that agent's command path, until the agent acknowledges it."""
 
     seq: int
     apply_at: float
     tables: dict
+
+
+@_message("ack", id=ID, seq=INT, state=_choice("received", "applied"), t=FLOAT)
+class Ack(_Message):
+    """Agent ``id`` has formation ``seq`` ("received": it will apply it at ``t`` [s sim]),
+    or applied it at sim time ``t`` ("applied"). Sent for every copy received."""
+
+    id: int
+    seq: int
+    state: str
+    t: float
+
+
+ORDER_ACTIONS = ("formation", "net", "kill", "add", "pause", "resume")
+
+
+@_message("order", origin=STR, seq=INT, action=_choice(*ORDER_ACTIONS), apply_at=FLOAT,
+          args=TABLES, forced=BOOL, text=STR)
+class Order(_Message):
+    """A ground station's order to the world, ``seq`` counting per ``origin`` (the
+    console's session); re-sent until the world answers, applied once.
+
+    ``formation``: ``args`` is a schedule change (``{"steering": {"mu": 5.0}}``) that every
+    agent applies at ``apply_at`` [s sim]; ``net``: impairment keys (``latency``, ``loss``,
+    ...) plus optional ``agent`` and ``path`` (sense|command|all); ``kill``: ``ids``;
+    ``add``: ``n``; ``pause``, ``resume``: none. ``forced``: sent past a failed pre-flight
+    check (flagged in the events). ``text``: the command as typed."""
+
+    origin: str
+    seq: int
+    action: str
+    apply_at: float
+    args: dict
+    forced: bool
+    text: str
+
+
+ORDER_STATES = ("accepted", "refused", "delivered", "applied", "failed")
+
+
+@_message("order_status", origin=STR, seq=INT, state=_choice(*ORDER_STATES), formation=INT,
+          apply_at=FLOAT, acked=_array("<i8", None), missing=_array("<i8", None), text=STR)
+class OrderStatus(_Message):
+    """The world's answer to an order, re-published as its delivery progresses:
+    ``accepted`` (formation seq assigned), ``refused`` (with the reason in ``text``),
+    ``delivered`` (every live agent acknowledged), ``applied`` (at ``apply_at``), or
+    ``failed`` (agents in ``missing`` had not acknowledged by the deadline)."""
+
+    origin: str
+    seq: int
+    state: str
+    formation: int
+    apply_at: float
+    acked: NDArray[np.int64]
+    missing: NDArray[np.int64]
+    text: str
+
+
+@_message("status", t=FLOAT, tick=INT, clock=_choice("lockstep", "realtime"), paused=BOOL,
+          scenario=STR, model=STR, formation=INT, tables=TABLES, context=TABLES,
+          fleet=TABLES)
+class Status(_Message):
+    """The world's state for a ground station, about twice a second: sim time, the law's
+    tables in force (formation ``formation``), what a pre-flight check needs (``context``:
+    the scenario's dynamics, actuator, safety and control tables) and ``fleet``:
+    ``{"agents": [[id, state, seconds since last heard, formation], ...]}``."""
+
+    t: float
+    tick: int
+    clock: str
+    paused: bool
+    scenario: str
+    model: str
+    formation: int
+    tables: dict
+    context: dict
+    fleet: dict
 
 
 @_message("sense", tick=INT, t=FLOAT, t_now=FLOAT, id=ID, pos=_array("<f8", 3),
@@ -465,11 +558,21 @@ _TABLES = {
 
 EXAMPLES: dict[str, _Message] = {
     "tick": Tick(tick=42, t=4.2),
-    "join": Join(nonce="3f2a9c", requested_id=-1, pid=4242),
+    "join": Join(nonce="3f2a9c", requested_id=-1, pid=4242, host="ground-1"),
     "welcome": Welcome(nonce="3f2a9c", id=7, tick=0, t=0.0, model="point_mass", n_input=3,
                        tables=_TABLES, formation=0, clock="lockstep", speed=1.0, watchdog=1.0,
                        heartbeat=0.1),
     "formation": Formation(seq=1, apply_at=30.0, tables=_TABLES),
+    "ack": Ack(id=7, seq=1, state="received", t=30.0),
+    "order": Order(origin="a41c", seq=3, action="formation", apply_at=31.0,
+                   args={"steering": {"mu": 5.0}}, forced=False, text="set mu=5 at=+1s"),
+    "order_status": OrderStatus(origin="a41c", seq=3, state="accepted", formation=2,
+                                apply_at=31.0, acked=np.array([0, 1]), missing=np.array([2]),
+                                text="formation 2 at t = 31 s"),
+    "status": Status(t=30.0, tick=300, clock="lockstep", paused=False,
+                     scenario="fig4_14_ring", model="point_mass", formation=1,
+                     tables=_TABLES, context={"actuator": {"u_max": math.inf}},
+                     fleet={"agents": [[0, "ok", 0.02, 1], [1, "failsafe", 0.5, 1]]}),
     "sense": Sense(tick=42, t=4.1, t_now=4.2, id=7, pos=np.array([1.0, 2.0, 0.0]),
                    vel=np.array([0.1, 0.0, 0.0]), nbr_ids=np.array([2, 9]),
                    nbr_pos=np.array([[1.5, 2.0, 0.0], [0.0, 2.5, 0.0]]),

@@ -40,15 +40,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from swarm_protocol.validate import ParameterError
+
 __all__ = [
     "LAW_TABLES",
     "Scenario",
     "ScenarioError",
     "Stage",
     "apply_overrides",
+    "check_change",
     "find_scenario",
     "list_scenarios",
     "load_scenario",
+    "merge_change",
     "parse_scenario",
 ]
 
@@ -142,6 +146,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         # agent -> world (its command); default: the same as the downlink
         "uplink_latency": (NUMBER, None), "uplink_jitter": (NUMBER, None),
         "uplink_loss": (NUMBER, None),
+        # the command path: formation changes to an agent and its acknowledgements back
+        # (relayed by the world); default: the same as the downlink
+        "command_latency": (NUMBER, None), "command_jitter": (NUMBER, None),
+        "command_loss": (NUMBER, None),
         "seed": (int, 0),
     },
     "links": {  # per-agent overrides of [network]: agent = id, direction = down|up|both
@@ -157,6 +165,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "heartbeat": (NUMBER, 0.1),  # [s wall] agent heartbeat period
         "heartbeat_timeout": (NUMBER, 1.0),  # [s wall] world: silent this long -> failed
         "join_timeout": (NUMBER, 60.0),  # [s wall] world: wait for the agents to join
+        # [s wall] a formation not acknowledged by every live agent by then has failed
+        "order_deadline": (NUMBER, 10.0),
         "telemetry_dt": (NUMBER, 0.1),  # [s sim] telemetry period
     },
 }
@@ -421,12 +431,13 @@ def _check_values(fail, data: dict[str, Any]) -> None:
                  f"before t_end = {top['t_end']:g} s, got {e['t']:g}")
         t_prev = e["t"]
     net, rt = data["network"], data["runtime"]
-    for key in ("latency", "jitter", "uplink_latency", "uplink_jitter"):
+    for key in ("latency", "jitter", "uplink_latency", "uplink_jitter", "command_latency",
+                "command_jitter"):
         if net[key] is not None and not net[key] >= 0:
             fail(f"network.{key}", f"must be >= 0 [s], got {net[key]!r}")
     for i, ln in enumerate([net, *data["links"]]):
         where = "network" if i == 0 else f"links[{i - 1}]"
-        for key in ("loss", "ge_p", "ge_r", "ge_loss", "uplink_loss"):
+        for key in ("loss", "ge_p", "ge_r", "ge_loss", "uplink_loss", "command_loss"):
             if ln.get(key) is not None and not 0 <= ln[key] <= 1:
                 fail(f"{where}.{key}", f"must be a probability in [0, 1], got {ln[key]!r}")
         if i and ln["direction"] not in ("down", "up", "both"):
@@ -437,7 +448,7 @@ def _check_values(fail, data: dict[str, Any]) -> None:
     if rt["clock"] not in ("lockstep", "realtime"):
         fail("runtime.clock", f"unknown value {rt['clock']!r}; known: lockstep, realtime")
     for key in ("speed", "deadline", "watchdog", "heartbeat", "heartbeat_timeout",
-                "join_timeout", "telemetry_dt"):
+                "join_timeout", "telemetry_dt", "order_deadline"):
         if not rt[key] > 0:
             fail(f"runtime.{key}", f"must be > 0, got {rt[key]!r}")
     for i, f in enumerate(data["faults"]):
@@ -583,26 +594,50 @@ class Stage:
     key_prefix: str
 
 
+def merge_change(tables: Mapping[str, Any], change: Mapping[str, Any]) -> dict[str, Any]:
+    """The law's tables after a change (a schedule entry, or a console's order): each
+    table merges into the one in force; a new ``steering.kind`` replaces the steering
+    table (keeping its placement) and ``obstacles`` replaces the list. A new dict."""
+    current = copy.deepcopy(dict(tables))
+    for table, values in change.items():
+        if table == "t":
+            continue
+        if table == "obstacles":
+            current["obstacles"] = copy.deepcopy(values)
+        elif table == "steering" and "kind" in values:
+            keep = {k: current["steering"][k] for k in ("centre", "phi_deg", "theta_deg")
+                    if k in current["steering"]}
+            current["steering"] = {**keep, **values}
+        elif current.get(table) is None:
+            current[table] = dict(values)
+        else:
+            current[table] = {**current[table], **values}
+    return current
+
+
+def check_change(change: Any, name: str = "order") -> dict[str, Any]:
+    """A change as a schedule entry holds it (without ``t``), checked and converted;
+    ParameterError naming the key (``steering.mu``) otherwise."""
+
+    def fail(key: str, reason: str):
+        raise ParameterError(key.removeprefix("schedule[0]."), reason)
+
+    if not isinstance(change, dict) or not change:
+        fail(name, "must be a non-empty table of changes")
+    out = _check_entry(fail, "schedule", 0, {"t": 0.0, **change})
+    del out["t"]
+    return out
+
+
 def stages(sc: Scenario) -> list[Stage]:
-    """The schedule as consecutive stages; each change merges into the previous tables
-    (a new ``steering.kind`` replaces the steering table instead of merging)."""
+    """The schedule as consecutive stages, each change merged into the previous tables
+    (:func:`merge_change`)."""
     current = {t: copy.deepcopy(sc[t]) for t in LAW_TABLES}
     current["dynamics"] = dict(sc["dynamics"])  # a schedule changes only SCHEDULE_DYNAMICS
     times = [e["t"] for e in sc["schedule"]] + [sc.t_end]
     out = [Stage(0, 0.0, times[0], copy.deepcopy(current), "")]
     for i, change in enumerate(sc["schedule"]):
-        for table, values in change.items():
-            if table == "t":
-                continue
-            if table == "obstacles":
-                current["obstacles"] = copy.deepcopy(values)
-            elif table == "steering" and "kind" in values:
-                keep = {k: current["steering"][k] for k in ("centre", "phi_deg", "theta_deg")}
-                current["steering"] = {**keep, **values}
-            elif current.get(table) is None:
-                current[table] = dict(values)
-            else:
-                current[table] = {**current[table], **values}
+        current = merge_change(current, change)
         out.append(Stage(i + 1, change["t"], times[i + 1], copy.deepcopy(current),
                          f"schedule[{i}]."))
     return out

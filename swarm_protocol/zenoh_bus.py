@@ -70,15 +70,25 @@ class ZenohBus:
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._keep: list = []  # subscribers and tokens live as long as the session
 
+    def _publisher(self, key: str) -> zenoh.Publisher:
+        # zenoh drops a put when its queue is full (CongestionControl.DROP, the default):
+        # on a loaded machine a lockstep run then waits out its deadline for a command
+        # that never comes. Only telemetry (a snapshot, superseded 10 times a second) may
+        # be dropped; everything else waits for room.
+        cc = (zenoh.CongestionControl.DROP if key.endswith("/telemetry")
+              else zenoh.CongestionControl.BLOCK)
+        pub = self._pubs[key] = self.session.declare_publisher(key, congestion_control=cc)
+        return pub
+
     def declare(self, key: str) -> None:
         """Declare the publisher of ``key`` ahead of its first put."""
         if key not in self._pubs:
-            self._pubs[key] = self.session.declare_publisher(key)
+            self._publisher(key)
 
     def put(self, key: str, payload: bytes) -> None:
         pub = self._pubs.get(key)
         if pub is None:
-            pub = self._pubs[key] = self.session.declare_publisher(key)
+            pub = self._publisher(key)
         pub.put(payload)
 
     def subscribe(self, key_expr: str, inbox: Inbox) -> None:

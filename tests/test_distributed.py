@@ -203,7 +203,8 @@ def test_garbage_on_the_real_bus_is_counted_and_changes_nothing(tmp_path):
             (k.cmd(0), msgpack.packb(nan_cmd)),
             (k.cmd(3), encode(EXAMPLES["command"])),  # id 7 on agent 3's key
             (k.heartbeat(42), encode(EXAMPLES["heartbeat"])), (k.join, b"junk"),
-            (k.sense(0), b"\xff"), (k.formation, b"\x01"), (k.tick, b""),
+            (k.sense(0), b"\xff"), (k.formation(0), b"\x01"), (k.tick, b""),
+            (k.gs_cmd, b"\x92"), (k.ack(1), encode(EXAMPLES["ack"])),  # id 7 on 1's key
             (k.cmd(2), b"\x00" * (MAX_BYTES + 10))]
 
     rogue: list = []
@@ -226,7 +227,7 @@ def test_garbage_on_the_real_bus_is_counted_and_changes_nothing(tmp_path):
             bus.close()
     ref = batch_json("fig4_14_ring", over)
     assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) <= 1e-9
-    assert got["runtime"]["bad_messages"] >= 6 and got["runtime"]["bad_senders"] >= 5
+    assert got["runtime"]["bad_messages"] >= 8 and got["runtime"]["bad_senders"] >= 6
     assert got["runtime"]["commands_received"] == 4 * 1000  # every agent, every tick
     bad_events = [e for _, e in driver.events if e.kind == "bad_message"]
     assert len(bad_events) == got["runtime"]["bad_senders"]  # once per sender

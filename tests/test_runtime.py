@@ -50,7 +50,7 @@ def test_bad_messages_on_the_bus_are_counted_and_dropped():
     each counted, logged once per sender as an event, dropped."""
     world = World(WorldConfig(scenario(RING, ["agents.n=2", "t_end=1.0"]), quiet=True),
                   MemoryBus())
-    world.agents = {0: _Agent("n0", 1, 0.0), 1: _Agent("n1", 2, 0.0)}
+    world.agents = {0: _Agent("n0", 1, "h", 0.0), 1: _Agent("n1", 2, "h", 0.0)}
     k = Keys()
     junk = [(k.cmd(0), b"\x00garbage"), (k.cmd(1), encode(EXAMPLES["command"])),
             (k.heartbeat(99), encode(EXAMPLES["heartbeat"])), (k.join, b"\xff" * 10)]

@@ -29,8 +29,12 @@ sender and dropped.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
+import signal
+import socket
 import sys
 import time
 from collections import Counter
@@ -41,12 +45,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from agent.core.build import build_law
 from agent.core.guarantees import energy
 from swarm.run import RunResult, build_plan, run_scenario
 from swarm.sim import SimConfig, actuator_limit
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys, id_from_key
 from swarm_protocol.messages import (
+    Ack,
     Command,
     Control,
     DecodeError,
@@ -55,8 +61,11 @@ from swarm_protocol.messages import (
     Formation,
     Heartbeat,
     Join,
+    Order,
+    OrderStatus,
     Sense,
     Spawn,
+    Status,
     Telemetry,
     Tick,
     Welcome,
@@ -64,16 +73,22 @@ from swarm_protocol.messages import (
     encode,
 )
 from swarm_protocol.scenario import Scenario, ScenarioError
-from swarm_protocol.validate import RunFailure
+from swarm_protocol.validate import ParameterError, RunFailure
 from world.core.build import initial_state
 from world.core.dynamics import failsafe_input
-from world.core.impairment import DOWN, UP, DelayLine, LinkSpec, Network
+from world.core.impairment import CMD_DOWN, CMD_UP, DOWN, UP, DelayLine, LinkSpec, Network
 from world.core.neighbours import closest_pair, neighbours_within
+from world.core.orders import plan_formation
 
 Array = NDArray[np.float64]
 _SAMPLES = 200_000  # latency samples kept per run
 SPIN = 2e-3  # [s] realtime: how long before a packet falls due the world stops sleeping
 CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
+STATUS_DT = 0.5  # [s wall] the status for ground stations goes out this often
+GATE_POLL = 0.02  # [s wall] lockstep: re-send a formation this often while the tick waits
+NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
+NET_PATHS = {"sense": (DOWN, UP), "command": (CMD_DOWN, CMD_UP),
+             "all": (DOWN, UP, CMD_DOWN, CMD_UP)}
 
 __all__ = ["World", "WorldConfig", "WorldError", "main", "network_from", "run"]
 
@@ -93,6 +108,7 @@ class WorldConfig:
     speed: float = 1.0
     json_out: str | None = None
     quiet: bool = False
+    paused: bool = False  # start paused: sim time waits for a console's resume
 
     @property
     def runtime(self) -> dict[str, Any]:
@@ -106,6 +122,8 @@ def network_from(sc: Scenario) -> Network:
     down = LinkSpec(**{k: net[k] for k in keys})
     up = LinkSpec(**{k: (net[f"uplink_{k}"] if net.get(f"uplink_{k}") is not None else net[k])
                      for k in keys})
+    command = LinkSpec(**{k: (net[f"command_{k}"] if net.get(f"command_{k}") is not None
+                              else net[k]) for k in keys})
     overrides: dict[tuple[int, int], LinkSpec] = {}
     for ln in sc["links"]:
         dirs = {"down": (DOWN,), "up": (UP,), "both": (DOWN, UP)}[ln["direction"]]
@@ -113,17 +131,49 @@ def network_from(sc: Scenario) -> Network:
             base = overrides.get((d, ln["agent"]), down if d == DOWN else up)
             changes = {k: ln[k] for k in keys if ln[k] is not None}
             overrides[(d, ln["agent"])] = LinkSpec(**{**base.__dict__, **changes})
-    return Network(down, up, net["seed"], overrides)
+    return Network(down, up, net["seed"], overrides, command)
 
 
 @dataclass
 class _Agent:
     nonce: str
     pid: int
+    host: str
     last_seen: float  # wall time of the last heartbeat or command
     state: str = "ok"
     live: bool = True
     ready: bool = False  # its first heartbeat came: its subscriptions are in place
+    formation: int = 0  # the formation its latest command was computed with
+
+
+@dataclass
+class _Formation:
+    """A formation in flight: re-sent to every live agent that has not acknowledged it."""
+
+    seq: int
+    apply_at: float  # [s sim]
+    tables: dict
+    payload: bytes  # the encoded Formation
+    order: tuple[str, int] | None  # the console's order (origin, seq), None: the schedule
+    deadline: float  # [s wall] every live agent acknowledged by then, or the order failed
+    acked: set = field(default_factory=set)
+    applied: bool = False
+    done: bool = False  # delivered or failed: reported
+    switched: dict = field(default_factory=dict)  # agent -> sim time of its first command
+    copies: int = 0
+    lost: int = 0
+    acks_lost: int = 0
+
+
+@dataclass
+class _Order:
+    msg: Order
+    state: str
+    formation: int = -1
+    apply_at: float = 0.0
+    text: str = ""
+    acked: list | None = None
+    missing: list | None = None
 
 
 @dataclass
@@ -177,12 +227,18 @@ class World:
         self.wall0: float | None = None
         self.next_telemetry = 0.0
         self.next_clock = 0.0
+        self.next_status = 0.0
+        self.host = socket.gethostname()
+        self.formations: dict[int, _Formation] = {}
+        self.orders: dict[tuple[str, int], _Order] = {}
+        self.cmd_down, self.cmd_up = DelayLine(), DelayLine()  # the command path in flight
+        self.paused = False
         k = self.keys
-        for expr in (k.join, k.cmd("*"), k.heartbeat("*")):
+        for expr in (k.join, k.cmd("*"), k.heartbeat("*"), k.ack("*"), k.gs_cmd):
             bus.subscribe(expr, self.inbox)
         bus.watch(k.alive("agent", "*"), self.inbox)
         bus.token(k.alive("world", "0"))
-        for key in (k.tick, k.formation, k.spawn, k.done, k.telemetry, k.event):
+        for key in (k.tick, k.spawn, k.done, k.telemetry, k.event, k.status, k.order):
             bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
 
     # ---------------------------------------------------------------- messages
@@ -206,6 +262,12 @@ class World:
                 a = int(ident)
                 if a in self.agents and self.agents[a].live and a not in self.failed:
                     self.failed[a] = "process gone (liveliness token lost)"
+            return
+        if key == self.keys.gs_cmd:
+            self._on_order(payload)
+            return
+        if key.endswith("/ack"):
+            self._on_ack(key, payload)
             return
         if key == self.keys.join:
             try:
@@ -242,6 +304,11 @@ class World:
                 self._event("state", msg.id, f"agent {msg.id} is {msg.state}")
             return
         self.stats.cmd_received += 1
+        if msg.mode == "law":
+            agent.formation = msg.formation
+            f = self.formations.get(msg.formation)
+            if f is not None and msg.id not in f.switched:
+                f.switched[msg.id] = msg.tick * self.period
         sent = self.sent_at.pop((msg.id, msg.tick), None)
         if sent is not None and len(self.stats.loop) < _SAMPLES:
             self.stats.loop.append(agent.last_seen - sent)
@@ -273,8 +340,12 @@ class World:
     # ---------------------------------------------------------------- joining
 
     def _welcome(self, j: Join, agent_id: int) -> None:
-        self.agents[agent_id] = _Agent(j.nonce, j.pid, self.clock())
+        self.agents[agent_id] = _Agent(j.nonce, j.pid, j.host, self.clock(),
+                                       formation=self.formation)
         self.by_nonce[j.nonce] = agent_id
+        for f in self.formations.values():
+            if f.applied:  # the welcome carries the tables in force
+                f.acked.add(agent_id)
         self._send_welcome(j.nonce, agent_id)
 
     def _send_welcome(self, nonce: str, agent_id: int) -> None:
@@ -329,13 +400,279 @@ class World:
         for a in ids.tolist():
             self._event("join", a, f"agent {a} joined (pid {self.agents[a].pid})")
         self.wall0 = self.clock()
+        self.paused = self.cfg.paused
 
     def begin_stage(self, stage, law) -> None:
+        """A new stage at stage.t0: the schedule's (a new formation, sent now) or a
+        console's order's (sent ahead). lockstep: the tick waits until every live agent
+        has acknowledged it, so all apply it at this tick."""
         self.law, self.tables = law, stage.tables
-        self.formation += 1
-        self.bus.put(self.keys.formation, encode(Formation(
-            seq=self.formation, apply_at=stage.t0, tables=stage.tables)))
-        self._event("formation", -1, f"formation {self.formation} at t = {stage.t0:g} s")
+        f = next((f for f in self.formations.values() if f.order and not f.applied
+                  and f.tables is stage.tables), None)
+        if f is None:
+            f = self._new_formation(stage.t0, stage.tables, None)
+        f.applied = True
+        self.formation = f.seq
+        self._event("formation", -1, f"formation {f.seq} at t = {stage.t0:g} s")
+        if self.cfg.clock == "lockstep":
+            self._gate(f)
+        if f.order is not None:
+            self._order_state(f.order, "applied", f"formation {f.seq} applied at t = "
+                              f"{stage.t0:g} s")
+
+    def reconfigure(self, t: float) -> tuple[dict, str] | None:
+        f = self._order_due(t)
+        return None if f is None else (f.tables, f"order {f.order[1]}: ")
+
+    def _order_due(self, t: float) -> _Formation | None:
+        due = [f for f in self.formations.values()
+               if f.order and not f.applied and f.apply_at <= t + 1e-9]
+        return min(due, key=lambda f: f.apply_at) if due else None
+
+    # ---------------------------------------------------------------- the command path
+
+    def _live(self) -> list[int]:
+        return [a for a, ag in self.agents.items()
+                if ag.live and ag.ready and a not in self.failed]
+
+    def _new_formation(self, apply_at: float, tables: dict, order) -> _Formation:
+        seq = max(self.formations, default=self.formation) + 1
+        f = _Formation(seq, apply_at, tables, encode(Formation(
+            seq=seq, apply_at=apply_at, tables=tables)), order,
+            self.clock() + self.rt["order_deadline"])
+        self.formations[seq] = f
+        self._resend(self.t, f)
+        return f
+
+    def _resend(self, t: float, only: _Formation | None = None) -> None:
+        """A copy of each formation in flight to each live agent that has not acknowledged
+        it, through that agent's command path (lost or delayed as configured)."""
+        live = self._live()
+        for f in [only] if only is not None else self.formations.values():
+            for a in live:
+                if a in f.acked:
+                    continue
+                f.copies += 1
+                arrival = self.net.link(CMD_DOWN, a).send(t)
+                if arrival is None:
+                    f.lost += 1
+                else:
+                    self.cmd_down.push(arrival, (a, f.seq))
+        self._command_path(t)
+
+    def _command_path(self, t: float) -> None:
+        """Deliver the formations and acknowledgements due by t [s sim]."""
+        for a, seq in self.cmd_down.due(t + 1e-9):
+            if a in self.agents and self.agents[a].live:
+                self.bus.put(self.keys.formation(a), self.formations[seq].payload)
+        for ack in self.cmd_up.due(t + 1e-9):
+            f = self.formations[ack.seq]
+            f.acked.add(ack.id)
+        self._check_delivery()
+
+    def _check_delivery(self) -> None:
+        now = self.clock()
+        live = self._live()
+        for f in self.formations.values():
+            if f.done:
+                continue
+            missing = [a for a in live if a not in f.acked]
+            if not missing:
+                f.done = True
+                if f.order is not None:
+                    self._order_state(f.order, "delivered", f"every live agent ({len(live)})"
+                                      f" has formation {f.seq}", acked=sorted(f.acked))
+            elif now > f.deadline:
+                f.done = True
+                if f.order is not None:
+                    self._order_state(f.order, "failed", f"{len(missing)} live agents had not "
+                                      f"acknowledged formation {f.seq} within "
+                                      f"runtime.order_deadline = {self.rt['order_deadline']:g}"
+                                      " s", acked=sorted(f.acked), missing=missing)
+                self._event("formation_late", -1, f"formation {f.seq}: agents {missing} had "
+                            "not acknowledged it by the deadline")
+
+    def _gate(self, f: _Formation) -> None:
+        """lockstep: hold this tick until every live agent has formation f (re-sent every
+        GATE_POLL wall seconds; sim time stands, so what is in flight arrives now)."""
+        deadline = self.clock() + self.rt["order_deadline"]
+        while True:
+            self._command_path(math.inf)
+            missing = [a for a in self._live() if a not in f.acked]
+            if not missing:
+                return
+            if self.clock() > deadline:
+                self._event("formation_late", -1, f"formation {f.seq}: agents {missing} had "
+                            f"not acknowledged it at t = {self.t:g} s: the tick goes on")
+                return
+            self._resend(self.t, f)
+            self.pump(GATE_POLL)
+
+    def _on_ack(self, key: str, payload: bytes) -> None:
+        sender = id_from_key(key, "agent") or key
+        try:
+            ack = decode(payload, Ack)
+            if str(ack.id) != sender:
+                raise DecodeError(f"ack: id: {ack.id} on agent {sender}'s key")
+            if ack.id not in self.agents:
+                raise DecodeError(f"ack: id: unknown agent id {ack.id}")
+            if ack.seq not in self.formations:
+                raise DecodeError(f"ack: seq: no formation {ack.seq}")
+        except DecodeError as exc:
+            self._bad(f"agent/{sender}", exc)
+            return
+        self.agents[ack.id].last_seen = self.clock()
+        f = self.formations[ack.seq]
+        arrival = self.net.link(CMD_UP, ack.id).send(self.t)
+        if arrival is None:
+            f.acks_lost += 1
+            return
+        self.cmd_up.push(arrival, ack)
+
+    # ---------------------------------------------------------------- orders
+
+    def _on_order(self, payload: bytes) -> None:
+        try:
+            o = decode(payload, Order)
+        except DecodeError as exc:
+            self._bad("gs", exc)
+            return
+        key = (o.origin, o.seq)
+        known = self.orders.get(key)
+        if known is not None:  # a re-send: the answer again (it may have been lost)
+            self._publish_order(key)
+            return
+        try:
+            rec = self._execute(o)
+        except ParameterError as exc:
+            rec = _Order(o, "refused", text=f"{o.action}: {exc}")
+        self.orders[key] = rec
+        flag = " (forced past its pre-flight check)" if o.forced else ""
+        kind = "refusal" if rec.state == "refused" else "order"
+        self._event(kind, -1, f"order {o.seq} {o.text!r} {rec.state}{flag}: {rec.text}",
+                    order=o.seq, forced=o.forced)
+        self._publish_order(key)
+
+    def _execute(self, o: Order) -> _Order:
+        """Carry out an order (formations: accept it for its tick); ParameterError
+        names what is wrong, and nothing has changed then."""
+        a = o.args
+        if o.action == "formation":
+            pending = [(f.apply_at, f.tables) for f in self.formations.values() if not f.applied]
+            t_apply, tables = plan_formation(self.t, self.period, o.apply_at, a, self.tables,
+                                             pending, self.sc["schedule"])
+            try:
+                build_law(self.model.name, tables)
+            except ParameterError as exc:
+                raise ParameterError(exc.key, exc.reason) from None
+            f = self._new_formation(t_apply, tables, (o.origin, o.seq))
+            return _Order(o, "accepted", f.seq, t_apply, f"formation {f.seq} at t = "
+                          f"{t_apply:g} s")
+        if o.action == "net":
+            return _Order(o, "applied", text=self._set_net(a))
+        if o.action == "kill":
+            ids = a.get("ids")
+            if not isinstance(ids, list) or not ids or not all(type(i) is int for i in ids):
+                raise ParameterError("ids", f"must be a list of agent ids, got {ids!r}")
+            for i in ids:
+                if i not in self.agents or not self.agents[i].live:
+                    raise ParameterError("ids", f"no live agent with id {i}")
+            for i in ids:
+                ag = self.agents[i]
+                if ag.host == self.host:
+                    with contextlib.suppress(ProcessLookupError, PermissionError):
+                        os.kill(ag.pid, signal.SIGKILL)
+                else:  # on another host: told to leave
+                    self._leave(i, "killed from the console")
+            return _Order(o, "applied", text=f"SIGKILL to agents {ids}")
+        if o.action == "add":
+            n = a.get("n")
+            if type(n) is not int or not 1 <= n <= 1000:
+                raise ParameterError("n", f"must be a whole number in [1, 1000], got {n!r}")
+            first = max(self.agents, default=-1) + 1
+            self.bus.put(self.keys.spawn, encode(Spawn(ids=np.arange(first, first + n),
+                                                       t=self.t)))
+            return _Order(o, "applied", text=f"{n} agent processes asked for")
+        if o.action in ("pause", "resume"):
+            self.paused = o.action == "pause"
+            return _Order(o, "applied", text=f"{'paused' if self.paused else 'running'} at "
+                          f"t = {self.t:g} s")
+        raise ParameterError("action", f"unknown action {o.action!r}")  # pragma: no cover
+
+    def _set_net(self, a: dict) -> str:
+        path = a.get("path", "all")
+        if path not in NET_PATHS:
+            raise ParameterError("path", f"unknown value {path!r}; known: "
+                                 + ", ".join(sorted(NET_PATHS)))
+        agent = a.get("agent")
+        if agent is not None and (type(agent) is not int or agent not in self.agents):
+            raise ParameterError("agent", f"no agent with id {agent!r}")
+        changes = {k: v for k, v in a.items() if k not in ("path", "agent")}
+        for k, v in changes.items():
+            if k not in NET_KEYS:
+                raise ParameterError(k, "unknown key; known: " + ", ".join(NET_KEYS))
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise ParameterError(k, f"must be a number, got {v!r}")
+        for d in NET_PATHS[path]:  # check every spec first: all or nothing
+            LinkSpec(**{**self.net.default[d].__dict__, **changes})
+        for d in NET_PATHS[path]:
+            self.net.set(d, agent, **{k: float(v) for k, v in changes.items()})
+        who = "every agent" if agent is None else f"agent {agent}"
+        return f"{path} links of {who}: " + ", ".join(f"{k}={v:g}" for k, v in changes.items())
+
+    def _order_state(self, key: tuple[str, int], state: str, text: str,
+                     acked: list | None = None, missing: list | None = None) -> None:
+        rec = self.orders.get(key)
+        if rec is None:
+            return
+        rec.state, rec.text = state, text
+        rec.acked, rec.missing = acked, missing
+        self._publish_order(key)
+
+    def _publish_order(self, key: tuple[str, int]) -> None:
+        rec = self.orders[key]
+        f = self.formations.get(rec.formation)
+        acked = sorted(f.acked) if f is not None else (rec.acked or [])
+        missing = ([a for a in self._live() if a not in f.acked] if f is not None
+                   else (rec.missing or []))
+        self.bus.put(self.keys.order, encode(OrderStatus(
+            origin=key[0], seq=key[1], state=rec.state, formation=rec.formation,
+            apply_at=rec.apply_at, acked=np.array(acked, dtype=np.int64),
+            missing=np.array(missing, dtype=np.int64), text=rec.text)))
+
+    def publish_status(self, force: bool = False) -> None:
+        """Every STATUS_DT wall seconds: the fleet and the law in force, for consoles."""
+        now = self.clock()
+        if not force and now < self.next_status:
+            return
+        self.next_status = now + STATUS_DT
+        fleet = []
+        for a, ag in sorted(self.agents.items()):
+            state = ("failed" if not ag.live or a in self.failed else
+                     "joining" if not ag.ready else ag.state)
+            fleet.append([a, state, round(now - ag.last_seen, 3), ag.formation])
+        sc = self.sc
+        self.bus.put(self.keys.status, encode(Status(
+            t=self.t, tick=self.tick, clock=self.cfg.clock, paused=self.paused,
+            scenario=sc.name, model=self.model.name, formation=self.formation,
+            tables=self.tables, context={
+                "dynamics": dict(sc["dynamics"]), "actuator": dict(sc["actuator"]),
+                "safety": dict(sc["safety"]), "period": self.period, "t_end": sc.t_end},
+            fleet={"agents": fleet})))
+
+    def hold(self) -> None:
+        """While paused: sim time stands; the command path and the consoles are served."""
+        if not self.paused:
+            return
+        self.log(f"paused at t = {self.t:g} s")
+        start = self.clock()
+        while self.paused:
+            self.publish_status()
+            self._resend(self.t)  # formations sent while paused still reach every agent
+            self.pump(0.05)
+        if self.wall0 is not None and self.cfg.clock == "realtime":
+            self.wall0 += self.clock() - start  # the wall clock paused with it
+        self.log(f"resumed at t = {self.t:g} s")
 
     def fault(self, t: float, event: dict, x: Array, ids: NDArray[np.int64]) -> None:
         self.t = t
@@ -422,7 +759,17 @@ class World:
                 "failsafe_ticks": s.failsafe, "ticks": self.tick,
                 "wall_s": getattr(self, "wall_run", 0.0),
                 "loop_ms": _percentiles(s.loop), "delivery_error_ms":
-                _percentiles(s.delivery_error)}
+                _percentiles(s.delivery_error),
+                "formations": [{
+                    "seq": f.seq, "apply_at": f.apply_at,
+                    "order": f"{f.order[0]}:{f.order[1]}" if f.order else None,
+                    "copies_sent": f.copies, "copies_lost": f.lost,
+                    "acks_lost": f.acks_lost, "acked": len(f.acked),
+                    "switched_at": sorted(set(f.switched.values())),
+                    "agents_switched": len(f.switched)} for f in self.formations.values()],
+                "orders": [{"origin": k[0], "seq": k[1], "action": r.msg.action,
+                            "state": r.state, "text": r.text}
+                           for k, r in self.orders.items()]}
 
 
 def _percentiles(samples: list[float]) -> dict[str, float] | None:
@@ -516,9 +863,13 @@ class _Source:
     def command(self, t: float, x: Array, u: Array) -> Array:
         w = self.w
         w.t, w.tick = t, round(t / w.period)
+        w.pump(0.0)
+        w.hold()
         if w.cfg.clock == "realtime":
             self._pace(t)
         w.pump(0.0)
+        w._resend(t)
+        w.publish_status()
         expected = self._deliver(t)  # what fell due by now goes first
         if t + 1e-9 >= w.next_clock:  # the agents' clock (for their watchdog): <= 10 Hz;
             w.bus.put(w.keys.tick, encode(Tick(tick=w.tick, t=t)))  # realtime: once, the
@@ -572,7 +923,7 @@ class _Source:
         w.t = t
         w.pump(0.0)
         w._check_heartbeats()
-        return bool(w.failed or w.joins)
+        return bool(w.failed or w.joins or w._order_due(t))
 
 
 def run(cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic
@@ -605,7 +956,7 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
     if not speed > 0:
         raise ScenarioError("--speed", "speed", f"must be > 0, got {speed}")
     cfg = WorldConfig(scenario, args.connect, args.swarm, clock, speed,
-                      getattr(args, "json_out", None))
+                      getattr(args, "json_out", None), paused=getattr(args, "paused", False))
     if clock == "realtime":
         # the pacing loop competes for the GIL with zenoh's callback threads: hand it over
         # within 0.5 ms instead of 5 ms, so a packet leaves when it falls due

@@ -1,7 +1,8 @@
 """Network impairment, scheduled in sim time (DESIGN.md section 5): the world plays radio.
 
-Each directed link (world -> agent i: what i senses; agent i -> world: i's command) has
-its own :class:`Link`: a fixed delay plus jitter, Bernoulli loss, and bursty loss by a
+Each directed link (world -> agent i: what i senses; agent i -> world: i's command; and
+the command path: formation changes to i, i's acknowledgements back) has its own
+:class:`Link`: a fixed delay plus jitter, Bernoulli loss, and bursty loss by a
 Gilbert-Elliott chain, drawn from its own seeded generator (seeded by the scenario's
 ``network.seed``, the direction and the agent's id), so a run is reproducible and one
 link's draws never depend on another's traffic.
@@ -25,9 +26,11 @@ import numpy as np
 
 from swarm_protocol.validate import ParameterError, check_nonnegative
 
-__all__ = ["DOWN", "UP", "DelayLine", "Link", "LinkSpec", "Network"]
+__all__ = ["CMD_DOWN", "CMD_UP", "DOWN", "UP", "DelayLine", "Link", "LinkSpec", "Network"]
 
-DOWN, UP = 0, 1
+#: the directions: sense (world -> agent), command (agent -> world), and the command path:
+#: formation changes (world -> agent) and their acknowledgements (agent -> world)
+DOWN, UP, CMD_DOWN, CMD_UP = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -84,8 +87,10 @@ class Network:
     """Every link's impairment: a default spec per direction and per-agent overrides."""
 
     def __init__(self, down: LinkSpec, up: LinkSpec, seed: int = 0,
-                 overrides: dict[tuple[int, int], LinkSpec] | None = None):
-        self.default = {DOWN: down, UP: up}
+                 overrides: dict[tuple[int, int], LinkSpec] | None = None,
+                 command: LinkSpec | None = None):
+        cmd = down if command is None else command
+        self.default = {DOWN: down, UP: up, CMD_DOWN: cmd, CMD_UP: cmd}
         self.seed = seed
         self.overrides = dict(overrides or {})
         self._links: dict[tuple[int, int], Link] = {}

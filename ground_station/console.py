@@ -1,0 +1,117 @@
+"""``swarm gs``: the interactive console (prompt_toolkit) on a :class:`Station`.
+
+History (kept in a file across sessions), tab completion of commands, pattern names,
+parameter names of the law in force (``mu=``, ``repulsion.Cr=``) and agent ids, and inline
+help: the toolbar shows the command being typed, its arguments and what it does, under the
+swarm's time, formation and fleet counts. Events (joins, failures, refusals, collisions)
+print above the prompt as they come. A command that fails prints its reason; the console
+never exits on a bad line.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+from prompt_toolkit import PromptSession
+from prompt_toolkit.completion import CompleteEvent, Completer, Completion
+from prompt_toolkit.document import Document
+from prompt_toolkit.history import FileHistory, InMemoryHistory
+from prompt_toolkit.patch_stdout import patch_stdout
+
+from ground_station.core.commands import COMMANDS, PATTERNS, parameter_names
+from ground_station.station import Station
+
+__all__ = ["GsCompleter", "run_console"]
+
+_NET = ("latency=", "jitter=", "loss=", "ge_p=", "ge_r=", "ge_loss=", "agent=", "path=")
+
+
+class GsCompleter(Completer):
+    """Completion from the station's view of the swarm (see the module docstring)."""
+
+    def __init__(self, station: Station):
+        self.station = station
+
+    def _words(self, verb: str, n_before: int) -> list[str]:
+        st = self.station.status
+        tables = st.tables if st is not None else None
+        if verb in ("set", "analyze"):
+            names = parameter_names(tables)
+            dotted = [f"{t}.{k}" for t, k in names.values()]
+            return [f"{n}=" for n in (*names, *dotted)] + ["at=+1s", "--force"]
+        if verb == "pattern":
+            if n_before == 1:
+                return list(PATTERNS)
+            return [f"{n}=" for n in parameter_names(tables)] + ["at=+1s", "--force"]
+        if verb == "orient":
+            return ["phi=", "theta=", "at=+1s"]
+        if verb == "obstacle":
+            return ["add", "remove"] if n_before == 1 else ["C=", "L=", "all", "at=+1s"]
+        if verb == "net":
+            return list(_NET)
+        if verb == "kill":
+            return [str(a[0]) for a in (st.fleet.get("agents", []) if st else [])
+                    if a[1] != "failed"]
+        if verb == "help":
+            return list(COMMANDS)
+        if verb == "mission":
+            return ["run"]
+        return []
+
+    def get_completions(self, document: Document, complete_event: CompleteEvent
+                        ) -> Iterable[Completion]:
+        text = document.text_before_cursor
+        words = text.split()
+        current = "" if text.endswith(" ") or not words else words[-1]
+        before = words if text.endswith(" ") else words[:-1]
+        options = list(COMMANDS) if not before else self._words(before[0].lower(),
+                                                                len(before))
+        for o in options:
+            if o.startswith(current):
+                yield Completion(o, start_position=-len(current))
+
+
+def _toolbar(station: Station, session: PromptSession):
+    def bar() -> str:
+        st = station.status
+        head = "no world yet"
+        if st is not None:
+            states: dict[str, int] = {}
+            for a in st.fleet.get("agents", []):
+                states[a[1]] = states.get(a[1], 0) + 1
+            head = (f"t = {st.t:.1f} s  formation {st.formation}"
+                    f"{'  PAUSED' if st.paused else ''}  "
+                    + " ".join(f"{k} {v}" for k, v in sorted(states.items())))
+        words = session.default_buffer.document.text.split()
+        verb = words[0].lower() if words else ""
+        if verb in COMMANDS:
+            args, what = COMMANDS[verb]
+            return f"{head}  |  {verb} {args}: {what}"
+        return f"{head}  |  tab completes; help lists the commands"
+
+    return bar
+
+
+def run_console(station: Station, history_file: Path | None = None) -> int:
+    """The prompt loop; returns the exit code (0: quit or end of input)."""
+    history = FileHistory(str(history_file)) if history_file else InMemoryHistory()
+    session: PromptSession = PromptSession(history=history,
+                                           completer=GsCompleter(station),
+                                           complete_while_typing=False)
+    session.bottom_toolbar = _toolbar(station, session)
+    station.on_event = lambda ev: print(f"[t = {ev.t:.2f} s] {ev.kind}: {ev.text}")
+    print("swarm ground station: help lists the commands, tab completes, quit leaves")
+    with patch_stdout(raw=True):
+        while True:
+            try:
+                line = session.prompt("gs> ")
+            except KeyboardInterrupt:
+                continue  # Ctrl-C clears the line, as in a shell
+            except EOFError:
+                return 0
+            out = station.run(line)
+            if out.text:
+                print(out.text)
+            if out.quit:
+                return 0

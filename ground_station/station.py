@@ -1,0 +1,365 @@
+"""The ground station on the bus: commands in, verified orders out, delivery tracked.
+
+:class:`Station` holds a client session's view of a running swarm (the world's ``status``,
+the latest telemetry, the events) and runs one console command at a time
+(:meth:`Station.run`): it parses it (:mod:`ground_station.core.commands`), checks a
+formation change against the thesis's guarantees before sending
+(:mod:`ground_station.core.preflight`; an unsafe one is refused with its numbers, and the
+refusal is an event, unless ``--force``, which is sent and flagged), sends it as an
+:class:`~swarm_protocol.messages.Order` with a sequence number and an apply-at sim time,
+and re-sends it every ``resend`` wall seconds until the world answers and every live agent
+has acknowledged it, or ``deadline`` passes. The world relays a formation to each agent
+over that agent's command path and re-sends it until acknowledged; the agents apply it at
+its sim time, once.
+
+A background thread drains the bus into the station's state (never zenoh calls in a
+callback); :meth:`run` is called from one thread (the console's).
+"""
+
+from __future__ import annotations
+
+import math
+import secrets
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ground_station.core.commands import COMMANDS, CommandError, Parsed, parse
+from ground_station.core.mission import Mission, load_mission
+from ground_station.core.preflight import preflight
+from swarm_protocol.bus import Bus, Inbox
+from swarm_protocol.keys import Keys
+from swarm_protocol.messages import (
+    DecodeError,
+    Event,
+    Order,
+    OrderStatus,
+    Status,
+    Telemetry,
+    decode,
+    encode,
+)
+from swarm_protocol.scenario import ScenarioError, merge_change
+from swarm_protocol.validate import ParameterError, RunFailure
+
+__all__ = ["Outcome", "Station", "StationError"]
+
+FINAL = {"formation": ("delivered", "applied", "refused", "failed"),
+         "other": ("applied", "refused", "failed")}
+
+
+class StationError(RunFailure):
+    """No world answered: one line for the user."""
+
+
+@dataclass
+class Outcome:
+    """What a command came to: ``ok``, the text shown, ``quit`` the console."""
+
+    ok: bool
+    text: str
+    quit: bool = False
+
+
+@dataclass
+class _Track:
+    seq: int
+    parsed: Parsed
+    payload: bytes
+    action: str
+    sent: float  # wall
+    copies: int = 1
+    status: OrderStatus | None = None
+    history: list = field(default_factory=list)  # states seen
+
+
+class Station:
+    """See the module docstring. ``lead`` [s sim]: when no ``at=`` is given, a formation
+    applies this long after the world's time; ``resend``, ``deadline`` [s wall]."""
+
+    def __init__(self, bus: Bus, swarm: str = "default", clock: Callable[[], float] =
+                 time.monotonic, lead: float = 1.0, resend: float = 0.2,
+                 deadline: float = 15.0, on_event: Callable[[Event], None] | None = None):
+        self.bus, self.keys, self.clock = bus, Keys(swarm), clock
+        self.lead, self.resend, self.deadline = lead, resend, deadline
+        self.origin = secrets.token_hex(4)
+        self.on_event = on_event
+        self.inbox = Inbox(capacity=100_000)
+        self.cond = threading.Condition()
+        self.status: Status | None = None
+        self.telemetry: Telemetry | None = None
+        self.events: deque[Event] = deque(maxlen=500)
+        self.tracks: dict[int, _Track] = {}
+        self.history: list[str] = []
+        self.bad = 0
+        self.seq = 0
+        self._stop = threading.Event()
+        k = self.keys
+        for key in (k.status, k.order, k.event, k.telemetry):
+            bus.subscribe(key, self.inbox)
+        for key in (k.gs_cmd, k.event):
+            bus.declare(key)
+        self._thread = threading.Thread(target=self._drain, daemon=True, name="gs-bus")
+        self._thread.start()
+
+    # ---------------------------------------------------------------- the bus
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+    def _drain(self) -> None:
+        while not self._stop.is_set():
+            item = self.inbox.get(0.1)
+            if item is None:
+                continue
+            try:
+                msg = decode(item[1], (Status, OrderStatus, Event, Telemetry))
+            except DecodeError:
+                with self.cond:
+                    self.bad += 1
+                continue
+            with self.cond:
+                if isinstance(msg, Status):
+                    self.status = msg
+                elif isinstance(msg, Telemetry):
+                    self.telemetry = msg
+                elif isinstance(msg, OrderStatus):
+                    tr = self.tracks.get(msg.seq) if msg.origin == self.origin else None
+                    if tr is not None:
+                        tr.status = msg
+                        if not tr.history or tr.history[-1] != msg.state:
+                            tr.history.append(msg.state)
+                elif isinstance(msg, Event):
+                    self.events.append(msg)
+                self.cond.notify_all()
+            if isinstance(msg, Event) and self.on_event is not None:
+                self.on_event(msg)
+
+    def wait_world(self, timeout: float = 30.0) -> Status:
+        """The world's status (StationError if none comes within timeout [s wall])."""
+        end = self.clock() + timeout
+        with self.cond:
+            while self.status is None:
+                left = end - self.clock()
+                if left <= 0:
+                    raise StationError(f"no world answered on swarm {self.keys.swarm!r} within"
+                                       f" {timeout:g} s (is `swarm up` running?)")
+                self.cond.wait(min(left, 0.1))
+            return self.status
+
+    def _event(self, kind: str, text: str) -> None:
+        t = self.status.t if self.status is not None else 0.0
+        self.bus.put(self.keys.event, encode(Event(t=t, kind=kind, agent=-1, text=text)))
+
+    # ---------------------------------------------------------------- commands
+
+    def run(self, line: str) -> Outcome:
+        """One console command (see :mod:`ground_station.core.commands`)."""
+        line = line.strip()
+        if not line:
+            return Outcome(True, "")
+        try:
+            tables = self.status.tables if self.status is not None else None
+            p = parse(line, tables)
+        except CommandError as exc:
+            return Outcome(False, f"error: {exc}")
+        out = self._run(p)
+        self.history.append(f"{p.text}  ->  {out.text.splitlines()[0] if out.text else ''}")
+        return out
+
+    def _run(self, p: Parsed, at: float | None = None) -> Outcome:
+        if p.verb == "quit":
+            return Outcome(True, "bye (the swarm runs on)", quit=True)
+        if p.verb == "help":
+            return Outcome(True, _help(p.args.get("topic")))
+        if p.verb == "history":
+            return Outcome(True, "\n".join(f"{i + 1:3d}  {h}" for i, h in
+                                           enumerate(self.history)) or "(no commands yet)")
+        st = self.wait_world(5.0) if self.status is None else self.status
+        if p.verb == "status":
+            return Outcome(True, self.fleet_table())
+        if p.verb == "analyze":
+            tables = merge_change(st.tables, p.change) if p.change else st.tables
+            try:
+                rep = preflight(st.model, tables, st.context, self._v_measured())
+            except ParameterError as exc:
+                return Outcome(False, f"error: {exc}")
+            head = "with " + " ".join(p.text.split()[1:]) if p.change else "the law in force"
+            return Outcome(rep.safe, f"{head}:\n" + "\n".join("  " + x for x in rep.lines()))
+        if p.verb == "mission":
+            try:
+                mission = load_mission(p.args["file"])
+            except ScenarioError as exc:
+                return Outcome(False, f"error: {exc}")
+            return self.run_mission(mission)
+        if p.is_formation:
+            return self._formation(p, st, at)
+        action = {"net": "net", "kill": "kill", "add": "add", "pause": "pause",
+                  "resume": "resume"}[p.verb]
+        return self._send(p, action, 0.0, p.args, False)
+
+    def _v_measured(self) -> float | None:
+        tel = self.telemetry
+        if tel is None or tel.vel.shape[0] == 0:
+            return None
+        return float(np.sqrt((tel.vel * tel.vel).sum(1)).max())
+
+    def _formation(self, p: Parsed, st: Status, at: float | None,
+                   tables: dict | None = None) -> Outcome:
+        base = st.tables if tables is None else tables
+        new = merge_change(base, p.change)
+        try:
+            rep = preflight(st.model, new, st.context, self._v_measured())
+        except ParameterError as exc:
+            return Outcome(False, f"error: {p.verb}: {exc}")
+        forced = False
+        if not rep.safe:
+            if not p.force:
+                text = f"refused {p.text!r}: {rep.reasons} (--force to send anyway)"
+                self._event("refusal", text)
+                return Outcome(False, text)
+            forced = True
+        if at is None:
+            at = (p.at[1] if p.at[0] == "abs" else st.t + p.at[1]) if p.at else st.t + self.lead
+        out = self._send(p, "formation", at, p.change, forced)
+        if forced and out.ok:
+            out.text += f"\n  FORCED past its pre-flight check: {rep.reasons}"
+        return out
+
+    def _send(self, p: Parsed, action: str, apply_at: float, args: dict,
+              forced: bool) -> Outcome:
+        self.seq += 1
+        order = Order(origin=self.origin, seq=self.seq, action=action, apply_at=apply_at,
+                      args=_plain(args), forced=forced, text=p.text)
+        tr = _Track(self.seq, p, encode(order), action, self.clock())
+        with self.cond:
+            self.tracks[tr.seq] = tr
+        self.bus.put(self.keys.gs_cmd, tr.payload)
+        final = FINAL["formation" if action == "formation" else "other"]
+        end = self.clock() + self.deadline
+        next_send = self.clock() + self.resend
+        with self.cond:
+            while tr.status is None or tr.status.state not in final:
+                now = self.clock()
+                if now >= end:
+                    return Outcome(False, f"order {tr.seq} {p.text!r}: "
+                                   + (f"{tr.status.state}, {tr.status.text}" if tr.status
+                                      else "no answer from the world")
+                                   + f" after {self.deadline:g} s ({tr.copies} copies sent)")
+                if now >= next_send:  # the world has not answered, or not all acknowledged
+                    self.bus.put(self.keys.gs_cmd, tr.payload)
+                    tr.copies += 1
+                    next_send = now + self.resend
+                self.cond.wait(min(next_send, end) - now)
+            s = tr.status
+        ok = s.state in ("delivered", "applied")
+        text = f"order {tr.seq} {s.state}: {s.text}"
+        if action == "formation" and s.missing.size:
+            text += f" (missing: {s.missing.tolist()})"
+        return Outcome(ok, text)
+
+    def wait_applied(self, seqs: list[int], timeout: float) -> bool:
+        """Until the orders ``seqs`` report applied (True) or timeout [s wall]."""
+        end = self.clock() + timeout
+        with self.cond:
+            while not all(self.tracks[s].status is not None and "applied" in
+                          self.tracks[s].history for s in seqs):
+                left = end - self.clock()
+                if left <= 0:
+                    return False
+                self.cond.wait(min(left, 0.1))
+        return True
+
+    def run_mission(self, mission: Mission, resume: bool = True,
+                    wait: float | None = None) -> Outcome:
+        """Send every step, each checked against the tables the steps before it leave, at
+        its own sim time; then resume a world that waits paused; with ``wait`` [s wall],
+        until every formation step has applied."""
+        st = self.wait_world(10.0)
+        if mission.scenario not in (st.scenario, f"{st.scenario}.toml"):
+            return Outcome(False, f"error: {mission.source}: scenario: written for "
+                           f"{mission.scenario!r}, the swarm flies {st.scenario!r}")
+        tables = st.tables
+        lines, seqs = [], []
+        for step in mission.steps:
+            try:
+                p = parse(step.do, tables)
+            except CommandError as exc:
+                return Outcome(False, f"error: {mission.source}: {step.key}: {exc}")
+            if p.is_formation:
+                out = self._formation(p, st, step.t, tables)
+                if out.ok:
+                    tables = merge_change(tables, p.change)
+                    seqs.append(self.seq)
+            else:
+                out = self._run(p)
+            lines.append(f"t = {step.t:g} s: {step.do}: {out.text}")
+            self.history.append(f"{mission.name}: {step.do}  ->  {out.text.splitlines()[0]}")
+            if not out.ok:
+                return Outcome(False, "\n".join(lines) + f"\nmission {mission.name} stopped "
+                               f"at {step.key}")
+        if resume and self.status is not None and self.status.paused:
+            out = self._run(parse("resume"))
+            lines.append(out.text)
+        if wait is not None and seqs and not self.wait_applied(seqs, wait):
+            return Outcome(False, "\n".join(lines) + "\nnot every step applied in time")
+        return Outcome(True, "\n".join(lines) + f"\nmission {mission.name}: "
+                       f"{len(mission.steps)} steps sent")
+
+    # ---------------------------------------------------------------- views
+
+    def fleet_table(self) -> str:
+        st = self.status
+        if st is None:
+            return "no status from the world yet"
+        tel = self.telemetry
+        where = {}
+        if tel is not None:
+            where = {int(a): tel.pos[i] for i, a in enumerate(tel.ids.tolist())}
+        agents = st.fleet.get("agents", [])
+        counts: dict[str, int] = {}
+        for a in agents:
+            counts[a[1]] = counts.get(a[1], 0) + 1
+        head = (f"t = {st.t:.2f} s  {st.scenario}  ({st.clock}"
+                f"{', PAUSED' if st.paused else ''})  formation {st.formation}  "
+                + "  ".join(f"{k}: {v}" for k, v in sorted(counts.items())))
+        rows = [head, f"{'id':>4}  {'state':<9} {'x':>9} {'y':>9} {'z':>9}  "
+                      f"{'heard':>7}  formation"]
+        for a, state, age, formation in agents:
+            p = where.get(int(a))
+            pos = " ".join(f"{v:9.3f}" for v in p) if p is not None else f"{'-':>29}"
+            rows.append(f"{a:>4}  {state:<9} {pos}  {age:6.2f}s  {formation}")
+        mine = [t for t in self.tracks.values()]
+        if mine:
+            rows.append("orders:")
+            for tr in mine[-10:]:
+                s = tr.status
+                acked = f"{s.acked.size} acked, {s.missing.size} missing" if s else ""
+                rows.append(f"  {tr.seq:>3} {tr.parsed.text!r}: "
+                            f"{s.state if s else 'sent'} {acked}  ({tr.copies} copies)")
+        return "\n".join(rows)
+
+
+def _plain(v: Any) -> Any:
+    """Tuples to lists (msgpack-friendly plain data); inf stays a float."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, float) and math.isnan(v):  # pragma: no cover - parse refuses NaN
+        raise ValueError("NaN")
+    return v
+
+
+def _help(topic: str | None) -> str:
+    if topic:
+        args, text = COMMANDS[topic]
+        return f"{topic} {args}\n  {text}"
+    w = max(len(k) for k in COMMANDS)
+    return "\n".join(f"{k:<{w}}  {a}\n{'':<{w}}    {t}" for k, (a, t) in COMMANDS.items())
