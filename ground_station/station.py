@@ -200,9 +200,7 @@ class Station:
             return self.run_mission(mission)
         if p.is_formation:
             return self._formation(p, st, at)
-        action = {"net": "net", "kill": "kill", "add": "add", "pause": "pause",
-                  "resume": "resume"}[p.verb]
-        return self._send(p, action, 0.0, p.args, False)
+        return self._send(p, p.verb, 0.0, p.args, False)  # net, kill, add, pause, resume
 
     def _v_measured(self) -> float | None:
         tel = self.telemetry

@@ -34,7 +34,14 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.core.build import build_law, pattern_term
+from agent.core.build import (
+    FORCE_MODELS,
+    ORBIT_MODELS,
+    SECOND_ORDER_MODELS,
+    SPEED_HEADING_MODELS,
+    build_law,
+    pattern_term,
+)
 from agent.core.guarantees import (
     energy,
     equilibria,
@@ -453,9 +460,9 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     pair = law.pair
     V = acc.max_speed
     x_head_on = None
-    if model_name in ("speed_heading", "uav"):
+    if model_name in SPEED_HEADING_MODELS:
         x_min = x_min_first_order(pair.Cr, pair.Lr, V) if pair.Cr > 0 and V > 0 else None
-    elif model_name in ("point_mass", "hcw", "relative_two_body", "l2_linear", "crtbp"):
+    elif model_name in SECOND_ORDER_MODELS:
         x_min = (x_min_second_order(pair.Cr, pair.Lr, sc["dynamics"]["m"], V)
                  if pair.Cr > 0 and V > 0 else None)
         x_head_on = (x_min_head_on(pair.Cr, pair.Lr, sc["dynamics"]["m"], V)
@@ -465,11 +472,11 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     sigma = getattr(law, "sigma", 0.0)
     sep = acc.min_sep
     fb = force_bound(law.steering, pair, sigma, V, sep if math.isfinite(sep) else 0.0)
-    u_c = (stage.tables["dynamics"].get("u_c", 0.0) if model_name in ("speed_heading", "uav")
+    u_c = (stage.tables["dynamics"].get("u_c", 0.0) if model_name in SPEED_HEADING_MODELS
            else 0.0)
-    if model_name in ("point_mass", "l2_linear", "crtbp"):
+    if model_name in FORCE_MODELS:
         fb_total = fb.total  # Eq. 5.16 [N]
-    elif model_name in ("hcw", "relative_two_body"):  # Eqs. 6.39-6.41
+    elif model_name in ORBIT_MODELS:  # Eqs. 6.39-6.41
         fb_total = fb.steering + fb.repulsion + law.lambda_v * max(V - law.rho_c * law.omega,
                                                                    0.0)
     else:  # a velocity command [m/s]: no damping term, the drift u_c, capped by V_max

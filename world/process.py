@@ -157,6 +157,7 @@ class _Formation:
     order: tuple[str, int] | None  # the console's order (origin, seq), None: the schedule
     deadline: float  # [s wall] every live agent acknowledged by then, or the order failed
     acked: set = field(default_factory=set)
+    delivered: bool = False  # every live agent has it (cleared when an agent joins)
     applied: bool = False
     done: bool = False  # delivered or failed: reported
     switched: dict = field(default_factory=dict)  # agent -> sim time of its first command
@@ -346,6 +347,8 @@ class World:
         for f in self.formations.values():
             if f.applied:  # the welcome carries the tables in force
                 f.acked.add(agent_id)
+            else:  # the newcomer needs it too
+                f.delivered = False
         self._send_welcome(j.nonce, agent_id)
 
     def _send_welcome(self, nonce: str, agent_id: int) -> None:
@@ -449,6 +452,8 @@ class World:
         it, through that agent's command path (lost or delayed as configured)."""
         live = self._live()
         for f in [only] if only is not None else self.formations.values():
+            if f.delivered:
+                continue
             for a in live:
                 if a in f.acked:
                     continue
@@ -474,9 +479,10 @@ class World:
         now = self.clock()
         live = self._live()
         for f in self.formations.values():
+            missing = [] if f.delivered else [a for a in live if a not in f.acked]
+            f.delivered = not missing
             if f.done:
                 continue
-            missing = [a for a in live if a not in f.acked]
             if not missing:
                 f.done = True
                 if f.order is not None:
@@ -561,10 +567,7 @@ class World:
             pending = [(f.apply_at, f.tables) for f in self.formations.values() if not f.applied]
             t_apply, tables = plan_formation(self.t, self.period, o.apply_at, a, self.tables,
                                              pending, self.sc["schedule"])
-            try:
-                build_law(self.model.name, tables)
-            except ParameterError as exc:
-                raise ParameterError(exc.key, exc.reason) from None
+            build_law(self.model.name, tables)  # a value the law refuses: ParameterError
             f = self._new_formation(t_apply, tables, (o.origin, o.seq))
             return _Order(o, "accepted", f.seq, t_apply, f"formation {f.seq} at t = "
                           f"{t_apply:g} s")

@@ -25,7 +25,16 @@ from agent.core.steering import (
 from swarm_protocol.constants import MU_EARTH
 from swarm_protocol.validate import ParameterError
 
-__all__ = ["build_law", "build_pair", "build_steering", "pattern_term"]
+__all__ = ["FORCE_MODELS", "ORBIT_MODELS", "SECOND_ORDER_MODELS", "SPEED_HEADING_MODELS",
+           "build_law", "build_pair", "build_steering", "pattern_term"]
+
+#: the vehicle models by the law that drives them: a force with damping (Eq. 5.1), a force
+#: tracking an orbit (Eqs. 6.36-6.38), speed and heading guidance (Eqs. 5.18-5.21); all of
+#: the first two are second order (Eq. 5.13 applies to them)
+FORCE_MODELS = ("point_mass", "l2_linear", "crtbp")
+ORBIT_MODELS = ("hcw", "relative_two_body")
+SECOND_ORDER_MODELS = FORCE_MODELS + ORBIT_MODELS
+SPEED_HEADING_MODELS = ("speed_heading", "uav")
 
 _PAIR_TABLE = {"Cr": "repulsion", "Lr": "repulsion", "Zr": "repulsion", "Ca": "attraction",
                "La": "attraction", "Co": "alignment", "Lo": "alignment"}
@@ -77,14 +86,14 @@ def build_pair(tables: Mapping[str, Any]) -> PairParams:
 def build_law(model: str, tables: Mapping[str, Any]) -> Law:
     """The law for a vehicle model (``point_mass``, ``first_order``, ``speed_heading``)."""
     steering, pair, dyn = build_steering(tables), build_pair(tables), tables["dynamics"]
-    if model in ("point_mass", "l2_linear", "crtbp"):
+    if model in FORCE_MODELS:
         return _under("dynamics", lambda: SecondOrder(steering, pair, sigma=dyn["sigma"]))
     if model == "first_order":
         return _under("dynamics", lambda: FirstOrder(steering, pair, v_max=dyn["V_max"]))
-    if model in ("speed_heading", "uav"):
+    if model in SPEED_HEADING_MODELS:
         return _under("dynamics", lambda: SpeedHeading(steering, pair, u_c=dyn["u_c"],
                                                        V_max=dyn["V_max"]))
-    if model in ("hcw", "relative_two_body"):
+    if model in ORBIT_MODELS:
         omega = math.sqrt((dyn.get("mu_g") or MU_EARTH) / dyn["R_t"] ** 3)
         st = tables["steering"]
         rho_c = st.get("rho_c", 0.0) if st["kind"] == "pco" else 0.0

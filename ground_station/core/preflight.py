@@ -23,7 +23,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from agent.core.build import build_law, pattern_term
+from agent.core.build import (
+    SECOND_ORDER_MODELS,
+    SPEED_HEADING_MODELS,
+    build_law,
+    pattern_term,
+)
 from agent.core.guarantees import (
     equilibria,
     force_bound,
@@ -35,8 +40,6 @@ from agent.core.guarantees import (
 
 __all__ = ["Check", "Report", "preflight"]
 
-SECOND_ORDER = ("point_mass", "hcw", "relative_two_body", "l2_linear", "crtbp")
-SPEED_HEADING = ("speed_heading", "uav")
 
 
 @dataclass(frozen=True)
@@ -95,7 +98,7 @@ def preflight(model: str, tables: Mapping[str, Any], context: Mapping[str, Any],
     except Exception:
         eq = []
 
-    if model in SPEED_HEADING:
+    if model in SPEED_HEADING_MODELS:
         V = float(dyn.get("V_max", math.inf))
         psidot = math.radians(float(dyn.get("psidot_max_deg", math.inf)))
         numbers.update(V_max=V)
@@ -118,12 +121,12 @@ def preflight(model: str, tables: Mapping[str, Any], context: Mapping[str, Any],
     sigma = float(getattr(law, "sigma", getattr(law, "lambda_v", 0.0)))
     source = "measured"
     V = v_measured if v_measured is not None else math.nan
-    if math.isfinite(f_sup) and sigma > 0 and model in SECOND_ORDER:
+    if math.isfinite(f_sup) and sigma > 0 and model in SECOND_ORDER_MODELS:
         v_term = f_sup / sigma
         if not v_measured or v_term >= v_measured:
             V, source = v_term, f"sup|grad U^S| / sigma = {_g(f_sup)} / {_g(sigma)}"
     numbers.update(V_m=V, m=m, sigma=sigma)
-    if model not in SECOND_ORDER:  # a velocity law: Eq. 5.26 with its speed
+    if model not in SECOND_ORDER_MODELS:  # a velocity law: Eq. 5.26 with its speed
         V_cap = float(dyn.get("V_max", math.inf))
         V = min(V, V_cap) if math.isfinite(V) else V_cap
         if math.isfinite(V) and V > 0 and pair.Cr > 0:
@@ -150,7 +153,7 @@ def preflight(model: str, tables: Mapping[str, Any], context: Mapping[str, Any],
         checks.append(Check("Eq. 5.13", ok, f"2 C_r = {_g(lhs)} {rel} m V_m^2 = {_g(rhs)} "
                             f"(m = {_g(m)} kg, V_m = {_g(V)} m/s, {source}); X_min = "
                             f"{_g(x_min)} m against d_collision {_g(d_col)} m"))
-    if model in SECOND_ORDER:
+    if model in SECOND_ORDER_MODELS:
         fb = force_bound(law.steering, pair, sigma if model == "point_mass" else 0.0,
                          V if math.isfinite(V) else 0.0, max(x_min, 0.0))
         numbers["force_bound"] = fb.total
