@@ -4,9 +4,11 @@ The agent knows only what it senses. It joins (a join request, answered with its
 law's tables and the clock mode), declares its liveliness token, and then, for every
 ``sense`` message, computes its command with the pure law
 (:func:`agent.core.control.agent_command`, bit for bit the batch simulator's row) and
-publishes it. Formation changes come over the agent's command path (relayed by the world,
-which re-sends each until it is acknowledged); every copy is acknowledged, each applies once,
-at its sim time (the swarm bifurcates at once), in the order of those times. A stale-data
+publishes it (a UAV's as the MAVLink 2 SET_POSITION_TARGET_LOCAL_NED its autopilot takes,
+velocity and yaw, :mod:`swarm_protocol.mavlink`). Formation changes come over the agent's
+command path (relayed by the world, which re-sends each until it is acknowledged); every
+copy is acknowledged, each applies once, at its sim time (the swarm bifurcates at once), in
+the order of those times. A stale-data
 watchdog: when no sense message has come for ``watchdog`` seconds of sim time (lockstep: by
 the world's clock messages; realtime: by the agent's own wall clock at the run's speed),
 the agent asks its vehicle for failsafe
@@ -35,6 +37,7 @@ from agent.core.build import build_law
 from agent.core.control import agent_command
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
+from swarm_protocol.mavlink import COMPANION, Endpoint, sysid
 from swarm_protocol.messages import (
     Ack,
     Command,
@@ -50,9 +53,13 @@ from swarm_protocol.messages import (
     decode,
     encode,
 )
+from swarm_protocol.setpoint import to_setpoint
 from swarm_protocol.validate import RunFailure
 
 __all__ = ["Agent", "AgentConfig", "AgentError", "main", "run"]
+
+
+_NO_U = np.zeros(0)  # a UAV's command carries its guidance as a MAVLink frame instead
 
 
 class AgentError(RunFailure):
@@ -91,6 +98,7 @@ class Agent:
         self.next_hb = 0.0
         self.commands = 0
         self.last_tick = 0
+        self.mav: Endpoint | None = None
 
     def _log(self, text: str) -> None:
         if not self.cfg.quiet:
@@ -147,8 +155,13 @@ class Agent:
         self._apply_formations(s.t_now)
         u = agent_command(self.law, s.t, self.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos,
                           s.nbr_vel)
+        frame = b""
+        if self.mav is not None:  # a UAV: the setpoint its autopilot takes (MAVLink 2)
+            frame = self.mav.setpoint(s.t, self.mav.system, to_setpoint(u)[0])
+            u = _NO_U
         self.bus.put(self.keys.cmd(self.id), encode(Command(
-            tick=s.tick, id=self.id, u=u, mode="law", formation=self.formation)))
+            tick=s.tick, id=self.id, u=u, mode="law", formation=self.formation,
+            mavlink=frame)))
         self.commands += 1
         self.next_hb = self.clock() + self.heartbeat  # a command says "alive" as well
         self.t_sensed = max(self.t_sensed, s.t_now)
@@ -190,6 +203,8 @@ class Agent:
         w = self.join()
         self.id, self.model, self.n_input = w.id, w.model, w.n_input
         self.law = build_law(self.model, w.tables)
+        # a UAV's companion computer talks MAVLink 2 to its autopilot (DESIGN.md section 7)
+        self.mav = Endpoint(sysid(self.id), COMPANION) if self.model == "uav" else None
         self.formation, self.applied_at = w.formation, w.t
         self.watchdog, self.heartbeat = w.watchdog, w.heartbeat
         self.t_seen = self.t_sensed = w.t

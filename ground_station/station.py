@@ -12,6 +12,12 @@ has acknowledged it, or ``deadline`` passes. The world relays a formation to eac
 over that agent's command path and re-sends it until acknowledged; the agents apply it at
 its sim time, once.
 
+UAVs (``dynamics.model = "uav"``) also speak MAVLink 2 (:mod:`swarm_protocol.mavlink`):
+``setpoint`` sends a SET_POSITION_TARGET_LOCAL_NED to a UAV's autopilot (re-sent until its
+HEARTBEAT reports GUIDED), ``guidance`` a COMMAND_LONG under the MAVLink command protocol
+(re-sent with a rising ``confirmation`` until a COMMAND_ACK comes); the station keeps each
+UAV's latest HEARTBEAT mode for ``status``.
+
 A background thread drains the bus into the station's state (never zenoh calls in a
 callback); :meth:`run` is called from one thread (the console's).
 """
@@ -34,6 +40,20 @@ from ground_station.core.mission import Mission, load_mission
 from ground_station.core.preflight import preflight
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import Keys
+from swarm_protocol.mavlink import (
+    AUTOPILOT,
+    GCS_COMP,
+    GCS_SYSID,
+    MODES,
+    POSITION_XY,
+    VELOCITY,
+    VELOCITY_YAW,
+    Endpoint,
+    Retry,
+    agent_of,
+    mav2,
+    sysid,
+)
 from swarm_protocol.messages import (
     DecodeError,
     Event,
@@ -84,7 +104,8 @@ class Station:
 
     def __init__(self, bus: Bus, swarm: str = "default", clock: Callable[[], float] =
                  time.monotonic, lead: float = 1.0, resend: float = 0.2,
-                 deadline: float = 15.0, on_event: Callable[[Event], None] | None = None):
+                 deadline: float = 15.0, on_event: Callable[[Event], None] | None = None,
+                 mavlink_key: bytes | None = None, retry: Retry | None = None):
         self.bus, self.keys, self.clock = bus, Keys(swarm), clock
         self.lead, self.resend, self.deadline = lead, resend, deadline
         self.origin = secrets.token_hex(4)
@@ -99,8 +120,14 @@ class Station:
         self.bad = 0
         self.seq = 0
         self._stop = threading.Event()
+        self.mav = Endpoint(GCS_SYSID, GCS_COMP, mavlink_key)
+        self.mav_rx = Endpoint(GCS_SYSID, GCS_COMP, mavlink_key)
+        self.retry = retry or Retry()
+        #: agent id -> (wall time, HEARTBEAT custom mode name) of each UAV heard
+        self.uav_mode: dict[int, tuple[float, str]] = {}
+        self.acks: list[tuple[float, int, Any]] = []  # (wall, agent, COMMAND_ACK)
         k = self.keys
-        for key in (k.status, k.order, k.event, k.telemetry):
+        for key in (k.status, k.order, k.event, k.telemetry, k.mavlink("*", "up")):
             bus.subscribe(key, self.inbox)
         for key in (k.gs_cmd, k.event):
             bus.declare(key)
@@ -117,6 +144,9 @@ class Station:
         while not self._stop.is_set():
             item = self.inbox.get(0.1)
             if item is None:
+                continue
+            if item[0].endswith("/up"):
+                self._on_mavlink(*item)
                 continue
             try:
                 msg = decode(item[1], (Status, OrderStatus, Event, Telemetry))
@@ -140,6 +170,21 @@ class Station:
                 self.cond.notify_all()
             if isinstance(msg, Event) and self.on_event is not None:
                 self.on_event(msg)
+
+    def _on_mavlink(self, key: str, payload: bytes) -> None:
+        msgs, bad = self.mav_rx.parse(payload)
+        now = self.clock()
+        with self.cond:
+            self.bad += len(bad)
+            for m in msgs:
+                a = agent_of(m.get_srcSystem())
+                if a is None:
+                    continue
+                if m.get_type() == "HEARTBEAT":
+                    self.uav_mode[a] = (now, MODES.get(m.custom_mode, str(m.custom_mode)))
+                elif m.get_type() == "COMMAND_ACK" and m.target_system == GCS_SYSID:
+                    self.acks.append((now, a, m))
+            self.cond.notify_all()
 
     def wait_world(self, timeout: float = 30.0) -> Status:
         """The world's status (StationError if none comes within timeout [s wall])."""
@@ -200,7 +245,91 @@ class Station:
             return self.run_mission(mission)
         if p.is_formation:
             return self._formation(p, st, at)
+        if p.verb in ("setpoint", "guidance"):
+            return self._uav(p, st)
         return self._send(p, p.verb, 0.0, p.args, False)  # net, kill, add, pause, resume
+
+    # ---------------------------------------------------------------- MAVLink
+
+    def _uav(self, p: Parsed, st: Status) -> Outcome:
+        a = p.args["id"]
+        if st.model != "uav":
+            return Outcome(False, f"error: {p.verb}: the swarm flies {st.model} vehicles; "
+                           "MAVLink setpoints and commands are for UAVs (model uav)")
+        live = {int(x[0]) for x in st.fleet.get("agents", []) if x[1] in ("ok", "failsafe")}
+        if a not in live:
+            return Outcome(False, f"error: {p.verb}: no live UAV with agent id {a} (live: "
+                           f"{sorted(live)})")
+        key = self.keys.mavlink(sysid(a), "down")
+        if p.verb == "guidance":
+            out = self.command_long(a, mav2.MAV_CMD_NAV_GUIDED_ENABLE,
+                                    [1.0 if p.args["on"] else 0.0], p.text)
+            if out.ok:  # and the vehicle says so in its HEARTBEAT
+                mode = "formation" if p.args["on"] else "hold"
+                out.ok = self._heard(a, mode, self.clock(), self.clock() + self.deadline)
+                out.text += (f"; HEARTBEAT: {mode.upper()}" if out.ok else
+                             f"; its HEARTBEAT did not report {mode.upper()} within "
+                             f"{self.deadline:g} s")
+            return out
+        if "velocity" in p.args:
+            vx, vy = p.args["velocity"]
+            yaw = p.args["yaw"]
+            frame = self.mav.setpoint(st.t, sysid(a), [vx, vy, 0.0, yaw or 0.0],
+                                      VELOCITY if yaw is None else VELOCITY_YAW)
+        else:
+            x, y = p.args["position"]
+            frame = self.mav.setpoint(st.t, sysid(a), [0.0] * 4, POSITION_XY, (x, y, 0.0))
+        sent = self.clock()
+        end = sent + self.deadline
+        copies = 0
+        while self.clock() < end:
+            self.bus.put(key, frame)  # setpoints are idempotent: re-sent until seen
+            copies += 1
+            if self._heard(a, "guided", sent, min(end, self.clock() + self.resend)):
+                return Outcome(True, f"UAV {a} (system {sysid(a)}) GUIDED: flying "
+                               f"{p.text.split(maxsplit=2)[2]} ({copies} copies sent)")
+        return Outcome(False, f"setpoint to UAV {a}: its HEARTBEAT did not report GUIDED "
+                       f"within {self.deadline:g} s ({copies} copies sent"
+                       f"{'; the swarm is paused' if st.paused else ''})")
+
+    def _heard(self, a: int, mode: str, since: float, until: float) -> bool:
+        """Whether UAV a's HEARTBEAT reports ``mode`` after wall time since, by until."""
+        with self.cond:
+            while True:
+                heard = self.uav_mode.get(a)
+                if heard is not None and heard[0] > since and heard[1] == mode:
+                    return True
+                left = until - self.clock()
+                if left <= 0:
+                    return False
+                self.cond.wait(left)
+
+    def command_long(self, a: int, command: int, params: list[float], text: str) -> Outcome:
+        """COMMAND_LONG to UAV ``a``'s autopilot under the MAVLink command protocol: sent,
+        and re-sent with confirmation + 1 after each ``retry.timeout`` without a
+        COMMAND_ACK, ``retry.attempts`` times in all."""
+        key = self.keys.mavlink(sysid(a), "down")
+        start = self.clock()
+        for confirmation in range(self.retry.attempts):
+            sent = self.clock()
+            self.bus.put(key, self.mav.command_long(sysid(a), AUTOPILOT, command, params,
+                                                    confirmation))
+            end = sent + self.retry.timeout
+            with self.cond:
+                while True:
+                    ack = next((m for t, x, m in self.acks if x == a and t >= start
+                                and m.command == command), None)
+                    if ack is not None:
+                        name = mav2.enums["MAV_RESULT"][ack.result].name
+                        ok = ack.result == mav2.MAV_RESULT_ACCEPTED
+                        return Outcome(ok, f"{text}: UAV {a} answered {name} (attempt "
+                                       f"{confirmation + 1})")
+                    left = end - self.clock()
+                    if left <= 0:
+                        break
+                    self.cond.wait(left)
+        return Outcome(False, f"{text}: no COMMAND_ACK from UAV {a} after "
+                       f"{self.retry.attempts} attempts, {self.retry.timeout:g} s apart")
 
     def _v_measured(self) -> float | None:
         tel = self.telemetry
@@ -223,8 +352,14 @@ class Station:
                 self._event("refusal", text)
                 return Outcome(False, text)
             forced = True
-        if at is None:
-            at = (p.at[1] if p.at[0] == "abs" else st.t + p.at[1]) if p.at else st.t + self.lead
+        if at is None and p.at:
+            at = p.at[1] if p.at[0] == "abs" else st.t + p.at[1]
+        elif at is None:  # lead s from now, and after this console's formations in flight
+            with self.cond:
+                pending = [tr.status.apply_at for tr in self.tracks.values()
+                           if tr.action == "formation" and tr.status is not None
+                           and tr.status.state in ("accepted", "delivered")]
+            at = max([st.t + self.lead] + [t + 1e-6 for t in pending])  # the next tick
         out = self._send(p, "formation", at, p.change, forced)
         if forced and out.ok:
             out.text += f"\n  FORCED past its pre-flight check: {rep.reasons}"
@@ -327,12 +462,15 @@ class Station:
         head = (f"t = {st.t:.2f} s  {st.scenario}  ({st.clock}"
                 f"{', PAUSED' if st.paused else ''})  formation {st.formation}  "
                 + "  ".join(f"{k}: {v}" for k, v in sorted(counts.items())))
+        uav = st.model == "uav"
         rows = [head, f"{'id':>4}  {'state':<9} {'x':>9} {'y':>9} {'z':>9}  "
-                      f"{'heard':>7}  formation"]
+                      f"{'heard':>7}  formation" + ("  mavlink" if uav else "")]
         for a, state, age, formation in agents:
             p = where.get(int(a))
             pos = " ".join(f"{v:9.3f}" for v in p) if p is not None else f"{'-':>29}"
-            rows.append(f"{a:>4}  {state:<9} {pos}  {age:6.2f}s  {formation}")
+            mode = self.uav_mode.get(int(a), (0.0, "-"))[1] if uav else ""
+            rows.append(f"{a:>4}  {state:<9} {pos}  {age:6.2f}s  {formation:>9}  "
+                        f"{mode}".rstrip())
         mine = [t for t in self.tracks.values()]
         if mine:
             rows.append("orders:")

@@ -9,7 +9,9 @@ ground station) arrives with its issue.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -94,7 +96,7 @@ def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="run a benchmark and report figures",
                        description="Benchmarks, each measured against a baseline in the same "
                        "run; figures are ratios.")
-    p.add_argument("what", choices=("forces", "sim", "runtime"), help="what to measure")
+    p.add_argument("what", choices=("forces", "sim", "runtime", "gs"), help="what to measure")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repeats and sizes (smoke run)")
     p.set_defaults(func=_bench_main)
@@ -118,6 +120,11 @@ def _bench_main(args: argparse.Namespace) -> int:
 
         result = runtime.bench_runtime(quick=args.quick)
         print(json.dumps(result) if args.json else runtime.table(result))
+    elif args.what == "gs":
+        from swarm.bench import gs
+
+        result = gs.bench_gs(quick=args.quick)
+        print(json.dumps(result) if args.json else gs.table(result))
     return 0
 
 
@@ -184,7 +191,15 @@ def _world_parser(sub) -> None:
     p.add_argument("--json-out", metavar="FILE", help="write the JSON result here, not stdout")
     p.add_argument("--paused", action="store_true",
                    help="start paused: sim time waits for a console's resume")
+    _key_arg(p)
     p.set_defaults(func=_world_main)
+
+
+def _key_arg(p) -> None:
+    p.add_argument("--mavlink-key", metavar="FILE", default=None,
+                   help="MAVLink 2 signing: FILE holds a passphrase (its SHA-256 is the key) "
+                   "or 64 hex digits; the UAVs sign and accept signed frames only")
+
 
 
 def _world_main(args: argparse.Namespace) -> int:
@@ -234,6 +249,10 @@ def _up_parser(sub) -> None:
                    "commands sent by a ground station (the world starts paused for it)")
     p.add_argument("--paused", action="store_true",
                    help="the world starts paused: `swarm gs exec resume` starts sim time")
+    p.add_argument("--mavlink", metavar="URL", default=None,
+                   help="UAV swarms: the MAVLink bridge's UDP link (default "
+                   "udpout:127.0.0.1:14550; none: no bridge)")
+    _key_arg(p)
     p.set_defaults(func=_up_main)
 
 
@@ -242,8 +261,9 @@ def _gs_parser(sub) -> None:
                        description="The ground station on a running swarm. Without ACTION: "
                        "the interactive console (history, tab completion, inline help). "
                        "exec CMD...: run commands, exit 1 if one fails. mission FILE: send a "
-                       "mission's commands (and wait until they have applied).")
-    p.add_argument("action", nargs="?", choices=("exec", "mission"), default=None)
+                       "mission's commands (and wait until they have applied). bridge: only "
+                       "the MAVLink bridge of a UAV swarm, until interrupted.")
+    p.add_argument("action", nargs="?", choices=("exec", "mission", "bridge"), default=None)
     p.add_argument("rest", nargs="*", metavar="CMD|FILE")
     _bus_args(p)
     p.add_argument("--wait", type=float, default=None, metavar="S",
@@ -252,24 +272,45 @@ def _gs_parser(sub) -> None:
                    help="a formation without at= applies S sim seconds ahead (default 1)")
     p.add_argument("--history", metavar="FILE", default=None,
                    help="console history file (default ~/.swarm_gs_history)")
+    p.add_argument("--mavlink", metavar="URL", default=None,
+                   help="also bridge the UAVs' MAVLink to this UDP link (udpout:HOST:PORT or "
+                   "udpin:HOST:PORT; bridge: default udpout:127.0.0.1:14550)")
+    _key_arg(p)
     p.set_defaults(func=_gs_main)
 
 
 def _gs_main(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from ground_station.bridge import DEFAULT_URL, Bridge, BridgeConfig, parse_url
     from ground_station.core.mission import load_mission
     from ground_station.station import Station
+    from swarm_protocol.mavlink import key_file
     from swarm_protocol.zenoh_bus import ZenohBus
 
-    if args.action and not args.rest:
+    if args.action in ("exec", "mission") and not args.rest:
         raise ParameterError(args.action, "give the command(s)" if args.action == "exec"
                              else "give the mission file")
+    if args.action == "bridge" and args.rest:
+        raise ParameterError("bridge", f"takes no arguments, got {args.rest[0]!r}")
     mission = load_mission(args.rest[0]) if args.action == "mission" else None
+    key = key_file(args.mavlink_key)
+    url = args.mavlink or (DEFAULT_URL if args.action == "bridge" else None)
+    if url is not None:
+        parse_url(url)
     with ZenohBus(args.connect) as bus:
-        station = Station(bus, args.swarm, lead=args.lead)
+        station = Station(bus, args.swarm, lead=args.lead, mavlink_key=key)
+        bridge = None
         try:
             station.wait_world(120.0)  # a swarm up may still be starting its agents
+            if url is not None:
+                bridge = Bridge(bus, station, BridgeConfig(url, key))
+            if args.action == "bridge":
+                with contextlib.suppress(KeyboardInterrupt):
+                    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+                    while True:
+                        time.sleep(1.0)
+                return 0
             if args.action == "exec":
                 ok = True
                 for line in args.rest:
@@ -286,6 +327,8 @@ def _gs_main(args: argparse.Namespace) -> int:
             history = Path(args.history) if args.history else Path.home() / ".swarm_gs_history"
             return run_console(station, history)
         finally:
+            if bridge is not None:
+                bridge.close()
             station.close()
 
 
@@ -294,6 +337,7 @@ def _up_main(args: argparse.Namespace) -> int:
 
     from swarm.run import build_plan
     from swarm.up import Launch, up
+    from swarm_protocol.mavlink import key_file
 
     overrides = args.overrides + ([f"agents.n={args.agents}"] if args.agents is not None
                                   else [])
@@ -309,7 +353,9 @@ def _up_main(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir or f"runs/{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     cfg = Launch(sc, args.scenario, overrides, run_dir, connect=args.connect,
                  swarm=args.swarm, clock=args.clock, speed=args.speed,
-                 router=not args.no_router, mission=args.mission, paused=args.paused)
+                 router=not args.no_router, mission=args.mission, paused=args.paused,
+                 mavlink=_up_mavlink(args.mavlink, sc), mavlink_key=args.mavlink_key)
+    key_file(args.mavlink_key)  # a bad key file stops here
     print(f"swarm up: {sc.name}, {sc['agents']['n']} agents, logs in {run_dir}",
           file=sys.stderr)
     wall0 = time.perf_counter()
@@ -323,6 +369,16 @@ def _up_main(args: argparse.Namespace) -> int:
               f"{m['min_separation']:.3g} m, max force {m['max_control_force']:.3g}, "
               f"collisions {m['collisions']}; runtime {out['runtime']}")
     return 0
+
+
+def _up_mavlink(url: str | None, sc) -> str | None:
+    """`swarm up --mavlink`: a UAV swarm gets a bridge on the default link unless none."""
+    from ground_station.bridge import DEFAULT_URL, parse_url
+
+    if url == "none" or sc["dynamics"]["model"] != "uav":
+        return None
+    parse_url(url or DEFAULT_URL)
+    return url or DEFAULT_URL
 
 
 def build_parser() -> argparse.ArgumentParser:

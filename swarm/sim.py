@@ -150,6 +150,8 @@ def _command(cfg: SimConfig, t: float, x: Array, u_last: Array,
     else:
         nbrs = neighbours_within(pos, cfg.law.pair.Zr)
     u = swarm_command(cfg.law, t, pos, vel, nbrs)
+    if cfg.model.wire is not None:  # as the vehicle receives it (a UAV: MAVLink float32)
+        u = cfg.model.wire(u)
     return actuator_limit(u, cfg.u_max)
 
 

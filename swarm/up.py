@@ -59,6 +59,8 @@ class Launch:
     #: sends its commands, then resumes it
     mission: str | None = None
     paused: bool = False  # the world starts paused (a console resumes it)
+    mavlink: str | None = None  # a UAV swarm's MAVLink bridge link (``swarm gs bridge``)
+    mavlink_key: str | None = None  # the signing key's file (world and bridge)
 
 
 def free_endpoint() -> str:
@@ -153,10 +155,15 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
                 world_args += ["--speed", str(cfg.speed)]
             if cfg.mission or cfg.paused:
                 world_args += ["--paused"]
+            key = ["--mavlink-key", cfg.mavlink_key] if cfg.mavlink_key else []
+            world_args += key
             world = procs.start("world", _cmd(*world_args))
             gs = None
             if cfg.mission:
-                gs = procs.start("gs", _cmd("gs", "mission", cfg.mission, *common))
+                gs = procs.start("gs", _cmd("gs", "mission", cfg.mission, *common, *key))
+            if cfg.mavlink:
+                procs.start("bridge", _cmd("gs", "bridge", "--mavlink", cfg.mavlink, *common,
+                                           *key))
             agent = ["nice", "-n", str(cfg.agent_nice)] if cfg.agent_nice else []
             for i in range(n):
                 procs.start(f"agent-{i}", agent + _cmd("agent", *common, "--id", str(i)))

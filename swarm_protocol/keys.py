@@ -19,6 +19,8 @@
     swarm/v1/<swarm>/telemetry               world -> gs       swarm snapshot and metrics
     swarm/v1/<swarm>/event                   any -> gs         join, leave, fault, collision
     swarm/v1/<swarm>/alive/<role>/<id>       liveliness tokens
+    swarm/v1/<swarm>/mavlink/<sysid>/down    gs -> world       MAVLink 2 frames to a UAV
+    swarm/v1/<swarm>/mavlink/<sysid>/up      world -> gs       MAVLink 2 frames from a UAV
 
 The world is the radio (DESIGN.md section 5): formation changes reach an agent, and its
 acknowledgements come back, through that agent's command-path impairment, relayed by the
@@ -119,6 +121,13 @@ class Keys:
 
     def alive(self, role: str = "*", ident: int | str = "*") -> str:
         return f"{self.root}/alive/{role}/{ident}"
+
+    def mavlink(self, system: int | str, direction: str) -> str:
+        """MAVLink 2 frames to (``down``) or from (``up``) UAV system ``system``
+        (:mod:`swarm_protocol.mavlink`)."""
+        if direction not in ("up", "down"):
+            raise ValueError(f"mavlink direction {direction!r}: up or down")
+        return f"{self.root}/mavlink/{system}/{direction}"
 
 
 def id_from_key(key: str, after: str) -> str | None:

@@ -57,6 +57,7 @@ SCHEMA_VERSION = 1
 MAX_BYTES = 8 * 1024 * 1024
 MAX_ID = 2**31 - 1
 MAX_STR = 4096
+MAX_FRAMES = 1120  # four MAVLink 2 frames of the largest size (280 bytes)
 MAX_DEPTH = 8
 
 Array = NDArray[np.float64]
@@ -84,6 +85,7 @@ OPT_ID = _Kind("opt_id")  # an id or -1 (none)
 FLOAT = _Kind("float")  # finite
 STR = _Kind("str")
 BOOL = _Kind("bool")
+BYTES = _Kind("bytes")  # at most MAX_FRAMES bytes (MAVLink frames)
 TABLES = _Kind("tables")  # plain data: the scenario's tables (inf allowed, NaN not)
 
 
@@ -162,6 +164,12 @@ def _dec_choice(msg: str, field: str, kind: _Kind, v: Any) -> str:
     return v
 
 
+def _dec_bytes(msg: str, field: str, kind: _Kind, v: Any) -> bytes:
+    if type(v) is not bytes or len(v) > MAX_FRAMES:
+        _fail(msg, field, f"expected at most {MAX_FRAMES} bytes")
+    return v
+
+
 def _dec_tables(msg: str, field: str, kind: _Kind, v: Any) -> dict:
     if not isinstance(v, dict):
         _fail(msg, field, f"expected a map, got {type(v).__name__}")
@@ -192,8 +200,8 @@ def _dec_array(msg: str, field: str, kind: _Kind, v: Any) -> NDArray:
 
 #: one decoder per field kind (looked up once per message type, at registration)
 _DECODERS = {"int": _dec_int, "id": _dec_int, "opt_id": _dec_int, "float": _dec_float,
-             "str": _dec_str, "bool": _dec_bool, "choice": _dec_choice, "tables": _dec_tables,
-             "array": _dec_array}
+             "str": _dec_str, "bool": _dec_bool, "bytes": _dec_bytes, "choice": _dec_choice,
+             "tables": _dec_tables, "array": _dec_array}
 
 
 def _encode_field(kind: _Kind, v: Any) -> Any:
@@ -413,20 +421,27 @@ class Sense(_Message):
 
 
 @_message("command", tick=INT, id=ID, u=_array("<f8", None), mode=_choice("law", "failsafe"),
-          formation=INT)
+          formation=INT, mavlink=BYTES)
 class Command(_Message):
     """Agent ``id``'s command for control tick ``tick`` (force [N], velocity [m/s], or
     speed [m/s] and heading [rad]); ``mode`` "failsafe" asks the vehicle to brake (second
-    order) or slow down and hold heading (speed/heading) on its own."""
+    order) or slow down and hold heading (speed/heading) on its own. A UAV's guidance
+    travels as its autopilot takes it: ``u`` empty and ``mavlink`` one MAVLink 2
+    SET_POSITION_TARGET_LOCAL_NED frame (:mod:`swarm_protocol.mavlink`)."""
 
     tick: int
     id: int
     u: Array
     mode: str
     formation: int
+    mavlink: bytes = b""
 
     def check(self) -> None:
-        if not 1 <= self.u.shape[0] <= 3:
+        if self.mavlink:
+            if self.u.shape[0] or self.mode != "law":
+                raise DecodeError("command: mavlink: a guidance frame comes with an empty u "
+                                  "and mode law")
+        elif not 1 <= self.u.shape[0] <= 3:
             raise DecodeError(f"command: u: {self.u.shape[0]} components, expected 1-3")
 
 

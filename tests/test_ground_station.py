@@ -217,6 +217,34 @@ def _gs(endpoint: str, *args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=120)
 
 
+def _console(endpoint: str, history: Path) -> pexpect.spawn:
+    """`swarm gs` (the interactive console) in a pseudo-terminal, as a user runs it, at its
+    first prompt."""
+    child = pexpect.spawn(sys.executable, ["-m", "swarm", "gs", "--connect", endpoint,
+                                           "--history", str(history)],
+                          encoding="utf-8", timeout=60, dimensions=(40, 160),
+                          env={**os.environ, "PROMPT_TOOLKIT_NO_CPR": "1"})
+    child.expect("gs>")
+    return child
+
+
+def _in_thread(seen: dict, script, after):
+    """An on_start callback for up_scenario: script() in a thread (an exception lands in
+    seen["error"], for the test to show), then after()."""
+    def on_start(procs):
+        def go():
+            try:
+                script()
+            except Exception as exc:
+                seen["error"] = repr(exc)
+            finally:
+                after()
+
+        threading.Thread(target=go, daemon=True).start()
+
+    return on_start
+
+
 def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path):
     """A paused 4-agent bounded ring (Table 5.1's): the console (prompt_toolkit in a pty)
     shows the fleet, completes a command, rejects a typo, sends `set r=20` and sees it
@@ -226,53 +254,42 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
     endpoint = free_endpoint()
     seen: dict = {}
 
-    def drive(procs):
-        def go():
-            try:
-                child = pexpect.spawn(sys.executable, ["-m", "swarm", "gs", "--connect",
-                                                       endpoint, "--history",
-                                                       str(tmp_path / "hist")],
-                                      encoding="utf-8", timeout=60,
-                                      dimensions=(40, 160),
-                                      env={**os.environ, "PROMPT_TOOLKIT_NO_CPR": "1"})
-                child.expect("gs>")
-                child.sendline("status")
-                child.expect("formation 0")
-                child.expect("gs>")
-                child.send("pat\t")  # tab completion
-                child.expect("pattern")
-                child.sendcontrol("u")
-                child.sendline("sett r=20")
-                child.expect("unknown command; did you mean 'set'")
-                child.sendline("set r=20 at=+2s")
-                child.expect("delivered: every live agent \\(4\\)")
-                child.sendline("quit")
-                child.expect(pexpect.EOF)
-                seen["console"] = True
-                with ZenohBus(endpoint) as bus:  # the refusal is an event on the bus
-                    inbox = Inbox()
-                    bus.subscribe(Keys().event, inbox)
-                    r = _gs(endpoint, "exec", "set repulsion.Cr=0.0001")
-                    seen["refused"] = (r.returncode, r.stdout)
-                    item = inbox.get(5.0)
-                    while item is not None:
-                        ev = decode(item[1], Event)
-                        seen.setdefault("events", []).append((ev.kind, ev.text))
-                        item = inbox.get(0.5)
-                r = _gs(endpoint, "exec", "set repulsion.Cr=0.0001 at=+3s --force")
-                seen["forced"] = (r.returncode, r.stdout)
-                r = _gs(endpoint, "exec", "kill 99")
-                seen["kill"] = (r.returncode, r.stdout)
-            except Exception as exc:  # surfaced below
-                seen["error"] = repr(exc)
-            finally:
-                seen["resume"] = _gs(endpoint, "exec", "resume").returncode
+    def script():
+        child = _console(endpoint, tmp_path / "hist")
+        child.sendline("status")
+        child.expect("formation 0")
+        child.expect("gs>")
+        child.send("pat\t")  # tab completion
+        child.expect("pattern")
+        child.sendcontrol("u")
+        child.sendline("sett r=20")
+        child.expect("unknown command; did you mean 'set'")
+        child.sendline("set r=20 at=+2s")
+        child.expect("delivered: every live agent \\(4\\)")
+        child.sendline("quit")
+        child.expect(pexpect.EOF)
+        seen["console"] = True
+        with ZenohBus(endpoint) as bus:  # the refusal is an event on the bus
+            inbox = Inbox()
+            bus.subscribe(Keys().event, inbox)
+            r = _gs(endpoint, "exec", "set repulsion.Cr=0.0001")
+            seen["refused"] = (r.returncode, r.stdout)
+            item = inbox.get(5.0)
+            while item is not None:
+                ev = decode(item[1], Event)
+                seen.setdefault("events", []).append((ev.kind, ev.text))
+                item = inbox.get(0.5)
+        r = _gs(endpoint, "exec", "set repulsion.Cr=0.0001 at=+3s --force")
+        seen["forced"] = (r.returncode, r.stdout)
+        r = _gs(endpoint, "exec", "kill 99")
+        seen["kill"] = (r.returncode, r.stdout)
 
-        threading.Thread(target=go, daemon=True).start()
+    def after():
+        seen["resume"] = _gs(endpoint, "exec", "resume").returncode
 
     got = up_scenario("table5_1_bounded", ["agents.n=4", "t_end=20.0", "schedule=[]"],
                       tmp_path / "run",
-                      connect=endpoint, paused=True, on_start=drive)
+                      connect=endpoint, paused=True, on_start=_in_thread(seen, script, after))
     assert "error" not in seen, seen
     assert seen["console"] and seen["resume"] == 0
     code, out = seen["refused"]
@@ -291,3 +308,41 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
     assert any(o["state"] == "refused" and "99" in o["text"] for o in orders)
     assert not math.isnan(got["metrics"]["min_separation"])
     assert (tmp_path / "hist").read_text().count("set r=20") == 1
+
+
+def test_console_add_starts_agents_that_join_the_fleet(tmp_path):
+    """`add 2` typed at the real prompt (pty) on a paused 3-agent swarm: the world asks the
+    launcher for two agent processes; after `resume` they join and `status` shows a fleet
+    of 5 live agents (their joins printed above the prompt as events); the run's record
+    has both mid-run joins."""
+    endpoint = free_endpoint()
+    seen: dict = {}
+
+    def script():
+        child = _console(endpoint, tmp_path / "hist")
+        child.sendline("add 2")
+        child.expect("applied: 2 agent processes asked for")
+        child.expect("gs>")
+        child.sendline("resume")
+        child.expect("running at")
+        for _ in range(2):  # the joins print above the prompt as events
+            child.expect(r"join: agent [34] joined mid-run")
+        for _ in range(40):  # the world's status goes out every 0.5 s
+            child.sendline("status")
+            if child.expect(["ok: 5", "gs>"]) == 0:
+                seen["five"] = True
+                break
+            child.expect(pexpect.TIMEOUT, timeout=0.25)
+        child.expect("gs>")
+        child.sendline("quit")
+        child.expect(pexpect.EOF)
+
+    got = up_scenario("table5_1_bounded", ["agents.n=3", "t_end=150.0", "schedule=[]"],
+                      tmp_path / "run", connect=endpoint, paused=True,
+                      on_start=_in_thread(seen, script,
+                                          lambda: _gs(endpoint, "exec", "resume")))
+    assert "error" not in seen, seen
+    assert seen.get("five"), seen
+    joins = [e for e in got["events"] if e["event"] == "join" and "agent" in e]
+    assert len(joins) == 5 and sum("mid-run" in e["text"] for e in joins) == 2
+    assert got["n"] == 5

@@ -18,6 +18,11 @@ cannot drift apart: only where the commands come from differs. Each control tick
    holds it (zero-order hold); a failsafe request makes the vehicle brake on its own;
 5. integrates (the model's compiled RK4 hold), detects collisions, publishes telemetry.
 
+A UAV swarm's vehicles have autopilots that speak MAVLink 2 (:mod:`world.autopilot`): the
+agents' guidance arrives as SET_POSITION_TARGET_LOCAL_NED frames inside their commands,
+the ground station's frames (``mavlink/<sysid>/down``) and the telemetry and answers
+(``mavlink/<sysid>/up``) go over each vehicle's command path.
+
 Membership: a join request gets an id (the requested one if free) and the law in force;
 a lost liveliness token (a killed process, seen in milliseconds) or a heartbeat silent for
 ``runtime.heartbeat_timeout`` (a hung process) removes the agent at the next tick; a new
@@ -30,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -51,6 +57,7 @@ from swarm.run import RunResult, build_plan, run_scenario
 from swarm.sim import SimConfig, actuator_limit
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys, id_from_key
+from swarm_protocol.mavlink import agent_of, key_file, sysid
 from swarm_protocol.messages import (
     Ack,
     Command,
@@ -74,6 +81,7 @@ from swarm_protocol.messages import (
 )
 from swarm_protocol.scenario import Scenario, ScenarioError
 from swarm_protocol.validate import ParameterError, RunFailure
+from world.autopilot import Autopilots
 from world.core.build import initial_state
 from world.core.dynamics import failsafe_input
 from world.core.impairment import CMD_DOWN, CMD_UP, DOWN, UP, DelayLine, LinkSpec, Network
@@ -85,7 +93,9 @@ _SAMPLES = 200_000  # latency samples kept per run
 SPIN = 2e-3  # [s] realtime: how long before a packet falls due the world stops sleeping
 CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
 STATUS_DT = 0.5  # [s wall] the status for ground stations goes out this often
-GATE_POLL = 0.02  # [s wall] lockstep: re-send a formation this often while the tick waits
+RTO_MIN, RTO_MAX = 0.005, 1.0  # [s wall] bounds of the adaptive re-send timeout
+RTO_GAIN = 2.0  # the re-send timeout in smoothed round trips
+ACK_QUIET = 0.01  # [s wall] no acknowledgement for this long: the missing ones are lost
 NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
 NET_PATHS = {"sense": (DOWN, UP), "command": (CMD_DOWN, CMD_UP),
              "all": (DOWN, UP, CMD_DOWN, CMD_UP)}
@@ -109,6 +119,7 @@ class WorldConfig:
     json_out: str | None = None
     quiet: bool = False
     paused: bool = False  # start paused: sim time waits for a console's resume
+    mavlink_key: bytes | None = None  # MAVLink 2 signing: the UAVs sign, and want signed
 
     @property
     def runtime(self) -> dict[str, Any]:
@@ -161,6 +172,7 @@ class _Formation:
     applied: bool = False
     done: bool = False  # delivered or failed: reported
     switched: dict = field(default_factory=dict)  # agent -> sim time of its first command
+    sent: dict = field(default_factory=dict)  # agent -> (wall time of its latest copy, copies)
     copies: int = 0
     lost: int = 0
     acks_lost: int = 0
@@ -229,12 +241,21 @@ class World:
         self.next_telemetry = 0.0
         self.next_clock = 0.0
         self.next_status = 0.0
+        self.last_round = 0.0  # [s wall] sim time standing: the last round of copies
+        self.last_ack = 0.0  # [s wall] the last acknowledgement delivered
+        self.srtt = RTO_MIN  # [s wall] smoothed formation -> acknowledgement round trip
         self.host = socket.gethostname()
         self.formations: dict[int, _Formation] = {}
         self.orders: dict[tuple[str, int], _Order] = {}
         self.cmd_down, self.cmd_up = DelayLine(), DelayLine()  # the command path in flight
         self.paused = False
         k = self.keys
+        #: the UAVs' autopilots (MAVLink 2, DESIGN.md section 7); None for other models
+        self.autopilots: Autopilots | None = None
+        self.mav_down, self.mav_up = DelayLine(), DelayLine()  # MAVLink on the command path
+        if self.model.name == "uav":
+            self.autopilots = Autopilots(k, self.mparams, self._bad, self.log, cfg.mavlink_key)
+            bus.subscribe(k.mavlink("*", "down"), self.inbox)
         for expr in (k.join, k.cmd("*"), k.heartbeat("*"), k.ack("*"), k.gs_cmd):
             bus.subscribe(expr, self.inbox)
         bus.watch(k.alive("agent", "*"), self.inbox)
@@ -270,6 +291,9 @@ class World:
         if key.endswith("/ack"):
             self._on_ack(key, payload)
             return
+        if key.endswith("/down"):
+            self._on_mavlink(key, payload)
+            return
         if key == self.keys.join:
             try:
                 j = decode(payload, Join)
@@ -290,6 +314,14 @@ class World:
                 raise DecodeError(f"{msg.TYPE}: id: {msg.id} on agent {sender}'s key")
             if msg.id not in self.agents or not self.agents[msg.id].live:
                 raise DecodeError(f"{msg.TYPE}: id: unknown agent id {msg.id}")
+            if isinstance(msg, Command) and msg.mavlink:
+                if self.autopilots is None:
+                    raise DecodeError(f"command: mavlink: a {self.model.name} vehicle takes u")
+                msg = dataclasses.replace(msg, u=self.autopilots.guidance(msg.id, msg.mavlink),
+                                          mavlink=b"")
+            elif (isinstance(msg, Command) and self.autopilots is not None
+                  and msg.mode == "law"):
+                raise DecodeError("command: u: a UAV's guidance comes as a MAVLink frame")
             if isinstance(msg, Command) and msg.u.shape[0] != self.law.n_input:
                 raise DecodeError(f"command: u: {msg.u.shape[0]} components, the model takes "
                                   f"{self.law.n_input}")
@@ -344,6 +376,9 @@ class World:
         self.agents[agent_id] = _Agent(j.nonce, j.pid, j.host, self.clock(),
                                        formation=self.formation)
         self.by_nonce[j.nonce] = agent_id
+        if self.autopilots is not None:
+            self.autopilots.add(agent_id)
+            self.bus.declare(self.keys.mavlink(sysid(agent_id), "up"))
         for f in self.formations.values():
             if f.applied:  # the welcome carries the tables in force
                 f.acked.add(agent_id)
@@ -445,6 +480,7 @@ class World:
             self.clock() + self.rt["order_deadline"])
         self.formations[seq] = f
         self._resend(self.t, f)
+        self.last_round = self.clock()
         return f
 
     def _resend(self, t: float, only: _Formation | None = None) -> None:
@@ -454,16 +490,44 @@ class World:
         for f in [only] if only is not None else self.formations.values():
             if f.delivered:
                 continue
+            now = self.clock()
             for a in live:
                 if a in f.acked:
                     continue
                 f.copies += 1
+                f.sent[a] = (now, f.sent[a][1] + 1 if a in f.sent else 1)
                 arrival = self.net.link(CMD_DOWN, a).send(t)
                 if arrival is None:
                     f.lost += 1
                 else:
                     self.cmd_down.push(arrival, (a, f.seq))
         self._command_path(t)
+
+    @property
+    def rto(self) -> float:
+        """[s wall] the re-send timeout: RTO_GAIN smoothed round trips (TCP's EWMA, gain
+        1/8, sampled from copies sent once: Karn), within RTO_MIN ... RTO_MAX."""
+        return min(RTO_MAX, max(RTO_MIN, RTO_GAIN * self.srtt))
+
+    def _resend_paced(self, only: _Formation | None = None) -> None:
+        """While sim time stands (paused, or a lockstep tick held for a formation), no
+        tick paces the copies: a round of copies to every agent that has not acknowledged
+        when the acknowledgements have gone quiet (none for ACK_QUIET: the rest are
+        lost, not slow) or ``rto`` after the last round, and never within RTO_MIN of it
+        (the pump wakes on every acknowledgement: a round on each would send N^2)."""
+        now = self.clock()
+        since = now - self.last_round
+        if since >= RTO_MIN and (now - self.last_ack >= ACK_QUIET or since >= self.rto):
+            self.last_round = now
+            self._resend(self.t, only)
+        else:
+            self._command_path(self.t)
+
+    def _pump_paced(self) -> None:
+        """Wait for what comes, until the next round of copies could be due."""
+        now = self.clock()
+        due = max(self.last_round + RTO_MIN, self.last_ack + ACK_QUIET)
+        self.pump(max(0.0, min(0.05, due - now)))
 
     def _command_path(self, t: float) -> None:
         """Deliver the formations and acknowledgements due by t [s sim]."""
@@ -472,6 +536,10 @@ class World:
                 self.bus.put(self.keys.formation(a), self.formations[seq].payload)
         for ack in self.cmd_up.due(t + 1e-9):
             f = self.formations[ack.seq]
+            self.last_ack = self.clock()
+            sent = f.sent.get(ack.id)
+            if ack.id not in f.acked and sent is not None and sent[1] == 1:  # Karn: a copy
+                self.srtt += 0.125 * (self.clock() - sent[0] - self.srtt)  # sent once only
             f.acked.add(ack.id)
         self._check_delivery()
 
@@ -500,7 +568,7 @@ class World:
 
     def _gate(self, f: _Formation) -> None:
         """lockstep: hold this tick until every live agent has formation f (re-sent every
-        GATE_POLL wall seconds; sim time stands, so what is in flight arrives now)."""
+        ``rto``; sim time stands, so what is in flight arrives now)."""
         deadline = self.clock() + self.rt["order_deadline"]
         while True:
             self._command_path(math.inf)
@@ -511,8 +579,8 @@ class World:
                 self._event("formation_late", -1, f"formation {f.seq}: agents {missing} had "
                             f"not acknowledged it at t = {self.t:g} s: the tick goes on")
                 return
-            self._resend(self.t, f)
-            self.pump(GATE_POLL)
+            self._resend_paced(f)
+            self._pump_paced()
 
     def _on_ack(self, key: str, payload: bytes) -> None:
         sender = id_from_key(key, "agent") or key
@@ -534,6 +602,39 @@ class World:
             f.acks_lost += 1
             return
         self.cmd_up.push(arrival, ack)
+
+    # ---------------------------------------------------------------- MAVLink
+
+    def _on_mavlink(self, key: str, payload: bytes) -> None:
+        """Frames from the ground station to a UAV: onto its command path."""
+        system = id_from_key(key, "mavlink") or ""
+        a = agent_of(int(system)) if system.isdigit() else None
+        if self.autopilots is None or a is None or a not in self.autopilots.vehicles:
+            self._bad(key, DecodeError(f"mavlink: no UAV system {system!r} in this swarm"))
+            return
+        arrival = self.net.link(CMD_DOWN, a).send(self.t)
+        if arrival is not None:
+            self.mav_down.push(arrival, (a, payload))
+
+    def _mavlink(self, t: float, x: Array, ids: NDArray[np.int64], pos: Array,
+                 vel: Array) -> None:
+        """Each tick: the ground station's frames due by t to the autopilots, their
+        replies and telemetry back over the command path."""
+        ap = self.autopilots
+        row = {int(a): i for i, a in enumerate(ids.tolist())}
+        replies: list[tuple[int, bytes]] = []
+        for a, payload in self.mav_down.due(t + 1e-9):
+            if a in row:
+                frames = ap.on_down(a, payload, pos[row[a]], vel[row[a]])
+                replies.extend((a, f) for f in frames)
+        s = self.stats
+        drop = s.sense_lost / s.sense_sent if s.sense_sent else 0.0
+        for a, frames in replies + ap.telemetry(t, x, ids, self.failsafe, drop):
+            arrival = self.net.link(CMD_UP, a).send(t)
+            if arrival is not None:
+                self.mav_up.push(arrival, (a, frames))
+        for a, frames in self.mav_up.due(t + 1e-9):
+            self.bus.put(self.keys.mavlink(sysid(a), "up"), frames)
 
     # ---------------------------------------------------------------- orders
 
@@ -671,8 +772,8 @@ class World:
         start = self.clock()
         while self.paused:
             self.publish_status()
-            self._resend(self.t)  # formations sent while paused still reach every agent
-            self.pump(0.05)
+            self._resend_paced()  # formations sent while paused still reach every agent
+            self._pump_paced()
         if self.wall0 is not None and self.cfg.clock == "realtime":
             self.wall0 += self.clock() - start  # the wall clock paused with it
         self.log(f"resumed at t = {self.t:g} s")
@@ -692,6 +793,8 @@ class World:
     def _leave(self, a: int, reason: str) -> None:
         if a in self.agents:
             self.agents[a].live = False
+        if self.autopilots is not None:
+            self.autopilots.remove(a)
         self.bus.put(self.keys.ctl(a), encode(Control(id=a, action="leave", reason=reason)))
 
     def membership(self, t, x, ids, u, next_id):
@@ -790,6 +893,7 @@ class _Source:
     def __init__(self, world: World, cfg: SimConfig, live: dict):
         self.w, self.cfg, self.live = world, cfg, live
         self.u_cmd: dict[int, Array] = {}  # the last command that arrived, per agent
+        self.pos: Array | None = None  # positions at the last control tick (N, 3) [m]
 
     def _pace(self, t: float) -> None:
         """realtime: wait until the wall clock reaches t, delivering packets as they fall
@@ -861,6 +965,8 @@ class _Source:
             else:
                 w.failsafe.discard(cmd.id)
                 u[i] = cmd.u
+        if w.autopilots is not None and self.pos is not None:  # the ground station's
+            u = w.autopilots.inputs(self.live["ids"], self.pos, u)  # setpoints win
         return actuator_limit(u, self.cfg.u_max)
 
     def command(self, t: float, x: Array, u: Array) -> Array:
@@ -904,8 +1010,13 @@ class _Source:
             self._await(expected)
         else:
             w.pump(0.0)
+        self.pos = pos
         u = self._apply(t, u)
-        fs = [i for i, a in enumerate(ids.tolist()) if a in w.failsafe]
+        if w.autopilots is not None:
+            w._mavlink(t, x, ids, pos, vel)
+            u = w.autopilots.inputs(ids, pos, u)
+        fs = [i for i, a in enumerate(ids.tolist()) if a in w.failsafe and (
+            w.autopilots is None or w.autopilots.mode(a, True) == "failsafe")]
         if fs:
             w.stats.failsafe += len(fs)
             u = u.copy()
@@ -959,7 +1070,8 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
     if not speed > 0:
         raise ScenarioError("--speed", "speed", f"must be > 0, got {speed}")
     cfg = WorldConfig(scenario, args.connect, args.swarm, clock, speed,
-                      getattr(args, "json_out", None), paused=getattr(args, "paused", False))
+                      getattr(args, "json_out", None), paused=getattr(args, "paused", False),
+                      mavlink_key=key_file(getattr(args, "mavlink_key", None)))
     if clock == "realtime":
         # the pacing loop competes for the GIL with zenoh's callback threads: hand it over
         # within 0.5 ms instead of 5 ms, so a packet leaves when it falls due

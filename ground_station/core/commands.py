@@ -9,6 +9,8 @@
     obstacle add X,Y,Z C=2 L=1 [at=]         a Gaussian obstacle (Eq. 5.23); remove N|all
     net latency=100ms jitter=20ms loss=0.2 [agent=ID] [path=sense|command|all]
     kill ID [ID ...]    add N    pause    resume
+    setpoint ID vx=5 vy=0 [yaw=90deg] | setpoint ID x=100 y=50   a UAV's guidance overridden
+    guidance ID [on|off]                     a UAV back to formation guidance (off: hold)
     mission run FILE    analyze [params]    history    help [COMMAND]    quit
 
 Parameter names are the thesis's symbols; a bare name (``mu``) is looked up in the law's
@@ -53,6 +55,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
             "change the injected network impairment now"),
     "kill": ("ID [ID ...]", "SIGKILL agent processes (a failure the swarm must absorb)"),
     "add": ("N", "start N new agent processes that join the swarm"),
+    "setpoint": ("ID vx=M/S vy=M/S [yaw=DEG] | ID x=M y=M",
+                 "a UAV flies this velocity (or toward this point) instead of its guidance "
+                 "(MAVLink SET_POSITION_TARGET_LOCAL_NED, x north, y east)"),
+    "guidance": ("ID [on|off]", "a UAV back to formation guidance (on), or holding its "
+                 "speed and heading (off): MAVLink COMMAND_LONG, acknowledged"),
     "pause": ("", "hold sim time"),
     "resume": ("", "let sim time run again"),
     "mission": ("run FILE", "run a mission: a timeline of commands at sim times"),
@@ -308,6 +315,13 @@ def parse(line: str, tables: Mapping[str, Any] | None = None) -> Parsed:
         if not 1 <= n <= 1000:
             raise CommandError(f"add: {rest[0]}: must be in [1, 1000]")
         return Parsed(verb, text, args={"n": n})
+    if verb == "setpoint":
+        return _setpoint(text, rest)
+    if verb == "guidance":
+        if not rest or len(rest) > 2 or (len(rest) == 2 and rest[1] not in ("on", "off")):
+            raise CommandError("guidance: use guidance ID [on|off]")
+        return Parsed(verb, text, args={"id": _id("guidance", rest[0]),
+                                        "on": len(rest) == 1 or rest[1] == "on"})
     if verb == "mission":
         if len(rest) != 2 or rest[0] != "run":
             raise CommandError("mission: use mission run FILE")
@@ -319,6 +333,38 @@ def _id(what: str, w: str) -> int:
     if not w.isdigit():
         raise CommandError(f"{what}: {w!r} is not a whole number >= 0")
     return int(w)
+
+
+def _setpoint(text: str, rest: list[str]) -> Parsed:
+    """``setpoint ID vx= vy= [yaw=]`` (m/s, deg; x north, y east) or ``setpoint ID x= y=``
+    [m]: args ``id``, ``velocity`` (vx, vy) or ``position`` (x, y), ``yaw`` [rad] or None."""
+    if not rest:
+        raise CommandError("setpoint: give the UAV's agent id, then vx= vy= [yaw=] or x= y=")
+    a = _id("setpoint", rest[0])
+    got: dict[str, float] = {}
+    for k, v in _pairs(rest[1:], "setpoint"):
+        if k not in ("vx", "vy", "yaw", "x", "y"):
+            raise CommandError(f"setpoint: {k}: unknown{_close(k, ('vx', 'vy', 'yaw', 'x', 'y'))}")
+        if k in got:
+            raise CommandError(f"setpoint: {k}: given twice")
+        got[k] = number(k, v)
+        if not math.isfinite(got[k]):
+            raise CommandError(f"setpoint: {k}: must be finite, got {v!r}")
+    vel, pos = {"vx", "vy"} & got.keys(), {"x", "y"} & got.keys()
+    if vel and pos:
+        raise CommandError("setpoint: give a velocity (vx= vy=) or a position (x= y=), not both")
+    need = ("vx", "vy") if vel or not pos else ("x", "y")
+    for k in need:
+        if k not in got:
+            raise CommandError(f"setpoint: {k}: missing (give {' and '.join(need)})")
+    if pos and "yaw" in got:
+        raise CommandError("setpoint: yaw: a position target flies its own bearing")
+    args: dict[str, Any] = {"id": a, "yaw": math.radians(got["yaw"]) if "yaw" in got else None}
+    if vel:
+        args["velocity"] = [got["vx"], got["vy"]]
+    else:
+        args["position"] = [got["x"], got["y"]]
+    return Parsed("setpoint", text, args=args)
 
 
 def _obstacle(text: str, rest: list[str], tables, force: bool) -> Parsed:

@@ -113,7 +113,9 @@ def preflight(model: str, tables: Mapping[str, Any], context: Mapping[str, Any],
             checks.append(Check("Eq. 5.26", ok, f"X_min = L_r ln(C_r/(V_max L_r)) = "
                                 f"{_g(x_min)} m {'>=' if ok else '<'} 2 R_turning = "
                                 f"{_g(2 * r_turn)} m (C_r = {_g(pair.Cr)}, L_r = "
-                                f"{_g(pair.Lr)} m, V_max = {_g(V)} m/s)"))
+                                f"{_g(pair.Lr)} m, V_max = {_g(V)} m/s"
+                                + ("" if r_turn else "; no turn-rate limit given: "
+                                   "dynamics.psidot_max_deg") + ")"))
         checks.append(Check("speed", True, f"V_d is capped at V_max = {_g(V)} m/s (Eq. 5.20)"))
         return Report(checks, numbers, eq)
 

@@ -37,6 +37,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_protocol.setpoint import through_wire
 from swarm_protocol.validate import check_choice, check_positive, check_positive_or_inf
 from world.core.orbital import SunEarth, sun_earth_l2
 from world.core.uav import U0, UAVParams, uav_state, uav_velocity, vector_offsets
@@ -479,6 +480,9 @@ class Model:
     #: (pos (N,3), vel (N,3)) -> (N, n_state)
     make_state: Callable[[Array, Array], Array]
     equations: str
+    #: commands (N, n_input) -> as the vehicle receives them (a UAV's autopilot: float32
+    #: MAVLink setpoints, :func:`swarm_protocol.setpoint.through_wire`); None: as they are
+    wire: Callable[[Array], Array] | None = None
 
     @property
     def f(self) -> Callable[[float, Array, Array, Any], Array]:
@@ -518,7 +522,7 @@ MODELS: Mapping[str, Model] = {
     "crtbp": _translational("crtbp", CRTBP, Libration, "6.42-6.46"),
     "uav": Model(
         "uav", UAV, UAVParams, 16, 2,
-        lambda x: x[:, :3], uav_velocity, uav_state, "7.1-7.12",
+        lambda x: x[:, :3], uav_velocity, uav_state, "7.1-7.12", through_wire,
     ),
 }
 

@@ -1,0 +1,303 @@
+"""MAVLink 2 for the UAVs (DESIGN.md section 7): the one module that imports pymavlink.
+
+The contract every side keeps (agent, world, ground station, and any MAVLink program):
+
+* MAVLink 2 framing, the common dialect. A UAV is system ``agent id + 1`` (1-250): its
+  autopilot (simulated by the world) is component 1, its companion computer (the agent)
+  component 191. The ground station is system 255, component 190. The swarm as a whole is
+  system :data:`SWARM_SYSID` (251): the formation commands of
+  :mod:`ground_station.mavlink` are addressed to it.
+* The local frame: x north, y east, h up, so NED is (x, y, -h); the heading psi (from +x
+  toward +y) is the MAVLink yaw [rad]. Scaled integers (centidegrees, percent, mV) exist
+  only in this module; everything outside it is SI.
+* On the bus, ``mavlink/<sysid>/down`` carries frames to a vehicle (setpoints,
+  COMMAND_LONG) and ``mavlink/<sysid>/up`` frames from it (telemetry, COMMAND_ACK); the
+  agent's guidance rides inside its :class:`~swarm_protocol.messages.Command` (the lockstep
+  envelope) as one SET_POSITION_TARGET_LOCAL_NED frame.
+* Custom modes (HEARTBEAT.custom_mode): 0 FORMATION (the companion computer's guidance),
+  1 GUIDED (a ground-station setpoint overrides it), 2 HOLD (present speed and heading),
+  3 FAILSAFE (the companion computer asked for it: trim speed, heading held).
+* MAVLink 2 signing (optional): an :class:`Endpoint` given a 32-byte key signs every frame
+  it packs and, with ``signed_only``, rejects unsigned or wrongly signed frames.
+
+:meth:`Endpoint.parse` never raises on bad bytes: it returns the good messages and a
+one-line reason for each bad frame (CRC, length, signature, truncation).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav2
+
+from swarm_protocol.validate import ParameterError
+
+__all__ = [
+    "AUTOPILOT",
+    "COMPANION",
+    "GCS_COMP",
+    "GCS_SYSID",
+    "MODES",
+    "POSITION_XY",
+    "SWARM_SYSID",
+    "VELOCITY",
+    "VELOCITY_YAW",
+    "Endpoint",
+    "MavlinkError",
+    "Retry",
+    "agent_of",
+    "key_from_text",
+    "mav2",
+    "setpoint_guidance",
+    "sysid",
+]
+
+GCS_SYSID, GCS_COMP = 255, mav2.MAV_COMP_ID_MISSIONPLANNER
+SWARM_SYSID = 251
+AUTOPILOT = mav2.MAV_COMP_ID_AUTOPILOT1
+COMPANION = mav2.MAV_COMP_ID_ONBOARD_COMPUTER
+MAX_UAV = 250
+
+_T = mav2
+#: SET_POSITION_TARGET_LOCAL_NED type_mask for "velocity and yaw": position, acceleration
+#: and yaw rate ignored (0b100111000111 = 2503)
+VELOCITY_YAW = (_T.POSITION_TARGET_TYPEMASK_X_IGNORE | _T.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                | _T.POSITION_TARGET_TYPEMASK_Z_IGNORE | _T.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                | _T.POSITION_TARGET_TYPEMASK_AY_IGNORE | _T.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                | _T.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+#: velocity only (the heading follows it), and a horizontal position target only
+VELOCITY = VELOCITY_YAW | _T.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+POSITION_XY = (_T.POSITION_TARGET_TYPEMASK_Z_IGNORE | _T.POSITION_TARGET_TYPEMASK_VX_IGNORE
+               | _T.POSITION_TARGET_TYPEMASK_VY_IGNORE | _T.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+               | _T.POSITION_TARGET_TYPEMASK_AX_IGNORE | _T.POSITION_TARGET_TYPEMASK_AY_IGNORE
+               | _T.POSITION_TARGET_TYPEMASK_AZ_IGNORE | _T.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+               | _T.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+_POS = (_T.POSITION_TARGET_TYPEMASK_X_IGNORE | _T.POSITION_TARGET_TYPEMASK_Y_IGNORE)
+_VEL = (_T.POSITION_TARGET_TYPEMASK_VX_IGNORE | _T.POSITION_TARGET_TYPEMASK_VY_IGNORE)
+_ACC = (_T.POSITION_TARGET_TYPEMASK_AX_IGNORE | _T.POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | _T.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
+_YAW = _T.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+
+MODES = {0: "formation", 1: "guided", 2: "hold", 3: "failsafe"}
+MODE_NUMBER = {v: k for k, v in MODES.items()}
+
+#: sensors a small fixed wing has (SYS_STATUS)
+_SENSORS = (_T.MAV_SYS_STATUS_SENSOR_3D_GYRO | _T.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | _T.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | _T.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | _T.MAV_SYS_STATUS_SENSOR_GPS
+            | _T.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | _T.MAV_SYS_STATUS_SENSOR_YAW_POSITION | _T.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | _T.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | _T.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+
+
+class MavlinkError(ValueError):
+    """A MAVLink message the receiver cannot act on; the text names the message and field."""
+
+
+def sysid(agent_id: int) -> int:
+    """The MAVLink system id of UAV agent ``agent_id`` (0-249)."""
+    if not 0 <= agent_id < MAX_UAV:
+        raise MavlinkError(f"agent {agent_id}: a UAV's system id is its id + 1, so ids "
+                           f"0-{MAX_UAV - 1} only")
+    return agent_id + 1
+
+
+def agent_of(system: int) -> int | None:
+    """The agent id of MAVLink system ``system``, or None if it is no UAV's."""
+    return system - 1 if 1 <= system <= MAX_UAV else None
+
+
+def key_from_text(text: str) -> bytes:
+    """A signing key from a passphrase or 64 hex digits: SHA-256 of the passphrase (as
+    MAVProxy's ``signing setup`` does), or the 32 bytes themselves."""
+    t = text.strip()
+    if len(t) == 64 and all(c in "0123456789abcdefABCDEF" for c in t):
+        return bytes.fromhex(t)
+    if not t:
+        raise MavlinkError("signing key: empty")
+    return hashlib.sha256(t.encode()).digest()
+
+
+def key_file(path: str | None) -> bytes | None:
+    """The signing key in file ``path`` (``--mavlink-key``: a passphrase or 64 hex
+    digits), or None; ParameterError naming the flag and the file."""
+    if path is None:
+        return None
+    try:
+        with open(path, encoding="utf-8") as f:
+            return key_from_text(f.read())
+    except (OSError, UnicodeDecodeError, MavlinkError) as exc:
+        raise ParameterError("--mavlink-key", f"{path}: {exc}") from None
+
+
+def _f(x: Any) -> float:
+    return float(x)
+
+
+class Endpoint:
+    """One MAVLink system/component: packs frames (its own sequence numbers; signed when
+    keyed) and parses what it receives. ``signed_only``: refuse unsigned frames."""
+
+    def __init__(self, system: int, component: int, key: bytes | None = None,
+                 signed_only: bool = False, link_id: int = 0):
+        self.system, self.component = system, component
+        self.mav = mav2.MAVLink(None, srcSystem=system, srcComponent=component)
+        self.mav.robust_parsing = True
+        self.signed = key is not None
+        if key is not None:
+            if len(key) != 32:
+                raise MavlinkError(f"signing key: {len(key)} bytes, MAVLink 2 takes 32")
+            s = self.mav.signing
+            s.secret_key, s.sign_outgoing, s.link_id = key, True, link_id
+            s.allow_unsigned_callback = (lambda mav, msg_id: not signed_only)
+            # 10 us units since 2015-01-01 (the MAVLink signing clock)
+            s.timestamp = int((max(time.time(), 1420070400) - 1420070400) * 1e5)
+
+    # ---------------------------------------------------------------- packing
+
+    def pack(self, msg: Any) -> bytes:
+        return bytes(msg.pack(self.mav))
+
+    def setpoint(self, t: float, target: int, sp: Sequence[float],
+                 type_mask: int = VELOCITY_YAW, pos: Sequence[float] = (0.0, 0.0, 0.0)
+                 ) -> bytes:
+        """SET_POSITION_TARGET_LOCAL_NED at sim time t [s] to system ``target``'s
+        autopilot: sp = [vx, vy, vz, yaw] (m/s NED, rad), pos [m NED] (ignored by default)."""
+        return self.pack(self.mav.set_position_target_local_ned_encode(
+            _ms(t), target, AUTOPILOT, _T.MAV_FRAME_LOCAL_NED, type_mask,
+            _f(pos[0]), _f(pos[1]), _f(pos[2]), _f(sp[0]), _f(sp[1]), _f(sp[2]),
+            0.0, 0.0, 0.0, _f(sp[3]), 0.0))
+
+    def heartbeat(self, mode: str, vehicle: bool = True) -> bytes:
+        """HEARTBEAT: a fixed wing in custom mode ``mode`` (MODES), or the ground station."""
+        if not vehicle:
+            return self.pack(self.mav.heartbeat_encode(
+                _T.MAV_TYPE_GCS, _T.MAV_AUTOPILOT_INVALID, 0, 0, _T.MAV_STATE_ACTIVE))
+        base = (_T.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | _T.MAV_MODE_FLAG_SAFETY_ARMED
+                | _T.MAV_MODE_FLAG_GUIDED_ENABLED | _T.MAV_MODE_FLAG_STABILIZE_ENABLED)
+        state = _T.MAV_STATE_CRITICAL if mode == "failsafe" else _T.MAV_STATE_ACTIVE
+        return self.pack(self.mav.heartbeat_encode(
+            _T.MAV_TYPE_FIXED_WING, _T.MAV_AUTOPILOT_GENERIC, base, MODE_NUMBER[mode], state))
+
+    def attitude(self, t: float, euler: Sequence[float], rates: Sequence[float]) -> bytes:
+        """ATTITUDE: roll, pitch, yaw [rad] and their body rates p, q, r [rad/s]."""
+        return self.pack(self.mav.attitude_encode(_ms(t), *map(_f, euler), *map(_f, rates)))
+
+    def local_position(self, t: float, pos: Sequence[float], vel: Sequence[float]) -> bytes:
+        """LOCAL_POSITION_NED from the local frame's pos [m] and vel [m/s] (x, y, h up)."""
+        return self.pack(self.mav.local_position_ned_encode(
+            _ms(t), _f(pos[0]), _f(pos[1]), -_f(pos[2]), _f(vel[0]), _f(vel[1]), -_f(vel[2])))
+
+    def vfr_hud(self, airspeed: float, groundspeed: float, heading: float, throttle: float,
+                alt: float, climb: float) -> bytes:
+        """VFR_HUD: speeds [m/s], heading [rad] (sent as 0-359 deg), throttle [0-1] (sent
+        as percent), altitude [m] and climb rate [m/s]."""
+        deg = round(math.degrees(heading)) % 360
+        pct = round(100 * min(max(throttle, 0.0), 1.0))
+        return self.pack(self.mav.vfr_hud_encode(_f(airspeed), _f(groundspeed), deg, pct,
+                                                 _f(alt), _f(climb)))
+
+    def sys_status(self, healthy: bool, load: float = 0.1, drop_rate: float = 0.0) -> bytes:
+        """SYS_STATUS: the sensors, their health, load [0-1] and the link's drop rate
+        [0-1] (sent in units of 0.1 % and 0.01 %); no battery model (-1)."""
+        health = _SENSORS if healthy else _SENSORS & ~_T.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+        return self.pack(self.mav.sys_status_encode(
+            _SENSORS, _SENSORS, health, int(1000 * load), 65535, -1, -1,
+            round(10000 * min(max(drop_rate, 0.0), 1.0)), 0, 0, 0, 0, 0))
+
+    def command_long(self, target: int, component: int, command: int,
+                     params: Sequence[float], confirmation: int = 0) -> bytes:
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        return self.pack(self.mav.command_long_encode(target, component, command,
+                                                      confirmation, *p))
+
+    def command_ack(self, command: int, result: int, target: int, component: int,
+                    progress: int = 0) -> bytes:
+        return self.pack(self.mav.command_ack_encode(command, result, progress, 0, target,
+                                                     component))
+
+    def statustext(self, text: str, severity: int = _T.MAV_SEVERITY_WARNING) -> bytes:
+        return self.pack(self.mav.statustext_encode(severity, text[:50].encode()))
+
+    # ---------------------------------------------------------------- parsing
+
+    def parse(self, data: bytes) -> tuple[list[Any], list[str]]:
+        """The messages in one datagram or bus payload, and a reason per bad frame."""
+        m = self.mav
+        m.buf, m.buf_index, m.have_prefix_error = bytearray(), 0, False
+        m.expected_length = mav2.HEADER_LEN_V1 + 2
+        good, bad = [], []
+        try:
+            out = m.parse_buffer(bytes(data)) or []
+        except Exception as exc:  # pymavlink raises on some malformed input even when robust
+            return [], [f"malformed frame: {exc}"]
+        for msg in out:
+            if msg.get_type() == "BAD_DATA":
+                bad.append(f"bad frame: {getattr(msg, 'reason', 'unparseable')}")
+            elif msg.get_msgbuf()[:1] != b"\xfd":
+                bad.append(f"{msg.get_type()}: MAVLink 1 frame; MAVLink 2 only")
+            else:
+                good.append(msg)
+        left = len(m.buf) - m.buf_index
+        if left > 0:
+            bad.append(f"truncated frame ({left} bytes left over)")
+        return good, bad
+
+
+def _ms(t: float) -> int:
+    """Sim time [s] -> time_boot_ms (uint32)."""
+    return round(1000.0 * t) & 0xFFFFFFFF
+
+
+def setpoint_guidance(msg: Any, pos: np.ndarray | None = None, cruise: float = 12.5
+                      ) -> tuple[np.ndarray, str]:
+    """A SET_POSITION_TARGET_LOCAL_NED as a fixed wing's setpoint row [vx, vy, vz, yaw]
+    (the form :func:`swarm_protocol.setpoint.from_setpoint` reads) and a description.
+
+    * velocity given: that velocity; the yaw if given, else the velocity's direction;
+    * only a position given: toward it at ``cruise`` [m/s], from ``pos`` (local frame,
+      h up), the yaw the bearing;
+    * acceleration or force setpoints, or a frame other than MAV_FRAME_LOCAL_NED: refused.
+    """
+    name = "SET_POSITION_TARGET_LOCAL_NED"
+    if msg.coordinate_frame != _T.MAV_FRAME_LOCAL_NED:
+        raise MavlinkError(f"{name}: coordinate_frame: {msg.coordinate_frame}; only "
+                           f"MAV_FRAME_LOCAL_NED ({_T.MAV_FRAME_LOCAL_NED}) is supported")
+    mask = msg.type_mask
+    if (mask & _ACC) != _ACC or mask & _T.POSITION_TARGET_TYPEMASK_FORCE_SET:
+        raise MavlinkError(f"{name}: type_mask: {mask}: acceleration and force setpoints are "
+                           "not supported by a fixed wing's speed and heading guidance")
+    use_vel, use_pos = (mask & _VEL) != _VEL, (mask & _POS) != _POS
+    use_yaw = not mask & _YAW
+    fields = (["vx", "vy"] if use_vel else []) + (["x", "y"] if use_pos and not use_vel
+                                                  else []) + (["yaw"] if use_yaw else [])
+    for f in fields:
+        if not math.isfinite(getattr(msg, f)):
+            raise MavlinkError(f"{name}: {f}: {getattr(msg, f)} is not finite")
+    if use_vel:
+        vx, vy = float(msg.vx), float(msg.vy)
+        yaw = float(msg.yaw) if use_yaw else math.atan2(vy, vx)
+        return np.array([vx, vy, 0.0, yaw]), f"velocity ({vx:.2f}, {vy:.2f}) m/s"
+    if use_pos:
+        if pos is None:
+            raise MavlinkError(f"{name}: a position target needs the vehicle's position")
+        dx, dy = float(msg.x) - float(pos[0]), float(msg.y) - float(pos[1])
+        bearing = math.atan2(dy, dx)
+        return (np.array([cruise * math.cos(bearing), cruise * math.sin(bearing), 0.0,
+                          bearing]), f"toward ({msg.x:.1f}, {msg.y:.1f}) m")
+    raise MavlinkError(f"{name}: type_mask: {mask}: neither a velocity nor a position")
+
+
+@dataclass(frozen=True)
+class Retry:
+    """The MAVLink command protocol's retry schedule: ``timeout`` [s wall] per attempt,
+    ``attempts`` in all (COMMAND_LONG.confirmation counts the re-sends)."""
+
+    timeout: float = 1.0
+    attempts: int = 5

@@ -1,0 +1,467 @@
+"""MAVLink 2 for the UAVs (issue 6, deliverable 5; DESIGN.md section 7): real pymavlink
+bytes throughout. The adapter's frames and its refusals, the autopilot's command protocol,
+the bridge on real UDP sockets, and the whole swarm (`swarm up`, real processes, a real
+zenoh router) watched and flown by an independent pymavlink client in its own process."""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav2
+
+from ground_station.bridge import Bridge, BridgeConfig, formation_line, parse_url
+from ground_station.station import Station
+from swarm.up import free_endpoint, up_scenario
+from swarm_protocol.bus import Inbox, MemoryBus
+from swarm_protocol.keys import Keys
+from swarm_protocol.mavlink import (
+    AUTOPILOT,
+    COMPANION,
+    POSITION_XY,
+    VELOCITY,
+    VELOCITY_YAW,
+    Endpoint,
+    MavlinkError,
+    key_from_text,
+    setpoint_guidance,
+    sysid,
+)
+from swarm_protocol.messages import Command, DecodeError, decode, encode
+from swarm_protocol.setpoint import from_setpoint, through_wire, to_setpoint
+from swarm_protocol.validate import ParameterError
+from tests.runtime_util import batch_json, in_memory, rel_diff
+from world.autopilot import Autopilots
+from world.core.uav import UAVParams
+
+HERE = Path(__file__).parent
+
+
+# ---------------------------------------------------------------- the adapter
+
+
+def test_velocity_yaw_type_mask_is_mavlinks_bits():
+    """Position, acceleration and yaw rate ignored: 0b100111000111 (MAVLink's
+    POSITION_TARGET_TYPEMASK: X/Y/Z 1/2/4, AX/AY/AZ 64/128/256, YAW_RATE 2048)."""
+    assert VELOCITY_YAW == 0b100111000111 == 2503
+    assert VELOCITY == VELOCITY_YAW | 1024
+    assert POSITION_XY & 0b11 == 0 and POSITION_XY & 0b111000 == 0b111000
+
+
+def test_the_agents_setpoint_is_a_mavlink2_frame_the_autopilot_reads_back_exactly():
+    u = np.array([[13.7, 0.4], [15.0, -2.9]])
+    sp = to_setpoint(u)
+    assert sp.dtype == np.float32
+    ep = Endpoint(sysid(4), COMPANION)
+    frame = ep.setpoint(12.3, sysid(4), sp[0])
+    assert frame[0] == 0xFD  # MAVLink 2
+    msgs, bad = Endpoint(5, AUTOPILOT).parse(frame)
+    assert not bad and msgs[0].get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+    m = msgs[0]
+    assert (m.get_srcSystem(), m.get_srcComponent(), m.target_system) == (5, 191, 5)
+    assert m.type_mask == VELOCITY_YAW and m.coordinate_frame == mav2.MAV_FRAME_LOCAL_NED
+    assert m.time_boot_ms == 12300
+    back = from_setpoint(np.array([[m.vx, m.vy, m.vz, m.yaw]]))
+    assert np.array_equal(back[0], through_wire(u)[0])  # bit for bit: the batch flies this
+    assert np.abs(through_wire(u) - u).max() < 1e-5  # float32 of 15 m/s, 3 rad
+
+
+@pytest.mark.parametrize("mutate, reason", [
+    (lambda f: f[:-4], "truncated frame"),
+    (lambda f: f[:12] + bytes([f[12] ^ 0xFF]) + f[13:], "CRC"),
+    (lambda f: b"hello, not mavlink", "bad frame"),
+])
+def test_a_malformed_frame_is_a_one_line_reason_never_an_exception(mutate, reason):
+    frame = Endpoint(2, COMPANION).setpoint(1.0, 2, [1.0, 2.0, 0.0, 0.3])
+    msgs, bad = Endpoint(2, AUTOPILOT).parse(mutate(frame))
+    assert msgs == [] and len(bad) == 1 and reason in bad[0] and "\n" not in bad[0]
+
+
+def test_mavlink1_frames_are_refused():
+    m1 = mav2.MAVLink(None, 1, 1)
+    frame = m1.heartbeat_encode(1, 0, 0, 0, 4).pack(m1, force_mavlink1=True)
+    msgs, bad = Endpoint(255, 190).parse(frame)
+    assert msgs == [] and "MAVLink 1" in bad[0]
+
+
+def test_signing_refuses_unsigned_and_wrongly_signed_frames():
+    key = key_from_text("correct horse battery staple")
+    assert len(key) == 32 and key_from_text(key.hex()) == key
+    gcs = Endpoint(255, 190, key)
+    uav = Endpoint(2, AUTOPILOT, key, signed_only=True)
+    ok, bad = uav.parse(gcs.command_long(2, 1, 92, [1]))
+    assert len(ok) == 1 and not bad
+    for sender in (Endpoint(255, 190), Endpoint(255, 190, key_from_text("other"))):
+        msgs, bad = uav.parse(sender.command_long(2, 1, 92, [1]))
+        assert msgs == [] and "signature" in bad[0]
+
+
+class _M:  # a SET_POSITION_TARGET_LOCAL_NED's fields, for setpoint_guidance
+    def __init__(self, **kw):
+        self.coordinate_frame, self.type_mask = mav2.MAV_FRAME_LOCAL_NED, VELOCITY_YAW
+        self.x = self.y = self.z = self.vx = self.vy = self.vz = self.yaw = 0.0
+        self.__dict__.update(kw)
+
+
+def test_setpoint_guidance_velocity_position_and_refusals():
+    row, _ = setpoint_guidance(_M(vx=3.0, vy=4.0, yaw=1.0))
+    assert row.tolist() == [3.0, 4.0, 0.0, 1.0]
+    row, _ = setpoint_guidance(_M(vx=0.0, vy=-5.0, type_mask=VELOCITY))  # heading from v
+    assert row[3] == pytest.approx(-math.pi / 2)
+    row, _ = setpoint_guidance(_M(x=100.0, y=100.0, type_mask=POSITION_XY),
+                               pos=np.array([0.0, 0.0, 0.0]), cruise=12.5)
+    assert row[3] == pytest.approx(math.pi / 4) and math.hypot(*row[:2]) == pytest.approx(12.5)
+    for m, word in ((_M(type_mask=VELOCITY_YAW & ~64), "acceleration"),
+                    (_M(coordinate_frame=mav2.MAV_FRAME_BODY_NED), "coordinate_frame"),
+                    (_M(vx=float("nan")), "vx"), (_M(type_mask=0xFFF & ~512), "neither")):
+        with pytest.raises(MavlinkError, match=word):
+            setpoint_guidance(m)
+
+
+def test_a_command_carries_either_u_or_one_frame():
+    frame = Endpoint(1, COMPANION).setpoint(0.0, 1, [1.0, 0.0, 0.0, 0.0])
+    c = Command(tick=1, id=0, u=np.zeros(0), mode="law", formation=0, mavlink=frame)
+    assert decode(encode(c), Command) == c
+    for bad in (Command(tick=1, id=0, u=np.ones(2), mode="law", formation=0, mavlink=frame),
+                Command(tick=1, id=0, u=np.zeros(0), mode="law", formation=0)):
+        with pytest.raises(DecodeError, match="command: (mavlink|u)"):
+            decode(encode(bad), Command)
+
+
+# ---------------------------------------------------------------- the autopilot
+
+
+def _autopilots(key=None):
+    bad, log = [], []
+    ap = Autopilots(Keys(), UAVParams(), lambda s, r: bad.append((s, str(r))), log.append, key)
+    for a in range(3):
+        ap.add(a)
+    return ap, bad, log
+
+
+def _acks(ap, a, frames):
+    gcs = Endpoint(255, 190)
+    out = []
+    for f in frames:
+        for r in ap.on_down(a, f, np.zeros(3), np.array([12.5, 0.0, 0.0])):
+            out += [m for m in gcs.parse(r)[0] if m.get_type() == "COMMAND_ACK"]
+    return out
+
+
+def test_autopilot_refuses_a_frame_not_its_companions_velocity_yaw_setpoint():
+    ap, _, _ = _autopilots()
+    good = Endpoint(sysid(1), COMPANION).setpoint(0.0, sysid(1), [3.0, 4.0, 0.0, 0.9])
+    assert ap.guidance(1, good) == pytest.approx([5.0, 0.9])
+    for frame, word in (
+            (Endpoint(sysid(0), COMPANION).setpoint(0.0, sysid(0), [1, 0, 0, 0]), "from 1/191"),
+            (Endpoint(sysid(1), COMPANION).setpoint(0.0, sysid(1), [1, 0, 0, 0], VELOCITY),
+             "type_mask"),
+            (Endpoint(sysid(1), COMPANION).heartbeat("formation"), "HEARTBEAT"),
+            (good[:-2], "truncated")):
+        with pytest.raises(DecodeError, match=word):
+            ap.guidance(1, frame)
+
+
+def test_autopilot_command_protocol_every_copy_acked_effect_once():
+    """COMMAND_LONG: ACCEPTED, a retry (confirmation 1) ACCEPTED again with no second
+    mode change; DO_SET_MODE without the custom-mode flag DENIED; an unknown command
+    UNSUPPORTED; a setpoint puts the vehicle in GUIDED and its row in the inputs."""
+    ap, bad, log = _autopilots()
+    gcs = Endpoint(255, 190)
+    sp = gcs.setpoint(0.0, sysid(2), [0.0, 14.0, 0.0, math.pi / 2])
+    ap.on_down(2, sp, np.zeros(3), np.zeros(3))
+    assert ap.vehicles[2].mode == "guided"
+    u = ap.inputs(np.array([0, 1, 2]), np.zeros((3, 3)), np.full((3, 2), 7.0))
+    assert u[2] == pytest.approx([14.0, math.pi / 2]) and u[0].tolist() == [7.0, 7.0]
+    acks = _acks(ap, 2, [gcs.command_long(sysid(2), 1, 92, [1], c) for c in (0, 1)])
+    assert [a.result for a in acks] == [mav2.MAV_RESULT_ACCEPTED] * 2
+    assert all(a.target_system == 255 and a.command == 92 for a in acks)
+    assert sum("-> FORMATION" in line for line in log) == 1  # once, though acked twice
+    assert ap.vehicles[2].mode == "formation"
+    acks = _acks(ap, 2, [gcs.command_long(sysid(2), 1, 176, [0, 1]),
+                         gcs.command_long(sysid(2), 1, 176, [1, 2]),
+                         gcs.command_long(sysid(2), 1, 183, [1, 1500])])
+    assert [a.result for a in acks] == [mav2.MAV_RESULT_DENIED, mav2.MAV_RESULT_ACCEPTED,
+                                        mav2.MAV_RESULT_UNSUPPORTED]
+    assert ap.vehicles[2].mode == "hold" and not bad
+
+
+def test_autopilot_with_signing_ignores_unsigned_commands():
+    key = key_from_text("swarm key")
+    ap, bad, _ = _autopilots(key)
+    assert _acks(ap, 0, [Endpoint(255, 190).command_long(sysid(0), 1, 92, [0])]) == []
+    assert bad and "signature" in bad[0][1]
+    acks = _acks(ap, 0, [Endpoint(255, 190, key).command_long(sysid(0), 1, 92, [0])])
+    assert [a.result for a in acks] == [mav2.MAV_RESULT_ACCEPTED]
+    frames = ap.telemetry(0.0, np.zeros((3, 16)), np.array([0, 1, 2]), set(), 0.0)
+    msgs, errs = Endpoint(255, 190, key, signed_only=True).parse(frames[0][1])
+    assert not errs and {m.get_type() for m in msgs} == {
+        "HEARTBEAT", "SYS_STATUS", "ATTITUDE", "LOCAL_POSITION_NED", "VFR_HUD"}
+
+
+def test_telemetry_rates_and_fields_in_the_ned_frame():
+    """10 s of ticks at 10 Hz: HEARTBEAT and SYS_STATUS 1 Hz, ATTITUDE and
+    LOCAL_POSITION_NED 10 Hz, VFR_HUD 4 Hz; a UAV at h = 30 m flying +x (north) at trim
+    reports z = -30 m, vx = 12.5 m/s, heading 0 deg, a fixed wing."""
+    ap, _, _ = _autopilots()
+    x = np.zeros((3, 16))
+    x[:, 2] = 30.0
+    counts: dict = {}
+    gcs = Endpoint(255, 190)
+    for k in range(100):
+        for a, frames in ap.telemetry(0.1 * k, x, np.array([0, 1, 2]), set(), 0.0):
+            for m in gcs.parse(frames)[0]:
+                counts[(a, m.get_type())] = counts.get((a, m.get_type()), 0) + 1
+                last = m
+                if m.get_type() == "LOCAL_POSITION_NED":
+                    assert (m.z, m.vx, m.vy) == (-30.0, 12.5, 0.0)
+                if m.get_type() == "HEARTBEAT":
+                    assert m.type == mav2.MAV_TYPE_FIXED_WING and m.get_srcSystem() == a + 1
+                if m.get_type() == "VFR_HUD":
+                    assert m.heading == 0 and m.alt == 30.0
+    assert last is not None
+    assert {k: v for k, v in counts.items() if k[0] == 0} == {
+        (0, "HEARTBEAT"): 10, (0, "SYS_STATUS"): 10, (0, "ATTITUDE"): 100,
+        (0, "LOCAL_POSITION_NED"): 100, (0, "VFR_HUD"): 40}
+
+
+# ---------------------------------------------------------------- the ground station
+
+
+@pytest.mark.parametrize("params, cmd, line", [
+    ([2, 70.0, 1, 0.5, 0, 0, 0], mav2.MAV_CMD_USER_1, "set r=70.0 mu=0.5"),
+    ([5, 300.0, 0, 0, 0, 0, 2.0], mav2.MAV_CMD_USER_1, "set repulsion.Cr=300.0 at=+2.0s"),
+    ([2, 1, 5.0, 0, 0, 0, 0], mav2.MAV_CMD_USER_2, "pattern double_ring mu=5.0"),
+    ([45, 30, 0, 0, 0, 0, 0], mav2.MAV_CMD_USER_3, "orient phi=45.0 theta=30.0"),
+    ([0, 0, 0, 0, 0, 0, 0], mav2.MAV_CMD_DO_PAUSE_CONTINUE, "pause"),
+    ([1, 0, 0, 0, 0, 0, 0], mav2.MAV_CMD_DO_PAUSE_CONTINUE, "resume"),
+])
+def test_formation_commands_map_to_console_lines(params, cmd, line):
+    m = mav2.MAVLink_command_long_message(251, 1, cmd, 0, *params)
+    assert formation_line(m) == line
+
+
+@pytest.mark.parametrize("params, cmd, word", [
+    ([99, 1, 0, 0, 0, 0, 0], mav2.MAV_CMD_USER_1, "param1: 99"),
+    ([0, 0, 0, 0, 0, 0, 0], mav2.MAV_CMD_USER_1, "no \\(code, value\\)"),
+    ([2, float("nan"), 0, 0, 0, 0, 0], mav2.MAV_CMD_USER_1, "param2: nan"),
+    ([13, 0, 0, 0, 0, 0, 0], mav2.MAV_CMD_USER_2, "pattern number"),
+    ([2, 1, 0, 0, 0, 0, -1], mav2.MAV_CMD_USER_1, "param7"),
+    ([0.5, 0, 0, 0, 0, 0, 0], mav2.MAV_CMD_DO_PAUSE_CONTINUE, "0 or 1"),
+    ([0, 0, 0, 0, 0, 0, 0], mav2.MAV_CMD_NAV_TAKEOFF, "not a formation command"),
+])
+def test_a_bad_formation_command_names_its_param(params, cmd, word):
+    with pytest.raises(MavlinkError, match=word):
+        formation_line(mav2.MAVLink_command_long_message(251, 1, cmd, 0, *params))
+
+
+def test_bridge_urls():
+    assert parse_url("udpout:127.0.0.1:14550") == ("udpout", "127.0.0.1", 14550)
+    assert parse_url("udpin:0.0.0.0:14551") == ("udpin", "0.0.0.0", 14551)
+    for bad in ("udp:1.2.3.4:5", "udpout:127.0.0.1", "udpout:host:99999", "tcp:x:1"):
+        with pytest.raises(ParameterError, match="--mavlink"):
+            parse_url(bad)
+
+
+def _udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_bridge_relays_both_ways_on_real_udp_and_drops_bad_frames():
+    """The bridge on a real UDP socket (udpin) and the in-memory bus: a UAV's frames go out
+    as they are; a client's setpoint for that UAV comes onto its down key, byte for byte;
+    one for an unknown system, and garbage, are dropped with one line each."""
+    hub = MemoryBus()
+    keys = Keys()
+    station = Station(hub.peer())
+    port = _udp_port()
+    logs: list[str] = []
+    bridge = Bridge(hub.peer(), station, BridgeConfig(f"udpin:127.0.0.1:{port}"), logs.append)
+    world = hub.peer()
+    down = Inbox()
+    world.subscribe(keys.mavlink("*", "down"), down)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.settimeout(5.0)
+    try:
+        gcs = Endpoint(255, 190)
+        client.sendto(gcs.heartbeat("formation", vehicle=False), ("127.0.0.1", port))
+        hb = Endpoint(3, AUTOPILOT).heartbeat("formation")
+        end = time.monotonic() + 5.0
+        while bridge.peer is None and time.monotonic() < end:
+            time.sleep(0.01)
+        world.put(keys.mavlink(3, "up"), hb)
+        got = b""
+        while got != hb:
+            got = client.recvfrom(4096)[0]
+            if got != hb:  # the swarm's own heartbeat may come first
+                assert Endpoint(255, 190).parse(got)[0][0].get_srcSystem() == 251
+        sp = gcs.setpoint(0.0, 3, [1.0, 1.0, 0.0, 0.7])
+        client.sendto(sp, ("127.0.0.1", port))
+        item = down.get(5.0)
+        assert item == (keys.mavlink(3, "down"), sp)
+        client.sendto(gcs.setpoint(0.0, 9, [1.0, 1.0, 0.0, 0.7]), ("127.0.0.1", port))
+        client.sendto(b"\xfd\x05garbage", ("127.0.0.1", port))
+        end = time.monotonic() + 5.0
+        while len(logs) < 3 and time.monotonic() < end:
+            time.sleep(0.01)
+        assert down.get(0.2) is None
+        assert any("target_system: 9: no such UAV" in s for s in logs), logs
+        assert sum(bridge.bad.values()) == 2 and len(bridge.bad) == 1
+    finally:
+        client.close()
+        bridge.close()
+        station.close()
+
+
+# ---------------------------------------------------------------- the whole swarm
+
+
+def test_uav_guidance_over_mavlink_equals_the_batch_run_exactly():
+    """Table 7.3's three UAVs for 60 s through the distributed runtime (in-memory bus,
+    lockstep): each agent's guidance goes to its autopilot as a MAVLink 2 frame; the batch
+    run flies the same float32 setpoints, so the runs agree bit for bit (0 relative)."""
+    over = ["t_end=60.0", "schedule=[]"]
+    got, world = in_memory("table7_3_uav", over)
+    ref = batch_json("table7_3_uav", over)
+    assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) == 0.0
+    assert got["runtime"]["bad_messages"] == 0 and got["runtime"]["commands_received"] > 1500
+    assert sorted(world.autopilots.vehicles) == [0, 1, 2]  # every UAV had its autopilot
+
+
+def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
+    """`swarm up` on Table 7.3's UAVs (lockstep, real processes, a real zenoh router) with
+    the bridge sending to 127.0.0.1:PORT, where an independent pymavlink client in its own
+    process listens (tests/mav_client.py). It sees three UAV systems with HEARTBEAT (fixed
+    wing) and LOCAL_POSITION_NED; it sends UAV 2 a SET_POSITION_TARGET_LOCAL_NED (east at
+    14 m/s) and 30 sim seconds later that UAV flies it (0.1 m/s) in mode GUIDED; a
+    COMMAND_LONG back to formation guidance is ACCEPTED at the first attempt and the mode
+    is FORMATION again; an unsupported command gets UNSUPPORTED; the swarm's formation
+    commands are answered IN_PROGRESS then DENIED (Table 7.3's parameters fail Eq. 5.26:
+    the pre-flight check's reason comes as a STATUSTEXT) or ACCEPTED (pause, resume); a
+    malformed frame is dropped and the link goes on. Meanwhile `swarm gs exec` flies UAV 0
+    from the console: a setpoint (GUIDED seen in its HEARTBEAT), `guidance 0 off` (HOLD,
+    COMMAND_ACK ACCEPTED), `status` showing the mode, `guidance 0` back to formation; an
+    unknown UAV is refused."""
+    port = _udp_port()
+    out = tmp_path / "client.json"
+    client = subprocess.Popen([sys.executable, str(HERE / "mav_client.py"), str(port),
+                               str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True, cwd=HERE.parent)
+    endpoint = free_endpoint()
+    console: dict = {}
+
+    def from_the_console(procs):  # the console's own MAVLink commands, on UAV 0 (system 1)
+        def go():
+            console["out"] = subprocess.run(
+                [sys.executable, "-m", "swarm", "gs", "exec", "setpoint 0 vx=10 vy=0",
+                 "guidance 0 off", "status", "guidance 0", "setpoint 7 vx=1 vy=1",
+                 "--connect", endpoint], capture_output=True, text=True, timeout=120)
+
+        threading.Thread(target=go, daemon=True).start()
+
+    try:
+        got = up_scenario("table7_3_uav", ["t_end=400.0", "schedule=[]"], tmp_path / "run",
+                          connect=endpoint, mavlink=f"udpout:127.0.0.1:{port}",
+                          on_start=from_the_console)
+        client.wait(60.0)
+    finally:
+        if client.poll() is None:
+            client.kill()
+    log = client.stdout.read()
+    assert client.returncode == 0, log
+    seen = json.loads(out.read_text())
+    assert seen["three_uavs"] and seen["heartbeat_type"] == mav2.MAV_TYPE_FIXED_WING
+    for s in ("1", "2", "3"):
+        assert {"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD",
+                "SYS_STATUS"} <= set(seen["systems"][s])
+    vx, vy = seen["followed"]
+    assert abs(vx) < 0.1 and abs(vy - 14.0) < 0.1
+    assert seen["guided_heartbeat"] and seen["formation_heartbeat"]
+    assert seen["guidance_ack"] == [[["ack", mav2.MAV_RESULT_ACCEPTED]], 1]
+    assert seen["unsupported_ack"][0] == [["ack", mav2.MAV_RESULT_UNSUPPORTED]]
+    acks = [r for r in seen["set_r"][0] if r[0] == "ack"]
+    texts = [r[1] for r in seen["set_r"][0] if r[0] == "text"]
+    assert acks == [["ack", mav2.MAV_RESULT_IN_PROGRESS], ["ack", mav2.MAV_RESULT_DENIED]]
+    assert texts and "Eq. 5.26" in texts[0]
+    assert seen["set_bad_code"][0][-1] == ["ack", mav2.MAV_RESULT_DENIED]
+    assert "param1: 99" in seen["set_bad_code"][0][0][1]
+    for k in ("pause", "resume"):
+        assert seen[k][0][-1] == ["ack", mav2.MAV_RESULT_ACCEPTED], seen[k]
+    assert seen["after_garbage"]
+    assert [o["action"] for o in got["runtime"]["orders"]] == ["pause", "resume"]
+    bridge_log = (tmp_path / "run" / "bridge.log").read_text()
+    assert "dropped a bad MAVLink frame" in bridge_log and "Traceback" not in bridge_log
+    r = console["out"]
+    assert r.returncode == 1, r.stdout  # the last command names a UAV that is not there
+    assert "UAV 0 (system 1) GUIDED: flying vx=10 vy=0" in r.stdout
+    assert ("guidance 0 off: UAV 0 answered MAV_RESULT_ACCEPTED (attempt 1); HEARTBEAT: HOLD"
+            in r.stdout)
+    assert "guidance 0: UAV 0 answered MAV_RESULT_ACCEPTED" in r.stdout
+    assert "no live UAV with agent id 7" in r.stdout
+    row = next(line for line in r.stdout.splitlines() if line.strip().startswith("0 "))
+    assert row.rstrip().endswith("hold"), r.stdout  # status: UAV 0's MAVLink mode
+    world_log = (tmp_path / "run" / "world.log").read_text()
+    assert "UAV 2: GUIDED" in world_log and "UAV 2: GUIDED -> FORMATION" in world_log
+
+
+def test_a_signed_swarm_answers_only_signed_commands(tmp_path):
+    """Table 7.3's UAVs with MAVLink 2 signing (the world keyed, in-memory bus, lockstep):
+    a console holding the key sends `guidance 0 off` and gets COMMAND_ACK ACCEPTED and
+    HOLD; one without the key gets no answer after its retries (its frames are counted as
+    bad, not acted on); every telemetry frame is signed. A key file that is not there is
+    one line naming --mavlink-key."""
+    import threading as th
+
+    from agent.process import AgentConfig
+    from agent.process import run as run_agent
+    from swarm_protocol.mavlink import Retry, key_file
+    from tests.runtime_util import scenario
+    from world.process import WorldConfig
+    from world.process import run as run_world
+
+    secret = tmp_path / "key"
+    secret.write_text("a passphrase for this swarm\n")
+    key = key_file(str(secret))
+    with pytest.raises(ParameterError, match="--mavlink-key: .*nope"):
+        key_file(str(tmp_path / "nope"))
+    hub = MemoryBus()
+    sc = scenario("table7_3_uav", ["t_end=120.0", "schedule=[]"])
+    for i in range(3):
+        th.Thread(target=run_agent, daemon=True,
+                  args=(AgentConfig(requested_id=i, quiet=True), hub.peer())).start()
+    out: dict = {}
+    world = th.Thread(target=lambda: out.setdefault("world", run_world(
+        WorldConfig(sc, quiet=True, mavlink_key=key), hub.peer())), daemon=True)
+    world.start()
+    frames = Inbox()
+    hub.peer().subscribe(Keys().mavlink("*", "up"), frames)
+    keyed = Station(hub.peer(), mavlink_key=key, retry=Retry(0.5, 3))
+    stranger = Station(hub.peer(), retry=Retry(0.3, 3))
+    try:
+        keyed.wait_world(60.0)
+        out["keyed"] = keyed.run("guidance 0 off")
+        out["stranger"] = stranger.run("guidance 1 off")
+    finally:
+        keyed.close()
+        stranger.close()
+    world.join(120.0)
+    assert out["keyed"].ok and "ACCEPTED (attempt 1); HEARTBEAT: HOLD" in out["keyed"].text
+    assert not out["stranger"].ok and "no COMMAND_ACK from UAV 1 after 3 attempts" in \
+        out["stranger"].text
+    _, w = out["world"]
+    assert w.stats.bad["mavlink/2"] == 3  # the stranger's three copies, each refused
+    assert w.autopilots.vehicles[1].mode == "formation"
+    check = Endpoint(255, 190, key, signed_only=True)
+    items = frames.drain()
+    assert len(items) > 100
+    assert all(not check.parse(p)[1] for _, p in items)  # every one signed with the key

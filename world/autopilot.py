@@ -1,0 +1,265 @@
+"""The UAVs' simulated autopilots on MAVLink 2 (DESIGN.md section 7): the world's side.
+
+Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component 1
+(:mod:`swarm_protocol.mavlink` holds the conventions). It
+
+* takes its companion computer's guidance (the agent's SET_POSITION_TARGET_LOCAL_NED,
+  velocity and yaw, inside the agent's command) and flies it in mode FORMATION;
+* takes frames from the ground station on ``mavlink/<sysid>/down`` through that vehicle's
+  command path (the world injects its latency and loss, as for formations):
+  a SET_POSITION_TARGET_LOCAL_NED overrides the guidance (mode GUIDED: a velocity, or a
+  position to fly toward at trim speed); COMMAND_LONG follows the MAVLink command protocol,
+  every copy (a retry has a higher ``confirmation``) answered with a COMMAND_ACK, its
+  effect idempotent:
+
+  ===========================  ===============================================  =========
+  command                      effect                                           result
+  ===========================  ===============================================  =========
+  NAV_GUIDED_ENABLE (92)       param1 >= 0.5: back to formation guidance;        ACCEPTED
+                               < 0.5: HOLD the present speed and heading
+  DO_SET_MODE (176)            param1 with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,    ACCEPTED
+                               param2 the custom mode: 0 FORMATION, 1 GUIDED,    (DENIED
+                               2 HOLD                                            otherwise)
+  DO_CHANGE_SPEED (178)        param2 [m/s]: the speed held in GUIDED or HOLD    ACCEPTED
+                               (FORMATION flies the guidance's own speed)        (TEMP. REJ.)
+  any other                    none                                              UNSUPPORTED
+  ===========================  ===============================================  =========
+
+* sends HEARTBEAT (fixed wing, its custom mode) and SYS_STATUS at 1 Hz, ATTITUDE and
+  LOCAL_POSITION_NED at 10 Hz, VFR_HUD at 4 Hz (sim time) on ``mavlink/<sysid>/up``, through
+  the same command path back (lost or delayed as configured).
+
+A malformed or unsigned (when signing is on) frame is counted and dropped by the world's
+bad-message accounting, never acted on. In FORMATION a vehicle whose companion computer
+asked for failsafe flies the failsafe (trim speed, heading held); GUIDED and HOLD are the
+ground station's and win over it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm_protocol.keys import Keys
+from swarm_protocol.mavlink import (
+    AUTOPILOT,
+    COMPANION,
+    MODES,
+    VELOCITY_YAW,
+    Endpoint,
+    MavlinkError,
+    mav2,
+    setpoint_guidance,
+    sysid,
+)
+from swarm_protocol.messages import DecodeError
+from swarm_protocol.setpoint import from_setpoint
+from world.core.dynamics import uav_surfaces
+from world.core.uav import LON_MAX, LON_MIN, THETA0, U0, UAVParams, uav_velocity
+
+Array = NDArray[np.float64]
+
+__all__ = ["RATES", "Autopilots"]
+
+#: telemetry periods [s sim]
+RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 0.1, "LOCAL_POSITION_NED": 0.1,
+         "VFR_HUD": 0.25}
+
+_R = mav2
+
+
+@dataclass
+class _Vehicle:
+    ep: Endpoint
+    mode: str = "formation"
+    override: object | None = None  # the ground station's SET_POSITION_TARGET_LOCAL_NED
+    held: Array | None = None  # HOLD / GUIDED: the setpoint row [vx, vy, vz, yaw] flown
+    speed: float | None = None  # DO_CHANGE_SPEED [m/s]
+    due: dict = field(default_factory=lambda: dict.fromkeys(RATES, 0.0))
+    commands: int = 0
+    setpoints: int = 0
+
+
+class Autopilots:
+    """The autopilots of one UAV swarm (see the module docstring). ``bad(sender, reason)``
+    is the world's bad-message accounting."""
+
+    def __init__(self, keys: Keys, params: UAVParams, bad: Callable[[str, str], None],
+                 log: Callable[[str], None], key: bytes | None = None):
+        self.keys, self.params, self.bad, self.log = keys, params, bad, log
+        self.key = key
+        self.vehicles: dict[int, _Vehicle] = {}
+        self.rx = Endpoint(0, 0)  # parses the companion computers' frames (on board)
+        self.acks = 0
+
+    def add(self, agent: int) -> None:
+        if agent not in self.vehicles:
+            self.vehicles[agent] = _Vehicle(Endpoint(sysid(agent), AUTOPILOT, self.key,
+                                                     signed_only=self.key is not None))
+
+    def remove(self, agent: int) -> None:
+        self.vehicles.pop(agent, None)
+
+    def mode(self, agent: int, failsafe: bool) -> str:
+        v = self.vehicles[agent]
+        return "failsafe" if failsafe and v.mode == "formation" else v.mode
+
+    # ---------------------------------------------------------------- on board
+
+    def guidance(self, agent: int, frame: bytes) -> Array:
+        """The companion computer's frame -> the speed and heading (2,) it asks for;
+        DecodeError (naming the field) if it is not a velocity-and-yaw setpoint for this
+        vehicle."""
+        msgs, bad = self.rx.parse(frame)
+        if bad or len(msgs) != 1:
+            raise DecodeError(f"command: mavlink: {bad[0] if bad else f'{len(msgs)} frames'}"
+                              ", expected one SET_POSITION_TARGET_LOCAL_NED")
+        m, me = msgs[0], sysid(agent)
+        if m.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
+            raise DecodeError(f"command: mavlink: {m.get_type()}, expected "
+                              "SET_POSITION_TARGET_LOCAL_NED")
+        if (m.get_srcSystem(), m.get_srcComponent(), m.target_system) != (me, COMPANION, me):
+            raise DecodeError(f"command: mavlink: from {m.get_srcSystem()}/"
+                              f"{m.get_srcComponent()} to {m.target_system}, expected "
+                              f"{me}/{COMPANION} to {me}")
+        if m.type_mask != VELOCITY_YAW or m.coordinate_frame != _R.MAV_FRAME_LOCAL_NED:
+            raise DecodeError(f"command: mavlink: type_mask {m.type_mask} frame "
+                              f"{m.coordinate_frame}, expected {VELOCITY_YAW} (velocity and "
+                              f"yaw) in MAV_FRAME_LOCAL_NED")
+        sp = np.array([[m.vx, m.vy, m.vz, m.yaw]])
+        if not np.isfinite(sp).all():
+            raise DecodeError("command: mavlink: NaN or inf in the setpoint")
+        return from_setpoint(sp)[0]
+
+    # ---------------------------------------------------------------- from the ground
+
+    def on_down(self, agent: int, payload: bytes, pos: Array, vel: Array
+                ) -> list[bytes]:
+        """Frames from the ground station for vehicle ``agent`` (at its position pos (3,)
+        and velocity vel (3,)); returns the replies (COMMAND_ACK, STATUSTEXT)."""
+        v = self.vehicles.get(agent)
+        if v is None:
+            return []
+        me = sysid(agent)
+        msgs, bad = v.ep.parse(payload)
+        for reason in bad:
+            self.bad(f"mavlink/{me}", reason)
+        out = []
+        for m in msgs:
+            if getattr(m, "target_system", me) not in (me, 0):
+                self.bad(f"mavlink/{me}", f"{m.get_type()}: target_system: "
+                         f"{m.target_system} on system {me}'s key")
+                continue
+            kind = m.get_type()
+            if kind == "SET_POSITION_TARGET_LOCAL_NED":
+                try:
+                    row, what = setpoint_guidance(m, pos, v.speed or U0)
+                except MavlinkError as exc:
+                    self.bad(f"mavlink/{me}", str(exc))
+                    out.append(v.ep.statustext(f"setpoint refused: {exc}"[:50]))
+                    continue
+                if v.mode != "guided" or v.setpoints == 0:
+                    self.log(f"UAV {me}: GUIDED, {what} (the ground station's setpoint)")
+                v.mode, v.override, v.held = "guided", m, row
+                v.setpoints += 1
+            elif kind == "COMMAND_LONG":
+                v.commands += 1
+                result = self._command(agent, v, m, vel)
+                self.acks += 1
+                out.append(v.ep.command_ack(m.command, result, m.get_srcSystem(),
+                                            m.get_srcComponent()))
+        return out
+
+    def _command(self, agent: int, v: _Vehicle, m, vel: Array) -> int:
+        me = sysid(agent)
+        if m.command == _R.MAV_CMD_NAV_GUIDED_ENABLE:
+            return self._set_mode(agent, v, "formation" if m.param1 >= 0.5 else "hold", vel)
+        if m.command == _R.MAV_CMD_DO_SET_MODE:
+            mode = MODES.get(round(m.param2)) if math.isfinite(m.param2) else None
+            if (not int(m.param1) & _R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or mode is None
+                    or mode == "failsafe"):
+                self.log(f"UAV {me}: DO_SET_MODE {m.param1:g} {m.param2:g} denied")
+                return _R.MAV_RESULT_DENIED
+            return self._set_mode(agent, v, mode, vel)
+        if m.command == _R.MAV_CMD_DO_CHANGE_SPEED:
+            if not (math.isfinite(m.param2) and 0 < m.param2 <= self.params.V_max):
+                return _R.MAV_RESULT_DENIED
+            if v.mode == "formation":
+                return _R.MAV_RESULT_TEMPORARILY_REJECTED
+            v.speed = float(m.param2)
+            if v.held is not None:
+                yaw = float(v.held[3])
+                v.held = np.array([v.speed * math.cos(yaw), v.speed * math.sin(yaw), 0.0, yaw])
+            return _R.MAV_RESULT_ACCEPTED
+        return _R.MAV_RESULT_UNSUPPORTED
+
+    def _set_mode(self, agent: int, v: _Vehicle, mode: str, vel: Array) -> int:
+        if mode == v.mode:
+            return _R.MAV_RESULT_ACCEPTED  # a retry, or already so: nothing changes
+        if mode == "formation":
+            v.override, v.held, v.speed = None, None, None
+        elif mode == "hold" or v.held is None:  # GUIDED without a setpoint holds as well
+            yaw = math.atan2(vel[1], vel[0])
+            speed = v.speed or math.hypot(vel[0], vel[1])
+            v.held = np.array([speed * math.cos(yaw), speed * math.sin(yaw), 0.0, yaw])
+            v.override = None
+        self.log(f"UAV {sysid(agent)}: {v.mode.upper()} -> {mode.upper()}")
+        v.mode = mode
+        return _R.MAV_RESULT_ACCEPTED
+
+    # ---------------------------------------------------------------- each tick
+
+    def inputs(self, ids: NDArray[np.int64], pos: Array, u: Array) -> Array:
+        """u (N, 2) with the rows of vehicles in GUIDED or HOLD replaced by the ground
+        station's setpoint (a position target re-aimed from pos (N, 3))."""
+        rows = [(i, self.vehicles[a]) for i, a in enumerate(ids.tolist())
+                if a in self.vehicles and self.vehicles[a].mode != "formation"]
+        if not rows:
+            return u
+        u = u.copy()
+        for i, v in rows:
+            if v.override is not None:  # a position target is re-aimed every tick
+                v.held, _ = setpoint_guidance(v.override, pos[i], v.speed or U0)
+            u[i] = from_setpoint(v.held[None, :])[0]
+        return u
+
+    def telemetry(self, t: float, x: Array, ids: NDArray[np.int64], failsafe: set[int],
+                  drop_rate: float) -> list[tuple[int, bytes]]:
+        """The frames due at sim time t [s] from each vehicle (state x (N, 16)): a list
+        of (agent, frames)."""
+        out = []
+        vel = uav_velocity(x)
+        thrust = None
+        for i, a in enumerate(ids.tolist()):
+            v = self.vehicles.get(a)
+            if v is None:
+                continue
+            due = [k for k, at in v.due.items() if t + 1e-9 >= at]
+            if not due:
+                continue
+            frames = []
+            for k in due:
+                v.due[k] = max(v.due[k] + RATES[k], t)
+                s = x[i]
+                if k == "HEARTBEAT":
+                    frames.append(v.ep.heartbeat(self.mode(a, a in failsafe)))
+                elif k == "SYS_STATUS":
+                    frames.append(v.ep.sys_status(a not in failsafe, drop_rate=drop_rate))
+                elif k == "ATTITUDE":
+                    frames.append(v.ep.attitude(t, (s[10], THETA0 + s[6], s[11]),
+                                                (s[8], s[5], s[9])))
+                elif k == "LOCAL_POSITION_NED":
+                    frames.append(v.ep.local_position(t, s[:3], vel[i]))
+                else:  # VFR_HUD
+                    if thrust is None:
+                        thrust = uav_surfaces(x, self.params)[0][:, 1]
+                    frac = (thrust[i] - LON_MIN[1]) / (LON_MAX[1] - LON_MIN[1])
+                    frames.append(v.ep.vfr_hud(U0 + s[3], math.hypot(vel[i, 0], vel[i, 1]),
+                                               s[11], frac, s[2], vel[i, 2]))
+            out.append((a, b"".join(frames)))
+        return out
+
