@@ -105,7 +105,8 @@ class Station:
     def __init__(self, bus: Bus, swarm: str = "default", clock: Callable[[], float] =
                  time.monotonic, lead: float = 1.0, resend: float = 0.2,
                  deadline: float = 15.0, on_event: Callable[[Event], None] | None = None,
-                 mavlink_key: bytes | None = None, retry: Retry | None = None):
+                 mavlink_key: bytes | None = None, retry: Retry | None = None,
+                 view: Any = None):
         self.bus, self.keys, self.clock = bus, Keys(swarm), clock
         self.lead, self.resend, self.deadline = lead, resend, deadline
         self.origin = secrets.token_hex(4)
@@ -123,6 +124,9 @@ class Station:
         self.mav = Endpoint(GCS_SYSID, GCS_COMP, mavlink_key)
         self.mav_rx = Endpoint(GCS_SYSID, GCS_COMP, mavlink_key)
         self.retry = retry or Retry()
+        #: a rerun view (swarm.viewer.SwarmView) fed from the bus by the drain thread
+        self.view = view
+        self._law_shown: int | None = None
         #: agent id -> (wall time, HEARTBEAT custom mode name) of each UAV heard
         self.uav_mode: dict[int, tuple[float, str]] = {}
         self.acks: list[tuple[float, int, Any]] = []  # (wall, agent, COMMAND_ACK)
@@ -139,6 +143,8 @@ class Station:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(2.0)
+        if self.view is not None:
+            self.view.close()
 
     def _drain(self) -> None:
         while not self._stop.is_set():
@@ -168,6 +174,8 @@ class Station:
                 elif isinstance(msg, Event):
                     self.events.append(msg)
                 self.cond.notify_all()
+            if self.view is not None:
+                self._show(msg)
             if isinstance(msg, Event) and self.on_event is not None:
                 self.on_event(msg)
 
@@ -185,6 +193,19 @@ class Station:
                 elif m.get_type() == "COMMAND_ACK" and m.target_system == GCS_SYSID:
                     self.acks.append((now, a, m))
             self.cond.notify_all()
+
+    def _show(self, msg: Any) -> None:
+        """The swarm as the bus tells it, into the rerun view (the drain thread only)."""
+        v = self.view
+        if isinstance(msg, Status) and msg.formation != self._law_shown:
+            self._law_shown = msg.formation
+            v.law(msg.t, msg.tables)
+        elif isinstance(msg, Telemetry):
+            st = self.status
+            states = ({int(a[0]): a[1] for a in st.fleet.get("agents", [])} if st else None)
+            v.tick(msg.t, msg.ids, msg.pos, msg.vel, msg.u, msg.min_separation, states)
+        elif isinstance(msg, Event):
+            v.event(msg.t, msg.kind, msg.text)
 
     def wait_world(self, timeout: float = 30.0) -> Status:
         """The world's status (StationError if none comes within timeout [s wall])."""

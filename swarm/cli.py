@@ -16,6 +16,7 @@ import sys
 import time
 from collections.abc import Sequence
 
+from swarm.sinks import add_sink_args, sinks_from_args
 from swarm_protocol.scenario import ScenarioError
 from swarm_protocol.validate import ParameterError, RunFailure
 
@@ -37,6 +38,7 @@ def _sim_parser(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="save the trajectory (npz) and metrics (json)")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_sink_args(p)
     p.set_defaults(func=_sim_main)
 
 
@@ -53,8 +55,18 @@ def _sim_main(args: argparse.Namespace) -> int:
         return 0
     sc = load_scenario(find_scenario(args.scenario, scenarios.folder()), args.overrides)
     progress = None if (args.quiet or args.json or not sys.stderr.isatty()) else _Progress(sc.t_end)
+    sinks = sinks_from_args(args)
+    view = None
+    if sinks.active:
+        from swarm.viewer import SwarmView
+
+        view = SwarmView(sinks, sc.name)
     wall0 = time.perf_counter()
-    result = run_scenario(sc, progress=progress)
+    try:
+        result = run_scenario(sc, progress=progress, telemetry=view)
+    finally:
+        if view is not None:
+            view.close()
     wall = time.perf_counter() - wall0
     if progress is not None:
         progress.done()
@@ -96,7 +108,8 @@ def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="run a benchmark and report figures",
                        description="Benchmarks, each measured against a baseline in the same "
                        "run; figures are ratios.")
-    p.add_argument("what", choices=("forces", "sim", "runtime", "gs"), help="what to measure")
+    p.add_argument("what", choices=("forces", "sim", "runtime", "gs", "telemetry"),
+                   help="what to measure")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repeats and sizes (smoke run)")
     p.set_defaults(func=_bench_main)
@@ -125,6 +138,11 @@ def _bench_main(args: argparse.Namespace) -> int:
 
         result = gs.bench_gs(quick=args.quick)
         print(json.dumps(result) if args.json else gs.table(result))
+    elif args.what == "telemetry":
+        from swarm.bench import telemetry
+
+        result = telemetry.bench_telemetry(quick=args.quick)
+        print(json.dumps(result) if args.json else telemetry.table(result))
     return 0
 
 
@@ -191,6 +209,10 @@ def _world_parser(sub) -> None:
     p.add_argument("--json-out", metavar="FILE", help="write the JSON result here, not stdout")
     p.add_argument("--paused", action="store_true",
                    help="start paused: sim time waits for a console's resume")
+    add_sink_args(p)
+    p.add_argument("--record", metavar="FILE", default=None,
+                   help="write the flight record here (every tick, event and the result; "
+                   "`swarm replay FILE`)")
     _key_arg(p)
     p.set_defaults(func=_world_main)
 
@@ -253,7 +275,26 @@ def _up_parser(sub) -> None:
                    help="UAV swarms: the MAVLink bridge's UDP link (default "
                    "udpout:127.0.0.1:14550; none: no bridge)")
     _key_arg(p)
+    add_sink_args(p)
     p.set_defaults(func=_up_main)
+
+
+def _replay_parser(sub) -> None:
+    p = sub.add_parser("replay", help="play back a flight record",
+                       description="Read a flight record (`swarm up` writes RUN_DIR/"
+                       "flight.rec; `swarm world --record FILE`) up to its last whole frame: "
+                       "its summary, the run's JSON contract, or its plot.")
+    p.add_argument("record", metavar="RECORD")
+    p.add_argument("--json", action="store_true", help="print the run's JSON contract")
+    p.add_argument("--plot", metavar="FILE.png", help="draw the run (as swarm sim --plot)")
+    add_sink_args(p)
+    p.set_defaults(func=_replay_main)
+
+
+def _replay_main(args: argparse.Namespace) -> int:
+    from swarm.replay import replay_main
+
+    return replay_main(args.record, args.json, args.plot, sinks_from_args(args))
 
 
 def _gs_parser(sub) -> None:
@@ -262,8 +303,10 @@ def _gs_parser(sub) -> None:
                        "the interactive console (history, tab completion, inline help). "
                        "exec CMD...: run commands, exit 1 if one fails. mission FILE: send a "
                        "mission's commands (and wait until they have applied). bridge: only "
-                       "the MAVLink bridge of a UAV swarm, until interrupted.")
-    p.add_argument("action", nargs="?", choices=("exec", "mission", "bridge"), default=None)
+                       "the MAVLink bridge of a UAV swarm, until interrupted. view: only the "
+                       "telemetry (--rerun, --rrd), until interrupted.")
+    p.add_argument("action", nargs="?", choices=("exec", "mission", "bridge", "view"),
+                   default=None)
     p.add_argument("rest", nargs="*", metavar="CMD|FILE")
     _bus_args(p)
     p.add_argument("--wait", type=float, default=None, metavar="S",
@@ -276,6 +319,7 @@ def _gs_parser(sub) -> None:
                    help="also bridge the UAVs' MAVLink to this UDP link (udpout:HOST:PORT or "
                    "udpin:HOST:PORT; bridge: default udpout:127.0.0.1:14550)")
     _key_arg(p)
+    add_sink_args(p)
     p.set_defaults(func=_gs_main)
 
 
@@ -291,21 +335,29 @@ def _gs_main(args: argparse.Namespace) -> int:
     if args.action in ("exec", "mission") and not args.rest:
         raise ParameterError(args.action, "give the command(s)" if args.action == "exec"
                              else "give the mission file")
-    if args.action == "bridge" and args.rest:
-        raise ParameterError("bridge", f"takes no arguments, got {args.rest[0]!r}")
+    if args.action in ("bridge", "view") and args.rest:
+        raise ParameterError(args.action, f"takes no arguments, got {args.rest[0]!r}")
     mission = load_mission(args.rest[0]) if args.action == "mission" else None
     key = key_file(args.mavlink_key)
     url = args.mavlink or (DEFAULT_URL if args.action == "bridge" else None)
     if url is not None:
         parse_url(url)
+    sinks = sinks_from_args(args)
+    view = None
+    if sinks.active:
+        from swarm.viewer import SwarmView
+
+        view = SwarmView(sinks, f"swarm {args.swarm} (ground station)")
     with ZenohBus(args.connect) as bus:
-        station = Station(bus, args.swarm, lead=args.lead, mavlink_key=key)
+        station = Station(bus, args.swarm, lead=args.lead, mavlink_key=key, view=view)
         bridge = None
         try:
             station.wait_world(120.0)  # a swarm up may still be starting its agents
             if url is not None:
                 bridge = Bridge(bus, station, BridgeConfig(url, key))
-            if args.action == "bridge":
+            if args.action in ("bridge", "view"):  # until interrupted
+                print(f"swarm gs {args.action}: on swarm {args.swarm!r} ({args.connect})",
+                      file=sys.stderr, flush=True)
                 with contextlib.suppress(KeyboardInterrupt):
                     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
                     while True:
@@ -354,7 +406,8 @@ def _up_main(args: argparse.Namespace) -> int:
     cfg = Launch(sc, args.scenario, overrides, run_dir, connect=args.connect,
                  swarm=args.swarm, clock=args.clock, speed=args.speed,
                  router=not args.no_router, mission=args.mission, paused=args.paused,
-                 mavlink=_up_mavlink(args.mavlink, sc), mavlink_key=args.mavlink_key)
+                 mavlink=_up_mavlink(args.mavlink, sc), mavlink_key=args.mavlink_key,
+                 sinks=sinks_from_args(args))
     key_file(args.mavlink_key)  # a bad key file stops here
     print(f"swarm up: {sc.name}, {sc['agents']['n']} agents, logs in {run_dir}",
           file=sys.stderr)
@@ -393,6 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     _world_parser(sub)
     _agent_parser(sub)
     _gs_parser(sub)
+    _replay_parser(sub)
     _bench_parser(sub)
     return parser
 

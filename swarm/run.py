@@ -27,7 +27,7 @@ Per stage (an interval of the schedule) the metrics are:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
@@ -272,11 +272,37 @@ class Runtime(Protocol):
         errors); the run starts a stage with them (and :meth:`begin_stage`)."""
         ...
 
+    def agent_states(self) -> Mapping[int, str]:
+        """Each live agent's state (ok, failsafe, failed, joining), for the telemetry."""
+        ...
+
+
+class Telemetry(Protocol):
+    """Where a run shows itself while it runs (:class:`swarm.viewer.SwarmView`)."""
+
+    def law(self, t: float, tables: Mapping[str, Any]) -> None:
+        """A stage's law comes in force at t."""
+
+    def tick(self, t: float, ids: NDArray[np.int64], pos: Array, vel: Array, u: Array,
+             min_sep: float, states: Mapping[int, str] | None = None) -> None:
+        """Every control tick."""
+
+    def scalar(self, t: float, name: str, value: float) -> None:
+        """One figure at t (``metrics/energy``, ...)."""
+
+    def stage(self, s: Mapping[str, Any]) -> None:
+        """A stage's metrics, when it ends."""
+
+    def event(self, t: float, kind: str, text: str) -> None:
+        """Something happened."""
+
 
 def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
-                 runtime: Runtime | None = None) -> RunResult:
+                 runtime: Runtime | None = None, telemetry: Telemetry | None = None
+                 ) -> RunResult:
     """Run a validated scenario to t_end (see the module docstring); with ``runtime``
-    (the world process) the agents compute the commands (rk4 only)."""
+    (the world process) the agents compute the commands (rk4 only); ``telemetry`` sees
+    every tick, stage and event."""
     model, mparams, plan = build_plan(sc)
     integ = sc["integration"]
     period = sc["control"]["dt"] or integ["dt"]
@@ -307,6 +333,8 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
         if runtime is not None and stage.index > 0:
             runtime.begin_stage(stage, law)
         acc = _StageAcc()
+        if telemetry is not None:
+            telemetry.law(stage.t0, stage.tables)
         claim = _energy_claim(model.name, law, stage.tables["steering"]["kind"])
         d_col = sc["safety"]["d_collision"]
         m = sc["dynamics"]["m"]
@@ -337,8 +365,13 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                         acc.collided.update(close)
             if runtime is not None:
                 runtime.observe(t, xs, u, live["ids"], sep, close)
+            if telemetry is not None:
+                states = runtime.agent_states() if runtime is not None else None
+                telemetry.tick(t, live["ids"], pos, vel, u, sep, states)
             if claim and (integ["method"] == "dopri5" or ticks[0] % every == 0):
                 acc.energies[-1].append(energy(t, pos, vel, m, law.steering, law.pair))
+                if telemetry is not None:
+                    telemetry.scalar(t, "metrics/energy", acc.energies[-1][-1])
             ticks[0] += 1
 
         # segments of this stage, split at faults and at a console's formation orders
@@ -389,6 +422,8 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                 x, ids, u_prev, next_id, ev = _apply_fault(sc, fi, f, x, ids, u_prev, next_id,
                                                            model, rng)
                 events.append(ev)
+                if telemetry is not None:
+                    telemetry.event(t, ev["event"], f"agents {ev['ids']} (faults[{fi}])")
                 if runtime is not None:
                     runtime.fault(t, ev, x, ids)
 
@@ -397,10 +432,14 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
         if change is not None:  # the stage ends here; the order's stage takes the rest
             ended = replace(stage, t1=t)
             stage_out.append(_stage_metrics(sc, ended, law, model.name, pos_end, vel_end, acc))
+            if telemetry is not None:
+                telemetry.stage(_finite(stage_out[-1]))
             queue = _insert_stage(sc, model, Stage(-1, t, stage.t1, change[0], change[1]),
                                   queue)
             continue
         stage_out.append(_stage_metrics(sc, stage, law, model.name, pos_end, vel_end, acc))
+        if telemetry is not None:
+            telemetry.stage(_finite(stage_out[-1]))
 
     vel_final = model.velocity(x, u_prev)
     return RunResult(sc, t_s, pos_s, id_s, u_s, x, ids, stage_out, events, model.name,

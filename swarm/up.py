@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from swarm.sinks import Sinks
 from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
 from swarm_protocol.messages import DecodeError, Spawn, decode
@@ -61,6 +62,10 @@ class Launch:
     paused: bool = False  # the world starts paused (a console resumes it)
     mavlink: str | None = None  # a UAV swarm's MAVLink bridge link (``swarm gs bridge``)
     mavlink_key: str | None = None  # the signing key's file (world and bridge)
+    sinks: Sinks | None = None  # the world's live telemetry in rerun
+
+
+RECORD = "flight.rec"  # the world's flight record in the run folder (`swarm replay`)
 
 
 def free_endpoint() -> str:
@@ -148,7 +153,8 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
             inbox = Inbox()
             keys = Keys(cfg.swarm)
             bus.subscribe(keys.spawn, inbox)
-            world_args = ["world", cfg.source, *sets, *common, "--json-out", str(result_path)]
+            world_args = ["world", cfg.source, *sets, *common, "--json-out", str(result_path),
+                          "--record", str(cfg.run_dir / RECORD)]
             if cfg.clock:
                 world_args += ["--clock", cfg.clock]
             if cfg.speed is not None:
@@ -156,7 +162,7 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
             if cfg.mission or cfg.paused:
                 world_args += ["--paused"]
             key = ["--mavlink-key", cfg.mavlink_key] if cfg.mavlink_key else []
-            world_args += key
+            world_args += key + (cfg.sinks.argv() if cfg.sinks is not None else [])
             world = procs.start("world", _cmd(*world_args))
             gs = None
             if cfg.mission:

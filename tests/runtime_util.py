@@ -113,9 +113,11 @@ class Driver:
 
 
 def swarm_up(name, overrides, tmp_path: Path, driver: Driver | None = None, clock=None,
-             speed=None):
-    """Run `swarm up` (real processes) and return its JSON."""
+             speed=None, **launch):
+    """Run `swarm up` (real processes) and return its JSON (``launch``: more of Launch's
+    fields)."""
     options = {"connect": driver.endpoint} if driver else {}
+    options.update(launch)
     try:
         return up_scenario(name, list(overrides), tmp_path / "run",
                            on_start=driver.on_start if driver else None, clock=clock,

@@ -23,7 +23,7 @@ def _tool(name):
 def test_import_contracts_hold():
     proc = subprocess.run([_tool("lint-imports")], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "Contracts: 5 kept, 0 broken" in proc.stdout
+    assert "Contracts: 6 kept, 0 broken" in proc.stdout
 
 
 def test_ruff_is_clean():

@@ -44,7 +44,7 @@ import socket
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,6 +55,7 @@ from agent.core.build import build_law
 from agent.core.guarantees import energy
 from swarm.run import RunResult, build_plan, run_scenario
 from swarm.sim import SimConfig, actuator_limit
+from swarm.sinks import Sinks, sinks_from_args
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys, id_from_key
 from swarm_protocol.mavlink import agent_of, key_file, sysid
@@ -79,6 +80,7 @@ from swarm_protocol.messages import (
     decode,
     encode,
 )
+from swarm_protocol.record import RecordWriter
 from swarm_protocol.scenario import Scenario, ScenarioError
 from swarm_protocol.validate import ParameterError, RunFailure
 from world.autopilot import Autopilots
@@ -120,6 +122,8 @@ class WorldConfig:
     quiet: bool = False
     paused: bool = False  # start paused: sim time waits for a console's resume
     mavlink_key: bytes | None = None  # MAVLink 2 signing: the UAVs sign, and want signed
+    record: str | None = None  # the flight record's file (swarm_protocol.record)
+    sinks: Sinks | None = None  # live telemetry in rerun (swarm.viewer)
 
     @property
     def runtime(self) -> dict[str, Any]:
@@ -249,6 +253,14 @@ class World:
         self.orders: dict[tuple[str, int], _Order] = {}
         self.cmd_down, self.cmd_up = DelayLine(), DelayLine()  # the command path in flight
         self.paused = False
+        #: the flight record: every tick's states and commands, the events, the result
+        self.recorder = RecordWriter(cfg.record, clock) if cfg.record else None
+        #: live telemetry in rerun (None: off)
+        self.view = None
+        if cfg.sinks is not None and cfg.sinks.active:
+            from swarm.viewer import SwarmView  # rerun is loaded only when it is used
+
+            self.view = SwarmView(cfg.sinks, self.sc.name)
         k = self.keys
         #: the UAVs' autopilots (MAVLink 2, DESIGN.md section 7); None for other models
         self.autopilots: Autopilots | None = None
@@ -268,6 +280,10 @@ class World:
     def _event(self, kind: str, agent: int, text: str, **data: Any) -> None:
         ev = {"t": self.t, "event": kind, "agent": agent, "text": text, **data}
         self.events.append(ev)
+        if self.recorder is not None:
+            self.recorder.append("event", **ev)
+        if self.view is not None:
+            self.view.event(self.t, kind, text)
         self.bus.put(self.keys.event, encode(Event(t=self.t, kind=kind, agent=agent, text=text)))
         self.log(f"t={self.t:g} {kind}: {text}")
 
@@ -431,6 +447,11 @@ class World:
         energy(0.0, pos, vel, self.sc["dynamics"]["m"], self.law.steering, self.law.pair)
 
     def start(self, x: Array, ids: NDArray[np.int64], plan: list) -> None:
+        if self.recorder is not None:
+            sc = self.sc
+            self.recorder.append("header", scenario=sc.name, source=sc.source,
+                                 data=_plain(sc.data), model=self.model.name,
+                                 clock=self.cfg.clock, speed=self.cfg.speed)
         self._warm_up(x)
         self.log(f"waiting for {ids.size} agents on {self.cfg.connect} "
                  f"(swarm {self.cfg.swarm!r}, {self.cfg.clock})")
@@ -830,6 +851,16 @@ class World:
                 close: list[tuple[int, int]]) -> None:
         """A collision event for each pair the first time it comes too close; telemetry
         every runtime.telemetry_dt (the run's monitor measured both)."""
+        if self.recorder is not None:
+            self.recorder.append("tick", t=t, tick=self.tick, ids=ids, x=x,
+                                 pos=self.model.positions(x), vel=self.model.velocity(x, u),
+                                 u=u, formation=self.formation)
+        if self.view is not None and t + 1e-9 >= self.next_telemetry:
+            s = self.stats
+            self.view.scalar(t, "link/loss", s.sense_lost / s.sense_sent if s.sense_sent
+                             else 0.0)
+            if s.loop:
+                self.view.scalar(t, "link/loop_ms", 1e3 * float(np.median(s.loop[-200:])))
         for pair in close:
             if pair not in self.collided:
                 self.collided.add(pair)
@@ -842,6 +873,12 @@ class World:
             tick=self.tick, t=t, ids=ids, pos=self.model.positions(x),
             vel=self.model.velocity(x, u), u=u,
             min_separation=min_sep if math.isfinite(min_sep) else 0.0)))
+
+    def agent_states(self) -> dict[int, str]:
+        """ok, failsafe, failed or joining (welcomed, not yet heard), per agent."""
+        return {a: ("failed" if a in self.failed else "failsafe" if a in self.failsafe
+                    else ag.state if ag.ready else "joining")
+                for a, ag in self.agents.items() if ag.live}
 
     def source(self, cfg: SimConfig, live: dict) -> _Source:
         return _Source(self, cfg, live)
@@ -1045,11 +1082,26 @@ def run(cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic
     """Run the scenario as the world of a distributed swarm."""
     world = World(cfg, bus, clock)
     try:
-        result = run_scenario(cfg.scenario, runtime=world)
+        result = run_scenario(cfg.scenario, runtime=world, telemetry=world.view)
+    except BaseException:
+        if world.recorder is not None:  # what was recorded stays readable
+            world.recorder.close()
+        raise
     finally:
         world.finish(world.t, "t_end")
+        if world.view is not None:
+            world.view.close()
     world.t = cfg.scenario.t_end
     return result, world
+
+
+def _plain(v: Any) -> Any:
+    """Mappings and tuples as plain dicts and lists (for the record's header)."""
+    if isinstance(v, Mapping):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    return v
 
 
 def result_json(result: RunResult, world: World) -> dict[str, Any]:
@@ -1071,7 +1123,8 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
         raise ScenarioError("--speed", "speed", f"must be > 0, got {speed}")
     cfg = WorldConfig(scenario, args.connect, args.swarm, clock, speed,
                       getattr(args, "json_out", None), paused=getattr(args, "paused", False),
-                      mavlink_key=key_file(getattr(args, "mavlink_key", None)))
+                      mavlink_key=key_file(getattr(args, "mavlink_key", None)),
+                      record=getattr(args, "record", None), sinks=sinks_from_args(args))
     if clock == "realtime":
         # the pacing loop competes for the GIL with zenoh's callback threads: hand it over
         # within 0.5 ms instead of 5 ms, so a packet leaves when it falls due
@@ -1079,6 +1132,9 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
     with ZenohBus(cfg.connect) as bus:
         result, world = run(cfg, bus)
         out = result_json(result, world)
+    if world.recorder is not None:
+        world.recorder.append("result", json=out)
+        world.recorder.close()
     if cfg.json_out:
         with open(cfg.json_out, "w", encoding="utf-8") as f:
             json.dump(out, f)

@@ -1,0 +1,62 @@
+"""Where live telemetry goes (``--rerun``, ``--rrd``): plain flags, no rerun import, so a
+process that shows nothing never loads it (:mod:`swarm.viewer` does the showing)."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+
+from swarm_protocol.validate import ParameterError
+
+__all__ = ["Sinks", "add_sink_args", "sinks_from_args"]
+
+
+@dataclass(frozen=True)
+class Sinks:
+    """Where the recording goes: ``spawn`` a viewer, ``connect`` to one (gRPC URL, e.g.
+    ``rerun+http://127.0.0.1:9876/proxy``), ``rrd`` a file, ``web`` serve the web viewer
+    on this port (its data on gRPC port 9876)."""
+
+    spawn: bool = False
+    connect: str | None = None
+    rrd: str | None = None
+    web: int | None = None
+
+    @property
+    def active(self) -> bool:
+        return bool(self.spawn or self.connect or self.rrd or self.web)
+
+    def argv(self) -> list[str]:
+        """The same sinks as command-line flags (for a child process)."""
+        out = ["--rerun", "spawn"] if self.spawn else []
+        out += ["--rerun", f"connect={self.connect}"] if self.connect else []
+        out += ["--rerun", f"web={self.web}"] if self.web else []
+        return out + (["--rrd", self.rrd] if self.rrd else [])
+
+
+def add_sink_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rerun", action="append", default=[], metavar="SINK",
+                   help="live telemetry in rerun: spawn (a viewer), connect[=URL] (a running "
+                   "viewer), web[=PORT] (serve the web viewer); repeatable")
+    p.add_argument("--rrd", metavar="FILE", default=None,
+                   help="save the rerun recording to FILE.rrd")
+
+
+def sinks_from_args(args: argparse.Namespace) -> Sinks:
+    """The --rerun / --rrd flags as Sinks; ParameterError naming a bad one."""
+    spawn, connect, web = False, None, None
+    for s in args.rerun:
+        name, _, value = s.partition("=")
+        if name == "spawn" and not value:
+            spawn = True
+        elif name == "connect":
+            connect = value or "rerun+http://127.0.0.1:9876/proxy"
+        elif name == "web":
+            if value and not (value.isdigit() and 0 < int(value) < 65536):
+                raise ParameterError("--rerun", f"web={value}: the port must be 1-65535")
+            web = int(value) if value else 9090
+        else:
+            raise ParameterError("--rerun", f"{s!r}: use spawn, connect[=URL] or web[=PORT]")
+    if args.rrd is not None and not args.rrd.endswith(".rrd"):
+        raise ParameterError("--rrd", f"{args.rrd!r}: the file name must end in .rrd")
+    return Sinks(spawn, connect, args.rrd, web)

@@ -1,0 +1,155 @@
+"""Telemetry in rerun (issue 7, deliverable 1): recordings saved with --rrd by a
+distributed run, the batch simulator and a replay, read back with rerun's own reader."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import threading
+from collections import Counter
+
+import pytest
+from rerun.chunk import RrdReader
+
+from swarm.sinks import Sinks, add_sink_args, sinks_from_args
+from swarm_protocol.record import read_record
+from swarm_protocol.validate import ParameterError
+from tests.runtime_util import swarm_up
+
+SWARM = {"/swarm/agents", "/swarm/commands", "/swarm/trails", "/swarm/pattern",
+         "/swarm/obstacles", "/metrics/min_separation", "/metrics/max_command",
+         "/metrics/x_min", "/metrics/energy", "/metrics/pattern_error"}
+
+
+def _samples(times, every: float = 0.1) -> int:
+    """How many ticks the view samples: the first, then each at least ``every`` sim
+    seconds after the last sampled one (the swarm's size does not change here)."""
+    n, due = 0, -1.0
+    for t in times:
+        if t + 1e-9 >= due:
+            n, due = n + 1, t + every
+    return n
+
+
+def _rows(path) -> Counter:
+    rows: Counter = Counter()
+    for c in RrdReader(str(path)).stream().to_chunks():
+        rows[c.entity_path] += c.num_rows
+    return rows
+
+
+def _swarm(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "swarm", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_a_distributed_run_saved_with_rrd_has_every_tick_series_and_event(tmp_path):
+    """`swarm up --rrd` (real processes, lockstep, 20 Hz control): the world logs one row
+    per 10 Hz sample of the agents, their commands, the separation and the largest
+    command; a row of X_min at each end of each stage, the energy where the run samples
+    it, the link's loss and loop time every telemetry period, and every event as a text
+    log row; the flight record of the same run has every tick."""
+    rrd = tmp_path / "live.rrd"
+    got = swarm_up("fig4_32_pitchfork", ["agents.n=6", "control.dt=0.05"], tmp_path,
+                   sinks=Sinks(rrd=str(rrd)))
+    rows = _rows(rrd)
+    assert SWARM | {"/events", "/link/loss", "/link/loop_ms"} <= set(rows)
+    rec = read_record(tmp_path / "run" / "flight.rec")
+    ticks = len(rec.ticks)
+    assert ticks == got["runtime"]["ticks"] + 1
+    samples = _samples([k["t"] for k in rec.ticks])
+    assert samples == (ticks + 1) // 2  # every other tick at 20 Hz
+    for e in ("/swarm/agents", "/swarm/commands", "/metrics/min_separation",
+              "/metrics/max_command"):
+        assert rows[e] == samples, e
+    assert rows["/metrics/x_min"] == 2 * sum(1 for s in got["stages"] if s["x_min"])
+    assert rows["/metrics/pattern_error"] == sum(1 for s in got["stages"] if s["pattern"])
+    # every event the world saw: joins, and the formation changes the JSON leaves out
+    assert rows["/events"] == len(rec.events) > sum(1 for e in got["events"] if "text" in e)
+    assert rows["/swarm/pattern"] == len(got["stages"])  # one guide per stage's law
+
+
+def test_the_batch_simulator_logs_the_same_way_and_replay_too(tmp_path):
+    """`swarm sim --rrd` on Fig. 5.14 (agents fail at 60 s): a row per sample and one
+    event per fault; `swarm replay RECORD --rrd` of a distributed run logs a row per
+    sample of its recorded ticks."""
+    rrd = tmp_path / "sim.rrd"
+    r = _swarm("sim", "fig5_14_failure", "--set", "t_end=70.0", "--set", "agents.n=12",
+               "--set", "faults[0].remove=2", "--rrd", str(rrd), "--json")
+    assert r.returncode == 0, r.stderr
+    rows = _rows(rrd)
+    assert SWARM - {"/metrics/x_min", "/metrics/energy"} <= set(rows)
+    assert rows["/swarm/agents"] == rows["/metrics/min_separation"] > 600  # 70 s, 10 Hz
+    assert rows["/events"] == 1  # the failure at t = 60 s
+    got = swarm_up("fig4_14_ring", ["agents.n=5", "t_end=3.0"], tmp_path)
+    rec = tmp_path / "run" / "flight.rec"
+    out = tmp_path / "replay.rrd"
+    r = _swarm("replay", str(rec), "--rrd", str(out))
+    assert r.returncode == 0, r.stderr
+    rows = _rows(out)
+    recorded = read_record(rec)
+    assert len(recorded.ticks) == got["runtime"]["ticks"] + 1
+    assert rows["/swarm/agents"] == _samples([k["t"] for k in recorded.ticks])
+    assert rows["/events"] == len(recorded.events) >= 5  # the joins at least
+
+
+@pytest.mark.parametrize("flags, word", [
+    (["--rerun", "sapwn"], "--rerun: 'sapwn'"),
+    (["--rerun", "web=99999"], "--rerun: web=99999"),
+    (["--rrd", "out.txt"], "--rrd: 'out.txt'"),
+])
+def test_a_bad_sink_flag_is_one_line(flags, word):
+    p = argparse.ArgumentParser()
+    add_sink_args(p)
+    with pytest.raises(ParameterError, match=word):
+        sinks_from_args(p.parse_args(flags))
+    r = _swarm("sim", "--quiet", *flags)
+    assert r.returncode == 2 and word in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_sinks_round_trip_as_flags():
+    p = argparse.ArgumentParser()
+    add_sink_args(p)
+    s = Sinks(spawn=True, connect="rerun+http://10.0.0.2:9876/proxy", rrd="a.rrd", web=9091)
+    assert sinks_from_args(p.parse_args(s.argv())) == s
+    assert not Sinks().active and Sinks(rrd="x.rrd").active
+
+
+def test_a_ground_station_shows_a_running_swarm_from_the_bus(tmp_path):
+    """`swarm gs view --rrd` attached to a paused `swarm up` (its own zenoh client); once
+    it watches, a console sends `set r=8` and resumes. The recording has the swarm from
+    the world's telemetry (never more samples than were published), the separation, the
+    law's guide before and after the change, and the order's events."""
+    import signal as sig
+
+    from swarm.up import free_endpoint, up_scenario
+
+    endpoint, rrd = free_endpoint(), tmp_path / "gs.rrd"
+    gs: dict = {}
+
+    def attach(procs):
+        def go():
+            p = subprocess.Popen([sys.executable, "-m", "swarm", "gs", "view", "--rrd",
+                                  str(rrd), "--connect", endpoint],
+                                 stderr=subprocess.PIPE, text=True)
+            gs["p"] = p
+            gs["ready"] = p.stderr.readline()  # "swarm gs view: on swarm ..."
+            gs["exec"] = _swarm("gs", "exec", "set r=8 at=+1s", "resume", "--connect",
+                                endpoint)
+
+        threading.Thread(target=go, daemon=True).start()
+
+    got = up_scenario("fig4_14_ring", ["agents.n=5", "t_end=30.0"], tmp_path / "run",
+                      connect=endpoint, paused=True, on_start=attach)
+    p = gs["p"]
+    p.send_signal(sig.SIGINT)
+    assert p.wait(60.0) == 0, p.stderr.read()
+    assert "swarm gs view: on swarm" in gs["ready"] and gs["exec"].returncode == 0
+    rows = _rows(rrd)
+    published = round(30.0 / 0.1) + 1  # runtime.telemetry_dt
+    assert 0 < rows["/swarm/agents"] <= published
+    assert rows["/metrics/min_separation"] == rows["/swarm/agents"]
+    assert rows["/swarm/pattern"] == 2  # r = 10, then r = 8
+    assert rows["/events"] >= 2  # the order, its formation
+    assert [s["steering"]["r"] for s in got["stages"]] == [10.0, 8.0]
