@@ -67,6 +67,8 @@ def _sim_main(args: argparse.Namespace) -> int:
     finally:
         if view is not None:
             view.close()
+    if view is not None:
+        view.serve_until_interrupted()
     wall = time.perf_counter() - wall0
     if progress is not None:
         progress.done()

@@ -110,6 +110,7 @@ def replay_main(path: str, as_json: bool, plot: str | None, sinks: Sinks | None 
             replay_to(view, rec)
         finally:
             view.close()
+        view.serve_until_interrupted()
     if plot:
         from swarm.plot import plot_run
 

@@ -28,9 +28,11 @@ A blueprint lays out the 3D view, the time series and the log. Sinks
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Mapping
 from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
@@ -50,7 +52,8 @@ Array = NDArray[np.float64]
 STATE_COLOURS = {"ok": (46, 160, 67), "failsafe": (255, 140, 0), "failed": (214, 39, 40),
                  "joining": (31, 119, 180)}
 TRAIL = 100  # samples of trail per agent
-FLUSH_TICKS = 20  # samples buffered, then sent as columns
+FLUSH_TICKS = 20  # samples buffered, then sent as columns (a viewer watching)
+FILE_FLUSH_TICKS = 200  # the same when the recording only goes to a file
 FLUSH_WALL = 0.5  # [s wall] or after this long (a live view lags at most this much)
 TRAIL_FLUSHES = 4  # the trails go out with every this many flushes
 _OK = np.array(STATE_COLOURS["ok"], dtype=np.uint8)
@@ -100,17 +103,35 @@ class SwarmView:
             self.rec.spawn(default_blueprint=bp, connect=not out)
             if out:
                 self.rec.set_sinks(*out, rr.GrpcSink(), default_blueprint=bp)
+        self.web_url = None
         if sinks.web:
             url = self.rec.serve_grpc(default_blueprint=bp)
             rr.serve_web_viewer(web_port=sinks.web, open_browser=False, connect_to=url)
+            self.web_url = f"http://127.0.0.1:{sinks.web}/?url={quote(url, safe='')}"
+            print(f"rerun web viewer: {self.web_url}", file=sys.stderr, flush=True)
         self.buf: dict[str, list] = {k: [] for k in ("t", "pos", "vec", "col", "sep", "cmd")}
         self.trail: Array | None = None  # (TRAIL, N, 3) the last positions, by row
         self.trail_ids: NDArray[np.int64] | None = None
         self.ticks = 0
         self.flushes = 0
+        live = sinks.spawn or sinks.connect or sinks.web
+        #: a viewer watching: small batches, sent soon; only a file: large ones
+        self.flush_ticks = FLUSH_TICKS if live else FILE_FLUSH_TICKS
         self.flush_at = time.monotonic() + FLUSH_WALL
         self.every, self.next_log = every, -math.inf  # [s sim] the swarm's sample period
         self.sep_min, self.cmd_max = math.inf, 0.0  # over the ticks since the last sample
+
+    def serve_until_interrupted(self) -> None:
+        """A finished batch run served to the web viewer: keep serving until Ctrl-C."""
+        if self.web_url is None:
+            return
+        print(f"rerun web viewer: {self.web_url} (Ctrl-C to stop)", file=sys.stderr,
+              flush=True)
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
 
     def close(self) -> None:
         self._flush()
@@ -198,7 +219,7 @@ class SwarmView:
         self.sep_min, self.cmd_max = math.inf, 0.0
         self.trail[self.ticks % TRAIL] = pos  # a ring: the oldest row is overwritten
         self.ticks += 1
-        if len(b["t"]) >= FLUSH_TICKS or time.monotonic() >= self.flush_at:
+        if len(b["t"]) >= self.flush_ticks or time.monotonic() >= self.flush_at:
             self._flush()
 
     def _flush(self) -> None:
@@ -223,7 +244,7 @@ class SwarmView:
         rec.send_columns("metrics/max_command", indexes=[times],
                          columns=rr.Scalars.columns(scalars=np.asarray(b["cmd"])))
         self.flushes += 1
-        if self.flushes % TRAIL_FLUSHES == 1:  # the trails: the last TRAIL samples
+        if self.flushes % TRAIL_FLUSHES == 1 or self.flush_ticks > FLUSH_TICKS:  # trails
             self._at(b["t"][-1])
             ring = np.roll(self.trail, -(self.ticks % TRAIL), axis=0)  # oldest first
             rec.log("swarm/trails", rr.LineStrips3D(np.swapaxes(ring, 0, 1),
