@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.core.build import SPEED_HEADING_MODELS
 from swarm.run import RunResult
 
 
@@ -15,6 +16,14 @@ def _fmt(v, unit: str = "", digits: int = 3) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
     return f"{v:.{digits}g}{unit}"
+
+
+def _x_min(v) -> str:
+    """A minimum-separation bound: a negative X_min assures nothing (the condition of Eq.
+    5.13 or 5.26 fails), so it is not printed as if it were one."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return _fmt(v, " m") if v > 0 else f"none assured ({v:.3g} m < 0)"
 
 
 def _pattern_text(p: dict | None) -> str:
@@ -42,6 +51,7 @@ def human_summary(result: RunResult, wall_s: float) -> str:
     ]
     for ev in result.events:
         lines.append(f"  t = {ev['t']:g} s: {ev['event']} agents {ev['ids']}")
+    eq = "5.26" if result.model_name in SPEED_HEADING_MODELS else "5.13"
     for s in result.stages:
         params = ", ".join(f"{k}={v:g}" for k, v in s["steering"].items()
                            if isinstance(v, int | float) and not isinstance(v, bool)
@@ -52,9 +62,9 @@ def human_summary(result: RunResult, wall_s: float) -> str:
         energy = {None: "no claim", True: "non-increasing", False: "ROSE"}[
             s["energy_nonincreasing"]]
         lines.append(
-            f"    min separation {_fmt(s['min_separation'], ' m')} (X_min 5.13 "
-            f"{_fmt(s['x_min'], ' m')}, head-on {_fmt(s['x_min_head_on'], ' m')}, static "
-            f"{_fmt(s['x_min_static'], ' m')}), max command {_fmt(s['max_control_force'])} (bound "
+            f"    min separation {_fmt(s['min_separation'], ' m')} (X_min {eq} "
+            f"{_x_min(s['x_min'])}, head-on {_x_min(s['x_min_head_on'])}, static "
+            f"{_x_min(s['x_min_static'])}), max command {_fmt(s['max_control_force'])} (bound "
             f"{_fmt(s['force_bound'])}), energy {energy}, collisions {s['collisions']}")
     return "\n".join(lines)
 
