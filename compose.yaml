@@ -1,0 +1,65 @@
+# The whole swarm on a host with a container engine (DESIGN.md section 2): `docker compose
+# up`. Without one, `swarm up` (the native launcher) starts the same processes with the
+# same commands; tests/test_compose.py checks this file against the Compose Specification
+# and each command against the `swarm` CLI.
+#
+#   SCENARIO=fig4_32_pitchfork AGENTS=12 docker compose up --scale agent=12
+#   docker compose run --rm gs              the console, attached to the terminal
+#   http://localhost:9090                   the rerun web viewer
+
+name: bifurcating-swarm
+
+x-swarm: &swarm
+  build: .
+  image: bifurcating-swarm:latest
+  restart: "no"
+
+services:
+  router:
+    # the official zenoh router, the version of the pinned eclipse-zenoh
+    image: eclipse/zenoh:1.10.2
+    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    ports:
+      - "7447:7447"
+
+  viewer:
+    <<: *swarm
+    # rerun's own server: gRPC for the world's telemetry, the web viewer over HTTP
+    command: ["rerun", "--serve-web", "--web-viewer-port", "9090", "--port", "9876"]
+    ports:
+      - "9090:9090"
+      - "9876:9876"
+
+  world:
+    <<: *swarm
+    command: ["swarm", "world", "${SCENARIO:-fig4_14_ring}",
+              "--set", "agents.n=${AGENTS:-12}",
+              "--connect", "tcp/router:7447",
+              "--record", "/runs/flight.rec", "--json-out", "/runs/result.json",
+              "--rerun", "connect=rerun+http://viewer:9876/proxy"]
+    volumes:
+      - runs:/runs
+    depends_on:
+      - router
+      - viewer
+
+  agent:
+    <<: *swarm
+    # one service, scaled: each replica asks for any id and the world assigns one at join
+    command: ["swarm", "agent", "--connect", "tcp/router:7447", "--join-timeout", "120"]
+    deploy:
+      replicas: ${AGENTS:-12}
+    depends_on:
+      - router
+
+  gs:
+    <<: *swarm
+    command: ["swarm", "gs", "--connect", "tcp/router:7447"]
+    stdin_open: true
+    tty: true
+    profiles: ["console"]
+    depends_on:
+      - world
+
+volumes:
+  runs:

@@ -1,0 +1,72 @@
+"""compose.yaml (issue 8, deliverable 3). There is no container engine here, so the file is
+checked against the Compose Specification's JSON schema (as check-jsonschema vendors it),
+and every `swarm` command in it is parsed by the CLI the native launcher runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+from importlib import resources
+from pathlib import Path
+
+import jsonschema
+import pytest
+from ruamel.yaml import YAML
+
+from swarm.cli import build_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _compose() -> dict:
+    return YAML(typ="safe").load((ROOT / "compose.yaml").read_text())
+
+
+def _expand(word: str) -> str:
+    """Compose's ${VAR:-default} interpolation, with the defaults."""
+    return re.sub(r"\$\{(\w+):-([^}]*)\}", lambda m: os.environ.get(m.group(1), m.group(2)),
+                  word)
+
+
+def test_compose_yaml_meets_the_compose_specification():
+    schema = json.loads(resources.files("check_jsonschema.builtin_schemas.vendor")
+                        .joinpath("compose-spec.json").read_text())
+    doc = _compose()
+    jsonschema.validate(doc, schema)
+    bad = dict(doc, services={**doc["services"], "world": {**doc["services"]["world"],
+                                                              "comand": ["x"]}})
+    with pytest.raises(jsonschema.ValidationError, match="comand"):
+        jsonschema.validate(bad, schema)  # the schema refuses a misspelt key
+
+
+def test_every_swarm_command_in_compose_is_the_native_cli():
+    services = _compose()["services"]
+    assert {"router", "world", "agent", "gs", "viewer"} <= set(services)
+    assert re.fullmatch(r"eclipse/zenoh:\d+\.\d+\.\d+", services["router"]["image"])
+    parser = build_parser()
+    swarm = [s for s in services.values() if s.get("command", [""])[0] == "swarm"]
+    assert len(swarm) == 3
+    for s in swarm:
+        argv = [_expand(w) for w in s["command"][1:]]
+        args = parser.parse_args(argv)  # SystemExit on a flag the CLI does not have
+        assert getattr(args, "connect", None) == "tcp/router:7447", argv
+    world = parser.parse_args([_expand(w) for w in services["world"]["command"][1:]])
+    assert world.record == "/runs/flight.rec" and world.overrides == ["agents.n=12"]
+    viewer = services["viewer"]["command"]
+    help_text = subprocess.run([sys.executable, "-m", "rerun", "--help"], capture_output=True,
+                               text=True, timeout=60).stdout
+    for flag in (w for w in viewer if w.startswith("--")):
+        assert flag in help_text, flag
+    assert "connect=rerun+http://viewer:9876/proxy" in shlex.join(services["world"]["command"])
+
+
+def test_the_dockerfile_installs_the_project_and_every_package_it_needs():
+    text = (ROOT / "Dockerfile").read_text()
+    assert text.startswith("#") and "FROM python:3.11" in text and "pip install" in text
+    packages = {p.parent.name for p in ROOT.glob("*/__init__.py")} - {"tests"}
+    copied = set(re.findall(r"^COPY (\w+) ", text, re.M))
+    assert packages <= copied, packages - copied
