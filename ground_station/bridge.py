@@ -210,11 +210,10 @@ class Bridge:
                 continue
             for key, payload in [item, *self.inbox.drain()]:  # a backlog in one go
                 s = key.split("/")[-2]
-                system = agent_of(int(s)) if s.isdigit() else None
-                if system is None:
+                if not (s.isdigit() and agent_of(int(s)) is not None):
                     self._bad(key, "not a UAV's key")
                     continue
-                self.uavs.add(system + 1)
+                self.uavs.add(int(s))
                 self._send(payload)
                 self.forwarded += 1
 

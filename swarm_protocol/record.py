@@ -120,9 +120,10 @@ class Record:
         return self.stopped is None and self.result is not None
 
 
-def _frames(data: bytes, path: Path) -> Iterator[tuple[int, dict | None, str | None]]:
+def _frames(data: bytes) -> Iterator[tuple[int, dict | None, str | None]]:
+    """(the byte after each whole frame, the frame) in order; a bad tail ends the
+    iteration with (its start, None, why)."""
     at = len(MAGIC)
-    k = 0
     while at < len(data):
         if len(data) - at < _HEAD.size:
             yield at, None, f"a torn frame header ({len(data) - at} of {_HEAD.size} bytes)"
@@ -146,7 +147,6 @@ def _frames(data: bytes, path: Path) -> Iterator[tuple[int, dict | None, str | N
         if not isinstance(frame, dict) or "k" not in frame:
             yield at, None, "a frame without a kind"
             return
-        k += 1
         at += _HEAD.size + n
         yield at, _unpack(frame), None
 
@@ -164,7 +164,7 @@ def read_record(path: str | Path) -> Record:
                           f"{MAGIC.strip().decode()!r})")
     rec = Record(path)
     last = len(MAGIC)
-    for at, frame, why in _frames(data, path):
+    for at, frame, why in _frames(data):
         if frame is None:
             rec.stopped = (f"{path}: read up to byte {last} ({rec.frames} whole frames); "
                            f"then {why}")

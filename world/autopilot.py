@@ -80,7 +80,6 @@ class _Vehicle:
     held: Array | None = None  # HOLD / GUIDED: the setpoint row [vx, vy, vz, yaw] flown
     speed: float | None = None  # DO_CHANGE_SPEED [m/s]
     due: dict = field(default_factory=lambda: dict.fromkeys(RATES, 0.0))
-    commands: int = 0
     setpoints: int = 0
 
 
@@ -94,7 +93,6 @@ class Autopilots:
         self.key = key
         self.vehicles: dict[int, _Vehicle] = {}
         self.rx = Endpoint(0, 0)  # parses the companion computers' frames (on board)
-        self.acks = 0
 
     def add(self, agent: int) -> None:
         if agent not in self.vehicles:
@@ -167,9 +165,7 @@ class Autopilots:
                 v.mode, v.override, v.held = "guided", m, row
                 v.setpoints += 1
             elif kind == "COMMAND_LONG":
-                v.commands += 1
                 result = self._command(agent, v, m, vel)
-                self.acks += 1
                 out.append(v.ep.command_ack(m.command, result, m.get_srcSystem(),
                                             m.get_srcComponent()))
         return out

@@ -986,10 +986,11 @@ class _Source:
             w.pump(min(left, 0.05))
 
     def _apply(self, t: float, u: Array) -> Array:
-        """Commands whose uplink delivered them by t, into the rows of u (a copy)."""
+        """Commands whose uplink delivered them by t, into the rows of u (a copy); then a
+        UAV in GUIDED or HOLD flies the ground station's setpoint instead."""
         w = self.w
         due = w.up.due(t + 1e-9)
-        if not due:
+        if not due and w.autopilots is None:
             return u
         u = u.copy()
         row = {int(a): i for i, a in enumerate(self.live["ids"])}
@@ -1048,10 +1049,9 @@ class _Source:
         else:
             w.pump(0.0)
         self.pos = pos
-        u = self._apply(t, u)
-        if w.autopilots is not None:
+        if w.autopilots is not None:  # the frames due now may change a UAV's mode
             w._mavlink(t, x, ids, pos, vel)
-            u = w.autopilots.inputs(ids, pos, u)
+        u = self._apply(t, u)
         fs = [i for i, a in enumerate(ids.tolist()) if a in w.failsafe and (
             w.autopilots is None or w.autopilots.mode(a, True) == "failsafe")]
         if fs:
