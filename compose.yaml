@@ -3,9 +3,14 @@
 # same commands; tests/test_compose.py checks this file against the Compose Specification
 # and each command against the `swarm` CLI.
 #
-#   SCENARIO=fig4_32_pitchfork AGENTS=12 docker compose up --scale agent=12
+#   docker compose up                       the demo (20 agents), as `swarm up` runs it
+#   SCENARIO=fig4_32_pitchfork AGENTS=12 docker compose up
 #   docker compose run --rm gs              the console, attached to the terminal
 #   http://localhost:9090                   the rerun web viewer
+#
+# Past one host: on host A, `AGENTS=20 docker compose up router viewer world`; on hosts B
+# and C, `ROUTER=tcp/HOST_A:7447 AGENTS=10 docker compose up --no-deps agent`: the world
+# waits for its 20 agents to join, from wherever they run.
 
 name: bifurcating-swarm
 
@@ -32,9 +37,9 @@ services:
 
   world:
     <<: *swarm
-    command: ["swarm", "world", "${SCENARIO:-fig4_14_ring}",
-              "--set", "agents.n=${AGENTS:-12}",
-              "--connect", "tcp/router:7447",
+    command: ["swarm", "world", "${SCENARIO:-demo}",
+              "--set", "agents.n=${AGENTS:-20}",
+              "--connect", "${ROUTER:-tcp/router:7447}",
               "--record", "/runs/flight.rec", "--json-out", "/runs/result.json",
               "--rerun", "connect=rerun+http://viewer:9876/proxy"]
     volumes:
@@ -46,15 +51,16 @@ services:
   agent:
     <<: *swarm
     # one service, scaled: each replica asks for any id and the world assigns one at join
-    command: ["swarm", "agent", "--connect", "tcp/router:7447", "--join-timeout", "120"]
+    command: ["swarm", "agent", "--connect", "${ROUTER:-tcp/router:7447}",
+              "--join-timeout", "120"]
     deploy:
-      replicas: ${AGENTS:-12}
+      replicas: ${AGENTS:-20}
     depends_on:
       - router
 
   gs:
     <<: *swarm
-    command: ["swarm", "gs", "--connect", "tcp/router:7447"]
+    command: ["swarm", "gs", "--connect", "${ROUTER:-tcp/router:7447}"]
     stdin_open: true
     tty: true
     profiles: ["console"]

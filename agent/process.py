@@ -15,6 +15,13 @@ the agent asks its vehicle for failsafe
 (brake, or slow down and hold heading) until data comes back. An application
 heartbeat goes out whenever ``heartbeat`` wall seconds pass without a command (a command
 says as much), so a hung process is seen even though its liveliness token lives on.
+
+Faults: an agent removed for a silent heartbeat (it was hung: SIGSTOP) is told to
+``rejoin`` and, once it runs again, joins again asking for its id. When the world's
+liveliness token goes (the world crashed) the agent asks for failsafe at once and then,
+as the run's ``runtime.world_lost`` says, exits (code 3) after ``world_timeout`` wall
+seconds without a world, or waits in failsafe and joins the next world that appears.
+A router that restarts is reconnected to by the session itself.
 """
 
 from __future__ import annotations
@@ -66,6 +73,16 @@ class AgentError(RunFailure):
     """The agent cannot run (no world answered); one line for the user."""
 
 
+class WorldLost(RunFailure):
+    """The world went away and did not come back (runtime.world_lost = "exit")."""
+
+    exit_code = 3
+
+
+_REJOIN = "rejoin"  # _dispatch: the world took this agent for hung; join again
+TOKEN_CONFIRM = 0.1  # [s wall] the world's token gone this long, router there: world lost
+
+
 @dataclass(frozen=True)
 class AgentConfig:
     """``requested_id`` -1: the world chooses. ``join_timeout`` [s wall]."""
@@ -99,23 +116,28 @@ class Agent:
         self.commands = 0
         self.last_tick = 0
         self.mav: Endpoint | None = None
+        self.world_gone: float | None = None  # [s wall] when the world was found lost
+        self.token_gone: float | None = None  # [s wall] when the world's token went
+        self.rejoin_due = False  # a new world is there (after the old one was lost)
+        self.subscribed: set[int] = set()  # ids whose keys are subscribed and declared
 
     def _log(self, text: str) -> None:
         if not self.cfg.quiet:
             print(f"agent {self.id}: {text}", file=sys.stderr)
 
-    def join(self) -> Welcome:
+    def join(self, requested_id: int) -> Welcome:
+        self.nonce = secrets.token_hex(8)  # a new request each time: a rejoin is no resend
         self.bus.subscribe(self.keys.welcome(self.nonce), self.inbox)
         deadline = self.clock() + self.cfg.join_timeout
-        request = encode(Join(nonce=self.nonce, requested_id=self.cfg.requested_id,
+        request = encode(Join(nonce=self.nonce, requested_id=requested_id,
                               pid=os.getpid(), host=socket.gethostname()))
         while True:
             self.bus.put(self.keys.join, request)
             resend = self.clock() + 1.0  # the world may not be up yet
             while self.clock() < resend:
                 item = self.inbox.get(0.05)
-                if item is None:
-                    continue
+                if item is None or item[0] != self.keys.welcome(self.nonce):
+                    continue  # the old session's backlog is over
                 try:
                     return decode(item[1], Welcome)
                 except DecodeError as exc:
@@ -200,24 +222,42 @@ class Agent:
             self.next_hb = now + self.heartbeat
 
     def run(self) -> int:
-        w = self.join()
+        requested = self.cfg.requested_id
+        while True:
+            code = self._session(self.join(requested))
+            if code != _REJOIN:
+                return code
+            requested = self.id
+
+    def _session(self, w: Welcome) -> int | str:
+        """One membership, from a welcome to the end of the run, a leave or a rejoin."""
         self.id, self.model, self.n_input = w.id, w.model, w.n_input
         self.law = build_law(self.model, w.tables)
         # a UAV's companion computer talks MAVLink 2 to its autopilot (DESIGN.md section 7)
         self.mav = Endpoint(sysid(self.id), COMPANION) if self.model == "uav" else None
         self.formation, self.applied_at = w.formation, w.t
+        self.pending.clear()
+        self.state = "ok"
         self.watchdog, self.heartbeat = w.watchdog, w.heartbeat
+        self.world_lost, self.world_timeout = w.world_lost, w.world_timeout
+        self.world_gone = self.token_gone = None
         self.t_seen = self.t_sensed = w.t
         self.realtime, self.speed = w.clock == "realtime", w.speed
         self.sensed_wall: float | None = None  # realtime: armed by the world's start
         k = self.keys
         # lockstep: the watchdog counts sim time by the world's clock messages; realtime:
         # by the agent's own wall clock (sim time runs at `speed`) from the world's start
-        for expr in (k.sense(self.id), k.ctl(self.id), k.formation(self.id), k.tick, k.done):
-            self.bus.subscribe(expr, self.inbox)
-        for key in (k.cmd(self.id), k.ack(self.id), k.heartbeat(self.id)):
-            self.bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
-        self.bus.token(k.alive("agent", self.id))
+        if not self.subscribed:
+            for expr in (k.tick, k.done):
+                self.bus.subscribe(expr, self.inbox)
+            self.bus.watch(k.alive("world", "*"), self.inbox)
+        if self.id not in self.subscribed:  # a rejoin under the same id keeps its keys
+            self.subscribed.add(self.id)
+            for expr in (k.sense(self.id), k.ctl(self.id), k.formation(self.id)):
+                self.bus.subscribe(expr, self.inbox)
+            for key in (k.cmd(self.id), k.ack(self.id), k.heartbeat(self.id)):
+                self.bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
+            self.bus.token(k.alive("agent", self.id))
         # compile and load the law's kernels now, not on the first tick (a fresh process
         # takes about a second for that): the first heartbeat says "ready"
         agent_command(self.law, w.t, self.id, np.zeros(3), np.zeros(3), np.array([self.id + 1]),
@@ -226,16 +266,28 @@ class Agent:
         self._heartbeat(force=True)
         while True:
             item = self.inbox.get(max(0.0, self.next_hb - self.clock()))
-            if self.realtime:
+            if self.token_gone is not None:
+                self._check_world()
+            if self.realtime or self.world_gone is not None:
                 self._watch_wall_clock()
             self._heartbeat()
-            if item is not None and self._dispatch(item):
-                return 0
+            if item is not None:
+                code = self._dispatch(item)
+                if code is not None:
+                    return code
 
     def _watch_wall_clock(self) -> None:
         """realtime: no sense message for ``watchdog`` sim seconds of wall time -> failsafe,
-        asked for again every heartbeat period while it lasts."""
+        asked for again every heartbeat period while it lasts. Without a world: failsafe
+        all along, and an exit once ``world_timeout`` has passed (world_lost = exit)."""
         now = self.clock()
+        if self.world_gone is not None:
+            if now >= self.next_hb:
+                self._failsafe(self.last_tick)
+            if self.world_lost == "exit" and now - self.world_gone > self.world_timeout:
+                raise WorldLost(f"agent {self.id}: no world for {self.world_timeout:g} s "
+                                f"(runtime.world_timeout): exiting")
+            return
         if self.sensed_wall is None:
             return
         stale = (now - self.sensed_wall) * self.speed
@@ -243,10 +295,44 @@ class Agent:
             self.t_seen = self.t_sensed + stale
             self._failsafe(self.last_tick)
 
-    def _dispatch(self, item: tuple[str, bytes]) -> bool:
-        """Handle one message; True when the agent must stop (removed, or the run ended)."""
+    def _on_world(self, present: bool) -> None:
+        if not present:
+            self.token_gone = self.token_gone or self.clock()
+            return
+        self.token_gone = None
+        if self.world_gone is not None:
+            self._log("a world is there again: joining it")
+            self.world_gone = None
+            self.rejoin_due = True
+
+    def _check_world(self) -> None:
+        """The world's token gone for TOKEN_CONFIRM with the router there: the world is
+        lost (a router that went away takes every token with it; that is no world's
+        loss, and sim time holds until the router is back)."""
+        now = self.clock()
+        if now - self.token_gone < TOKEN_CONFIRM or self.world_gone is not None:
+            return
+        if not self.bus.connected():
+            self.token_gone = now  # the router is away: ask again later
+            return
+        self.world_gone = now
+        self.t_seen = self.t_sensed + self.watchdog  # stale now, not in a while
+        self._log(f"the world's liveliness token went at t = {self.t_sensed:g} s: "
+                  f"failsafe; then {self.world_lost} "
+                  f"(runtime.world_timeout = {self.world_timeout:g} s)")
+        self._failsafe(self.last_tick)
+
+    def _dispatch(self, item: tuple[str, bytes | bool]) -> int | str | None:
+        """Handle one message; an exit code (removed, or the run ended) or _REJOIN when
+        this membership is over, else None."""
         key, payload = item
         k = self.keys
+        if isinstance(payload, bool):  # the world's liveliness token came or went
+            self._on_world(payload)
+            if self.rejoin_due:
+                self.rejoin_due = False
+                return _REJOIN
+            return None
         try:
             if key == k.sense(self.id):
                 self._on_sense(decode(payload, Sense))
@@ -258,13 +344,16 @@ class Agent:
                 c = decode(payload, Control)
                 if c.id == self.id and c.action == "leave":
                     self._log(f"leaving: {c.reason}")
-                    return True
+                    return 0
+                if c.id == self.id and c.action == "rejoin":
+                    self._log(f"removed ({c.reason}): joining again as agent {self.id}")
+                    return _REJOIN
             elif key == k.done:
                 decode(payload, Done)
-                return True
+                return 0
         except DecodeError as exc:
             self._bad(exc)
-        return False
+        return None
 
 
 def run(cfg: AgentConfig, bus: Bus, clock: Callable[[], float] = time.monotonic) -> int:

@@ -10,6 +10,7 @@ never exits on a bad line.
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -93,20 +94,34 @@ def _toolbar(station: Station, session: PromptSession):
     return bar
 
 
-def run_console(station: Station, history_file: Path | None = None) -> int:
-    """The prompt loop; returns the exit code (0: quit or end of input)."""
+def _stop(*_: object) -> None:
+    raise SystemExit(0)  # out of the prompt, through its finally (the terminal restored)
+
+
+def run_console(station: Station, history_file: Path | None = None, owner: bool = False
+                ) -> int:
+    """The prompt loop; returns the exit code (0: quit or end of input). ``owner``: the
+    console of a ``swarm up``: quitting stops the swarm, so Ctrl-C quits as well (130),
+    and SIGTERM (the launcher, at the end of the run) leaves the prompt cleanly."""
+    station.owner = owner
+    if owner:
+        signal.signal(signal.SIGTERM, _stop)
     history = FileHistory(str(history_file)) if history_file else InMemoryHistory()
     session: PromptSession = PromptSession(history=history,
                                            completer=GsCompleter(station),
                                            complete_while_typing=False)
     session.bottom_toolbar = _toolbar(station, session)
     station.on_event = lambda ev: print(f"[t = {ev.t:.2f} s] {ev.kind}: {ev.text}")
-    print("swarm ground station: help lists the commands, tab completes, quit leaves")
+    print("swarm ground station: help lists the commands, tab completes, quit "
+          + ("(or Ctrl-C) stops the swarm" if owner else "leaves"))
     with patch_stdout(raw=True):
         while True:
             try:
                 line = session.prompt("gs> ")
             except KeyboardInterrupt:
+                if owner:
+                    print("interrupted: stopping the swarm")
+                    return 130
                 continue  # Ctrl-C clears the line, as in a shell
             except EOFError:
                 return 0

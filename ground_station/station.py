@@ -118,6 +118,7 @@ class Station:
         self.events: deque[Event] = deque(maxlen=500)
         self.tracks: dict[int, _Track] = {}
         self.history: list[str] = []
+        self.owner = False  # the console of a swarm up: quitting stops the swarm
         self.bad = 0
         self.seq = 0
         self._stop = threading.Event()
@@ -241,7 +242,8 @@ class Station:
 
     def _run(self, p: Parsed, at: float | None = None) -> Outcome:
         if p.verb == "quit":
-            return Outcome(True, "bye (the swarm runs on)", quit=True)
+            return Outcome(True, "bye: stopping the swarm" if self.owner else
+                           "bye (the swarm runs on)", quit=True)
         if p.verb == "help":
             return Outcome(True, _help(p.args.get("topic")))
         if p.verb == "history":
@@ -268,7 +270,8 @@ class Station:
             return self._formation(p, st, at)
         if p.verb in ("setpoint", "guidance"):
             return self._uav(p, st)
-        return self._send(p, p.verb, 0.0, p.args, False)  # net, kill, add, pause, resume
+        # net, kill, hang, cont, add, crash, router, pause, resume
+        return self._send(p, p.verb, 0.0, p.args, False)
 
     # ---------------------------------------------------------------- MAVLink
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import signal
 import sys
 import time
@@ -21,6 +22,7 @@ from swarm_protocol.scenario import ScenarioError
 from swarm_protocol.validate import ParameterError, RunFailure
 
 DEFAULT_SCENARIO = "fig4_14_ring"
+DEMO_SCENARIO = "demo"  # swarm up without a scenario: four patterns in 80 s
 
 
 def _sim_parser(sub) -> None:
@@ -110,7 +112,7 @@ def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="run a benchmark and report figures",
                        description="Benchmarks, each measured against a baseline in the same "
                        "run; figures are ratios.")
-    p.add_argument("what", choices=("forces", "sim", "runtime", "gs", "telemetry"),
+    p.add_argument("what", choices=("forces", "sim", "runtime", "gs", "telemetry", "launch"),
                    help="what to measure")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repeats and sizes (smoke run)")
@@ -145,6 +147,11 @@ def _bench_main(args: argparse.Namespace) -> int:
 
         result = telemetry.bench_telemetry(quick=args.quick)
         print(json.dumps(result) if args.json else telemetry.table(result))
+    elif args.what == "launch":
+        from swarm.bench import launch
+
+        result = launch.bench_launch(quick=args.quick)
+        print(json.dumps(result) if args.json else launch.table(result))
     return 0
 
 
@@ -254,11 +261,18 @@ def _up_parser(sub) -> None:
     from swarm_protocol.keys import DEFAULT_ENDPOINT
 
     p = sub.add_parser("up", help="launch the distributed swarm (router, world, agents)",
-                       description="Start a router, the world and one process per agent, "
-                       "run SCENARIO to t_end, stop everything, print the result.")
-    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, metavar="SCENARIO")
+                       description="Start a router, the world, one process per agent and, "
+                       "on a terminal, the ground station's console with live telemetry; "
+                       "run SCENARIO to t_end (or until quit), stop everything, print the "
+                       "result. Without SCENARIO: the demo (double ring -> cluster -> ring "
+                       "-> rotating ring, 30 agents, realtime).")
+    p.add_argument("scenario", nargs="?", default=DEMO_SCENARIO, metavar="SCENARIO")
     _scenario_args(p)
-    p.add_argument("--headless", action="store_true", help="no console (the only mode yet)")
+    p.add_argument("--headless", action="store_true",
+                   help="no console and no viewer (unless --rerun/--rrd): run to t_end")
+    p.add_argument("--record", action="store_true",
+                   help="also save the rerun recording to RUN_DIR/telemetry.rrd (the flight "
+                   "record RUN_DIR/flight.rec is always written)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default=None)
     p.add_argument("--speed", type=float, default=None, help="realtime: sim s per wall s")
@@ -317,6 +331,8 @@ def _gs_parser(sub) -> None:
                    help="a formation without at= applies S sim seconds ahead (default 1)")
     p.add_argument("--history", metavar="FILE", default=None,
                    help="console history file (default ~/.swarm_gs_history)")
+    p.add_argument("--up", action="store_true",
+                   help="the console of a swarm up: quit (or Ctrl-C) stops the swarm")
     p.add_argument("--mavlink", metavar="URL", default=None,
                    help="also bridge the UAVs' MAVLink to this UDP link (udpout:HOST:PORT or "
                    "udpin:HOST:PORT; bridge: default udpout:127.0.0.1:14550)")
@@ -379,7 +395,7 @@ def _gs_main(args: argparse.Namespace) -> int:
             from ground_station.console import run_console
 
             history = Path(args.history) if args.history else Path.home() / ".swarm_gs_history"
-            return run_console(station, history)
+            return run_console(station, history, owner=args.up)
         finally:
             if bridge is not None:
                 bridge.close()
@@ -390,7 +406,8 @@ def _up_main(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from swarm.run import build_plan
-    from swarm.up import Launch, up
+    from swarm.sinks import launch_sinks
+    from swarm.up import Launch, Stopped, up
     from swarm_protocol.mavlink import key_file
 
     overrides = args.overrides + ([f"agents.n={args.agents}"] if args.agents is not None
@@ -405,16 +422,30 @@ def _up_main(args: argparse.Namespace) -> int:
     sc = _load(args.scenario, overrides)
     build_plan(sc)  # every stage's law and the model: a bad value stops here, not in a process
     run_dir = Path(args.run_dir or f"runs/{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    console = not args.headless and not args.json and sys.stdin.isatty()
+    sinks, where = launch_sinks(sinks_from_args(args), not console,
+                                str(run_dir / "telemetry.rrd") if args.record else None,
+                                dict(os.environ))
     cfg = Launch(sc, args.scenario, overrides, run_dir, connect=args.connect,
                  swarm=args.swarm, clock=args.clock, speed=args.speed,
                  router=not args.no_router, mission=args.mission, paused=args.paused,
                  mavlink=_up_mavlink(args.mavlink, sc), mavlink_key=args.mavlink_key,
-                 sinks=sinks_from_args(args))
+                 sinks=sinks, console=console)
     key_file(args.mavlink_key)  # a bad key file stops here
-    print(f"swarm up: {sc.name}, {sc['agents']['n']} agents, logs in {run_dir}",
-          file=sys.stderr)
+    clock = args.clock or sc["runtime"]["clock"]
+    print(f"swarm up: {sc.name} ({sc['']['title']}), {sc['agents']['n']} agents, {clock}; logs in "
+          f"{run_dir}", file=sys.stderr)
+    print(f"swarm up: {where}" + ("" if console else "; no console (" + (
+        "headless" if args.headless or args.json else "no terminal") + ")"), file=sys.stderr)
     wall0 = time.perf_counter()
-    out = up(cfg)
+    for sig in (signal.SIGHUP, signal.SIGTERM):  # the terminal closed, or a kill: as Ctrl-C,
+        signal.signal(sig, _interrupt)  # so that every process started is stopped
+    try:
+        out = up(cfg)
+    except Stopped as stop:
+        at = f" at t = {stop.t:g} s" if stop.t is not None else ""
+        print(f"swarm up: stopped from the console{at}; logs in {run_dir}", file=sys.stderr)
+        return stop.code
     if args.json:
         print(json.dumps(out))
     else:
@@ -424,6 +455,10 @@ def _up_main(args: argparse.Namespace) -> int:
               f"{m['min_separation']:.3g} m, max force {m['max_control_force']:.3g}, "
               f"collisions {m['collisions']}; runtime {out['runtime']}")
     return 0
+
+
+def _interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _up_mavlink(url: str | None, sc) -> str | None:

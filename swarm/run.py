@@ -54,7 +54,14 @@ from agent.core.guarantees import (
 )
 from agent.core.steering import PCO, Rotated, SteeringTerm
 from swarm.sim import CommandSource, SimConfig, simulate
-from swarm_protocol.scenario import Scenario, ScenarioError, Stage, merge_change, stages
+from swarm_protocol.scenario import (
+    PROCESS_FAULTS,
+    Scenario,
+    ScenarioError,
+    Stage,
+    merge_change,
+    stages,
+)
 from swarm_protocol.validate import ParameterError
 from world.core.build import build_model, initial_state
 from world.core.dynamics import Model
@@ -420,10 +427,10 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
             if k < len(cuts):
                 fi, f = cuts[k]
                 x, ids, u_prev, next_id, ev = _apply_fault(sc, fi, f, x, ids, u_prev, next_id,
-                                                           model, rng)
+                                                           model, rng, runtime is not None)
                 events.append(ev)
                 if telemetry is not None:
-                    telemetry.event(t, ev["event"], f"agents {ev['ids']} (faults[{fi}])")
+                    telemetry.event(t, ev["event"], _fault_text(ev))
                 if runtime is not None:
                     runtime.fault(t, ev, x, ids)
 
@@ -467,8 +474,25 @@ def _law_for(sc: Scenario, model: Model, stage: Stage):
         raise sc.error(f"{stage.key_prefix}{exc.key}", exc.reason) from None
 
 
-def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng):
+def _fault_text(ev: dict) -> str:
+    what = f"agents {ev['ids']}" if ev["ids"] else ev["event"]
+    return f"{what} (faults[{ev['fault']}]){': ' + ev['note'] if 'note' in ev else ''}"
+
+
+def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng, distributed=False):
+    """One [[faults]] entry at its time: the new state and its event. Batch: ``remove``
+    and ``ids`` take the agents out at once (however they go, ``how``), and a process
+    fault (a world crash, a router restart, a change of the radio) is recorded with a
+    note, not modelled. Distributed: agents killed or hung stay in until the world detects
+    it (the runtime's ``fault`` signals their processes), and the process faults run."""
     key = f"faults[{fi}]"
+    kind = next(k for k in PROCESS_FAULTS if f[k] is not None) if any(
+        f[k] is not None for k in PROCESS_FAULTS) else None
+    if kind is not None:
+        ev = {"t": f["t"], "event": kind, "ids": [], "fault": fi}
+        if not distributed:
+            ev["note"] = "a process fault; swarm up runs it, the batch simulator does not"
+        return x, ids, u_prev, next_id, ev
     if f["add"] is not None:
         where = dict(sc["agents"])
         for k in ("init", "spread", "centre"):
@@ -476,7 +500,7 @@ def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng):
                 where[k] = f[k]
         new = initial_state(where, model, f["add"], rng, None, avoid=model.positions(x))
         new_ids = np.arange(next_id, next_id + f["add"], dtype=np.int64)
-        ev = {"t": f["t"], "event": "add", "ids": new_ids.tolist()}
+        ev = {"t": f["t"], "event": "add", "ids": new_ids.tolist(), "fault": fi}
         return (np.concatenate([x, new]), np.concatenate([ids, new_ids]),
                 np.concatenate([u_prev, np.zeros((f["add"], u_prev.shape[1]))]),
                 next_id + f["add"], ev)
@@ -489,8 +513,14 @@ def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng):
         if f["remove"] >= ids.size:
             raise sc.error(f"{key}.remove", f"cannot remove {f['remove']} of {ids.size} agents")
         gone = np.sort(rng.choice(ids, size=f["remove"], replace=False))
+    how = f["how"]
+    if distributed and how != "leave":  # SIGKILL or SIGSTOP: the world must find out
+        return x, ids, u_prev, next_id, {"t": f["t"], "event": how, "ids": gone.tolist(),
+                                         "fault": fi}
     keep = ~np.isin(ids, gone)
-    ev = {"t": f["t"], "event": "remove", "ids": gone.tolist()}
+    ev = {"t": f["t"], "event": "remove", "ids": gone.tolist(), "fault": fi}
+    if how == "hang" and f["hang_for"] is not None:
+        ev["note"] = "removed; the batch simulator does not model the rejoin after SIGCONT"
     return x[keep], ids[keep], u_prev[keep], next_id, ev
 
 

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from agent.core.control import Law, swarm_command
 from swarm_protocol.validate import (
     ParameterError,
+    RunFailure,
     check_choice,
     check_positive,
     check_positive_or_inf,
@@ -54,6 +55,17 @@ def actuator_limit(u: Array, u_max: float) -> Array:
     to |u| <= u_max; a speed/heading command (N, 2) as it is (its limits are the vehicle
     model's)."""
     return u if u.shape[1] == 2 else saturate(u, u_max)
+
+
+class Diverged(RunFailure):
+    """The state left the floating-point range: the integration or the sampled control
+    is too coarse for the law's stiffness (one line for the user, exit 1)."""
+
+    def __init__(self, t: float, cfg: SimConfig):
+        ctl = f", control.dt = {cfg.control_dt:g} s" if cfg.control_dt else ""
+        super().__init__(f"the state diverged by t = {t:g} s (rk4 dt = {cfg.dt:g} s{ctl}): "
+                         "a shorter control.dt or integration.dt, or an actuator limit "
+                         "(actuator.u_max), keeps it bounded")
 
 
 @dataclass(frozen=True)
@@ -258,6 +270,8 @@ def simulate(
             if tc is not None:
                 stop = min(stop, max(step + 1, math.ceil((tc - t0) / h - 1e-9)))
             x = cfg.model.hold(t, x, u, vector, h, stop - step)
+            if not np.isfinite(x).all():
+                raise Diverged(t0 + stop * h, cfg)
             if progress is not None and stop // 100 != step // 100:
                 progress(t0 + stop * h)
             step = stop

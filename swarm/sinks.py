@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from swarm_protocol.validate import ParameterError
 
-__all__ = ["Sinks", "add_sink_args", "sinks_from_args"]
+__all__ = ["Sinks", "add_sink_args", "launch_sinks", "sinks_from_args"]
 
 
 @dataclass(frozen=True)
@@ -60,3 +60,26 @@ def sinks_from_args(args: argparse.Namespace) -> Sinks:
     if args.rrd is not None and not args.rrd.endswith(".rrd"):
         raise ParameterError("--rrd", f"{args.rrd!r}: the file name must end in .rrd")
     return Sinks(spawn, connect, args.rrd, web)
+
+
+def launch_sinks(given: Sinks, headless: bool, record: str | None,
+                 env: dict[str, str]) -> tuple[Sinks, str]:
+    """`swarm up`'s telemetry and the line that says where it goes: the flags if any;
+    else, with a console, the native viewer when a display exists (``DISPLAY`` or
+    ``WAYLAND_DISPLAY``), otherwise the web viewer on port 9090; headless, none.
+    ``record`` (``--record``) also saves the recording to that .rrd file."""
+    if given.active:
+        chosen, why = given, "as asked"
+    elif headless:
+        chosen, why = Sinks(), "headless"
+    elif env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"):
+        chosen, why = Sinks(spawn=True), "a display is there"
+    else:
+        chosen, why = Sinks(web=9090), "no display: the web viewer"
+    if record is not None and chosen.rrd is None:
+        chosen = Sinks(chosen.spawn, chosen.connect, record, chosen.web)
+    where = [w for w, on in (("a rerun viewer", chosen.spawn),
+                             (f"the rerun viewer at {chosen.connect}", chosen.connect),
+                             (f"the rerun web viewer on port {chosen.web}", chosen.web),
+                             (f"the recording {chosen.rrd}", chosen.rrd)) if on]
+    return chosen, f"telemetry: {' and '.join(where) or 'none'} ({why})"

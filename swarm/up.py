@@ -3,10 +3,19 @@
 Starts a router (``swarm router``, listening on ``--connect``), the world (``swarm world``)
 and one ``swarm agent --id k`` per agent, each a fresh interpreter (spawned with exec, never
 forked from a process holding a zenoh session), each logging into the run folder
-(``router.log``, ``world.log``, ``agent-<id>.log``). It starts more agent processes when
-the world asks (a fault that adds agents), waits for the world to finish, and stops every
-process it started: SIGTERM, then SIGKILL after a grace period, also on Ctrl-C, so nothing
-is left behind. The result is the world's JSON, the same contract as ``swarm sim``.
+(``router.log``, ``world.log``, ``agent-<id>.log``), and, with a terminal, the ground
+station's console attached to it (``swarm gs --up``: quit or Ctrl-C there stops the swarm).
+It starts more agent processes when the world asks (a fault that adds agents), restarts the
+router when the world asks (a fault: down for a while, then back on the same endpoint),
+waits for the world to finish, and stops every process it started: SIGTERM, then SIGKILL
+after a grace period, also on Ctrl-C, so nothing is left behind. The result is the world's
+JSON, the same contract as ``swarm sim``.
+
+A world that dies (a crash, injected or not) is reported in one line with what the agents
+did: each goes failsafe when the world's liveliness token goes and, with
+``runtime.world_lost = "exit"``, exits by itself after ``runtime.world_timeout``; the
+launcher waits that long for them, stops the rest and exits non-zero. (The world is not
+restarted from its flight record: a run that lost its world is over.)
 """
 
 from __future__ import annotations
@@ -26,17 +35,25 @@ from typing import Any
 from swarm.sinks import Sinks
 from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
-from swarm_protocol.messages import DecodeError, Spawn, decode
+from swarm_protocol.messages import DecodeError, Restart, Spawn, Status, decode
 from swarm_protocol.scenario import Scenario
 from swarm_protocol.validate import RunFailure
 
-__all__ = ["Launch", "UpError", "free_endpoint", "up", "up_scenario"]
+__all__ = ["Launch", "Stopped", "UpError", "free_endpoint", "up", "up_scenario"]
 
 GRACE = 3.0  # [s] between SIGTERM and SIGKILL
 
 
 class UpError(RunFailure):
     """The swarm could not run (a process failed); one line for the user."""
+
+
+class Stopped(Exception):
+    """The console quit (``code`` 0) or was interrupted (130) before the run's end."""
+
+    def __init__(self, code: int, t: float | None):
+        super().__init__(code, t)
+        self.code, self.t = code, t
 
 
 @dataclass
@@ -63,6 +80,7 @@ class Launch:
     mavlink: str | None = None  # a UAV swarm's MAVLink bridge link (``swarm gs bridge``)
     mavlink_key: str | None = None  # the signing key's file (world and bridge)
     sinks: Sinks | None = None  # the world's live telemetry in rerun
+    console: bool = False  # the ground station's console on this terminal
 
 
 RECORD = "flight.rec"  # the world's flight record in the run folder (`swarm replay`)
@@ -99,13 +117,27 @@ class Processes:
         self.env = {**os.environ, **env}
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
-        log = open(self.run_dir / f"{name}.log", "wb")
+    def start(self, name: str, argv: list[str], append: bool = False) -> subprocess.Popen:
+        log = open(self.run_dir / f"{name}.log", "ab" if append else "wb")
         p = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                              env=self.env, start_new_session=True)
         log.close()  # the child holds its own descriptor
         self.procs[name] = p
         return p
+
+    def attach(self, name: str, argv: list[str]) -> subprocess.Popen:
+        """A process on this terminal (the console): its stdin, stdout and process group."""
+        p = subprocess.Popen(argv, env=self.env)
+        self.procs[name] = p
+        return p
+
+    def kill(self, name: str) -> None:
+        """SIGKILL (a crash, not a stop) and reap."""
+        p = self.procs.get(name)
+        if p is not None and p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                p.kill()
+            p.wait()
 
     def stop(self, names: list[str] | None = None) -> None:
         """SIGTERM, then SIGKILL whatever is left after GRACE seconds; reap everything."""
@@ -137,6 +169,7 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
 
     cfg.run_dir.mkdir(parents=True, exist_ok=True)
     procs = Processes(cfg.run_dir, cfg.env)
+    tty = None
     result_path = cfg.run_dir / "result.json"
     with contextlib.suppress(FileNotFoundError):
         result_path.unlink()
@@ -153,6 +186,9 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
             inbox = Inbox()
             keys = Keys(cfg.swarm)
             bus.subscribe(keys.spawn, inbox)
+            bus.subscribe(keys.restart, inbox)
+            bus.subscribe(keys.status, inbox)  # the sim time, for a one-line report
+            t_sim: float | None = None
             world_args = ["world", cfg.source, *sets, *common, "--json-out", str(result_path),
                           "--record", str(cfg.run_dir / RECORD)]
             if cfg.clock:
@@ -173,24 +209,44 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
             agent = ["nice", "-n", str(cfg.agent_nice)] if cfg.agent_nice else []
             for i in range(n):
                 procs.start(f"agent-{i}", agent + _cmd("agent", *common, "--id", str(i)))
+            console = None
+            if cfg.sinks is not None and cfg.sinks.web:
+                _say_web_url(cfg.run_dir, world)
+            if cfg.console:
+                tty = _terminal()
+                console = procs.attach("console", _cmd("gs", *common, *key, "--up"))
             if on_start is not None:
                 on_start(procs)
+            router_due: float | None = None  # [s monotonic] a restarted router starts
             while world.poll() is None:
                 if gs is not None and gs.poll() not in (None, 0):
                     raise UpError(f"the mission failed (exit {gs.returncode}): "
                                   f"{procs.tail('gs', 2)} (logs in {cfg.run_dir})")
+                if console is not None and console.poll() is not None:
+                    raise Stopped(console.returncode, t_sim)
+                if router_due is not None and time.monotonic() >= router_due:
+                    router_due = None
+                    procs.start("router", _cmd("router", "--listen", cfg.connect),
+                                append=True)
                 item = inbox.get(0.1)
                 if item is None:
                     continue
                 try:
-                    spawn = decode(item[1], Spawn)
+                    msg = decode(item[1], (Spawn, Restart, Status))
                 except DecodeError:
                     continue
-                for a in spawn.ids.tolist():
+                if isinstance(msg, Status):
+                    t_sim = msg.t
+                    continue
+                if isinstance(msg, Restart):
+                    if cfg.router and msg.role == "router":
+                        procs.kill("router")  # a crash, then back after msg.down
+                        router_due = time.monotonic() + msg.down
+                    continue
+                for a in msg.ids.tolist():
                     procs.start(f"agent-{a}", agent + _cmd("agent", *common, "--id", str(a)))
         if world.returncode != 0:
-            raise UpError(f"the world stopped (exit {world.returncode}): "
-                          f"{procs.tail('world')} (logs in {cfg.run_dir})")
+            raise UpError(_world_lost(cfg, procs, world.returncode))
         if gs is not None and gs.wait(30.0) != 0:
             raise UpError(f"the mission failed (exit {gs.returncode}): {procs.tail('gs')} "
                           f"(logs in {cfg.run_dir})")
@@ -199,6 +255,58 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
         except (OSError, ValueError) as exc:
             raise UpError(f"the world left no result in {result_path}: {exc}") from None
     finally:
+        procs.stop(["console"])
+        if cfg.console:
+            _restore(tty)
         others = [k for k in procs.procs if k != "router"]
         procs.stop(others)
         procs.stop(["router"])
+
+
+def _say_web_url(run_dir: Path, world: subprocess.Popen, wait: float = 20.0) -> None:
+    """The world serves the web viewer: print its address here (it logs it at start)."""
+    deadline = time.monotonic() + wait
+    while time.monotonic() < deadline and world.poll() is None:
+        with contextlib.suppress(OSError):
+            for line in (run_dir / "world.log").read_text(errors="replace").splitlines():
+                if line.startswith("rerun web viewer: "):
+                    print(f"swarm up: {line}", file=sys.stderr, flush=True)
+                    return
+        time.sleep(0.1)
+
+
+def _terminal() -> Any:
+    """This terminal's settings (the console puts it in raw mode; a killed console could
+    leave it so)."""
+    try:
+        import termios
+
+        return termios.tcgetattr(sys.stdin.fileno())
+    except (ImportError, OSError, ValueError):
+        return None
+
+
+def _restore(tty: Any) -> None:
+    if tty is not None:
+        import termios
+
+        with contextlib.suppress(OSError, ValueError):
+            termios.tcsetattr(sys.stdin.fileno(), termios.TCSADRAIN, tty)
+
+
+def _world_lost(cfg: Launch, procs: Processes, code: int) -> str:
+    """The world died: wait for the agents to do what runtime.world_lost says (exit
+    after world_timeout), then one line on what happened."""
+    rt = cfg.scenario["runtime"]
+    agents = {k: p for k, p in procs.procs.items() if k.startswith("agent-")}
+    if rt["world_lost"] == "exit":
+        deadline = time.monotonic() + rt["world_timeout"] + GRACE
+        while time.monotonic() < deadline and any(p.poll() is None for p in agents.values()):
+            time.sleep(0.1)
+    failsafe = sum(1 for k in agents if "liveliness token went" in procs.tail(k, 5))
+    exited = sum(1 for p in agents.values() if p.poll() is not None)
+    how = (f"was killed by {signal.Signals(-code).name}" if code < 0
+           else f"stopped (exit {code}: {procs.tail('world')})")
+    return (f"the world {how}; {failsafe} of {len(agents)} agents "
+            f"went failsafe, {exited} exited by themselves (runtime.world_lost = "
+            f"{rt['world_lost']!r}); logs in {cfg.run_dir}")

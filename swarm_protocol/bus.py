@@ -69,6 +69,11 @@ class Bus(Protocol):
 
     def watch(self, key_expr: str, inbox: Inbox) -> None: ...
 
+    def connected(self) -> bool:
+        """Whether the bus reaches its router now (a client whose router went away is
+        not; its session reconnects on its own)."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -130,6 +135,9 @@ class MemoryBus:
         self._tokens.append(key)
         for inbox in targets:
             inbox.put((key, True))
+
+    def connected(self) -> bool:
+        return True  # in memory, there is nothing to lose
 
     def watch(self, key_expr: str, inbox: Inbox) -> None:
         with self.hub.lock:

@@ -8,10 +8,11 @@
     swarm/v1/<swarm>/world/status            world -> gs       fleet, law in force, clock
     swarm/v1/<swarm>/world/order             world -> gs       a command's delivery state
     swarm/v1/<swarm>/world/spawn             world -> launcher start agent processes (faults)
+    swarm/v1/<swarm>/world/restart           world -> launcher restart a process (router fault)
     swarm/v1/<swarm>/world/done              world -> all      the run is over
     swarm/v1/<swarm>/agent/<id>/sense        world -> agent    own state + sensed neighbours
     swarm/v1/<swarm>/agent/<id>/cmd          agent -> world    control (force, velocity, ...)
-    swarm/v1/<swarm>/agent/<id>/ctl          world -> agent    leave
+    swarm/v1/<swarm>/agent/<id>/ctl          world -> agent    leave, or rejoin (was hung)
     swarm/v1/<swarm>/agent/<id>/formation    world -> agent    a formation change (its radio)
     swarm/v1/<swarm>/agent/<id>/heartbeat    agent -> world    application heartbeat
     swarm/v1/<swarm>/agent/<id>/ack          agent -> world    formation acknowledgements
@@ -79,6 +80,10 @@ class Keys:
     @property
     def spawn(self) -> str:
         return f"{self.root}/world/spawn"
+
+    @property
+    def restart(self) -> str:
+        return f"{self.root}/world/restart"
 
     @property
     def done(self) -> str:

@@ -42,6 +42,7 @@ __all__ = [
     "Join",
     "Order",
     "OrderStatus",
+    "Restart",
     "Sense",
     "Spawn",
     "Status",
@@ -52,7 +53,7 @@ __all__ = [
     "encode",
 ]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: Welcome.world_lost/world_timeout, Control "rejoin", Restart
 #: the largest message any decoder accepts [bytes] (a 10,000-agent telemetry frame is ~1 MB)
 MAX_BYTES = 8 * 1024 * 1024
 MAX_ID = 2**31 - 1
@@ -282,12 +283,15 @@ class Join(_Message):
 
 @_message("welcome", nonce=STR, id=ID, tick=INT, t=FLOAT, model=STR, n_input=INT,
           tables=TABLES, formation=INT, clock=_choice("lockstep", "realtime"), speed=FLOAT,
-          watchdog=FLOAT, heartbeat=FLOAT)
+          watchdog=FLOAT, heartbeat=FLOAT, world_lost=_choice("exit", "wait"),
+          world_timeout=FLOAT)
 class Welcome(_Message):
     """The world's answer to a join: the agent's id, the law's tables in force (steering,
     repulsion, ..., dynamics), the formation sequence number they belong to, the clock
-    mode and speed (sim s per wall s, realtime), the stale-data watchdog [s sim time] and
-    the heartbeat period [s wall]."""
+    mode and speed (sim s per wall s, realtime), the stale-data watchdog [s sim time],
+    the heartbeat period [s wall], and what the agent does when the world's liveliness
+    token goes (failsafe at once, then ``exit`` after ``world_timeout`` [s wall] or
+    ``wait`` for a new world)."""
 
     nonce: str
     id: int
@@ -301,6 +305,8 @@ class Welcome(_Message):
     speed: float
     watchdog: float
     heartbeat: float
+    world_lost: str
+    world_timeout: float
 
 
 @_message("formation", seq=INT, apply_at=FLOAT, tables=TABLES)
@@ -325,7 +331,8 @@ class Ack(_Message):
     t: float
 
 
-ORDER_ACTIONS = ("formation", "net", "kill", "add", "pause", "resume")
+ORDER_ACTIONS = ("formation", "net", "kill", "hang", "cont", "add", "crash", "router",
+                 "pause", "resume")
 
 
 @_message("order", origin=STR, seq=INT, action=_choice(*ORDER_ACTIONS), apply_at=FLOAT,
@@ -337,8 +344,11 @@ class Order(_Message):
     ``formation``: ``args`` is a schedule change (``{"steering": {"mu": 5.0}}``) that every
     agent applies at ``apply_at`` [s sim]; ``net``: impairment keys (``latency``, ``loss``,
     ...) plus optional ``agent`` and ``path`` (sense|command|all); ``kill``: ``ids``;
-    ``add``: ``n``; ``pause``, ``resume``: none. ``forced``: sent past a failed pre-flight
-    check (flagged in the events). ``text``: the command as typed."""
+    ``hang``: ``ids`` and optional ``for`` [s sim] (SIGSTOP, SIGCONT after); ``cont``:
+    ``ids`` (SIGCONT); ``add``: ``n``; ``crash``: none (the world kills itself);
+    ``router``: ``down`` [s wall] (the launcher restarts it); ``pause``, ``resume``: none.
+    ``forced``: sent past a failed pre-flight check (flagged in the events). ``text``: the
+    command as typed."""
 
     origin: str
     seq: int
@@ -455,9 +465,10 @@ class Heartbeat(_Message):
     t: float
 
 
-@_message("control", id=ID, action=_choice("leave"), reason=STR)
+@_message("control", id=ID, action=_choice("leave", "rejoin"), reason=STR)
 class Control(_Message):
-    """The world tells an agent to leave (it was removed, or the run is over)."""
+    """The world tells an agent it was removed: ``leave`` (exit), or ``rejoin`` (it was
+    taken for hung: join again, asking for the same id)."""
 
     id: int
     action: str
@@ -469,6 +480,16 @@ class Spawn(_Message):
     """The world asks the launcher for agent processes with these ids (a fault adds them)."""
 
     ids: NDArray[np.int64]
+    t: float
+
+
+@_message("restart", role=_choice("router"), down=FLOAT, t=FLOAT)
+class Restart(_Message):
+    """The world asks the launcher to stop a process it started and start it again after
+    ``down`` [s wall] (a fault: the router restarts; sim time ``t``)."""
+
+    role: str
+    down: float
     t: float
 
 
@@ -576,7 +597,7 @@ EXAMPLES: dict[str, _Message] = {
     "join": Join(nonce="3f2a9c", requested_id=-1, pid=4242, host="ground-1"),
     "welcome": Welcome(nonce="3f2a9c", id=7, tick=0, t=0.0, model="point_mass", n_input=3,
                        tables=_TABLES, formation=0, clock="lockstep", speed=1.0, watchdog=1.0,
-                       heartbeat=0.1),
+                       heartbeat=0.1, world_lost="exit", world_timeout=3.0),
     "formation": Formation(seq=1, apply_at=30.0, tables=_TABLES),
     "ack": Ack(id=7, seq=1, state="received", t=30.0),
     "order": Order(origin="a41c", seq=3, action="formation", apply_at=31.0,
@@ -596,6 +617,7 @@ EXAMPLES: dict[str, _Message] = {
     "heartbeat": Heartbeat(id=7, seq=120, state="ok", t=4.2),
     "control": Control(id=7, action="leave", reason="removed by faults[0]"),
     "spawn": Spawn(ids=np.array([30, 31]), t=40.0),
+    "restart": Restart(role="router", down=2.0, t=40.0),
     "done": Done(t=100.0, reason="t_end"),
     "telemetry": Telemetry(tick=42, t=4.2, ids=np.array([0, 1]),
                            pos=np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),

@@ -96,6 +96,11 @@ class RecordWriter:
             self.f.flush()  # to the OS: a killed process loses nothing after this
             self.next_flush = now + self.flush_every
 
+    def flush(self) -> None:
+        """Everything appended so far to the OS (a process killed next loses none of it)."""
+        self.f.flush()
+        self.next_flush = self.clock() + self.flush_every
+
     def close(self) -> None:
         if not self.f.closed:
             self.f.flush()

@@ -23,7 +23,9 @@ Layout (see ``scenarios/README.md`` for the full key list)::
     [safety]       d_collision
     [[schedule]]   t, then changes to steering/walls/obstacles/repulsion/attraction/alignment
                    and dynamics.sigma, dynamics.u_c, dynamics.V_max
-    [[faults]]     t, and remove = k (or ids = [...]) or add = k (with init, spread, centre)
+    [[faults]]     t, and remove = k (or ids = [...], with how = leave|kill|hang, hang_for)
+                   or add = k (with init, spread, centre); swarm up only: crash = "world",
+                   router = "restart" (down), net = sense|command|all (latency, loss, ...)
     [network]      latency, jitter, loss, ge_p, ge_r, ge_loss, uplink_*, seed (distributed)
     [[links]]      agent, direction, and any of network's impairment keys for that agent
     [runtime]      clock, speed, deadline, watchdog, heartbeat, heartbeat_timeout, ...
@@ -43,7 +45,9 @@ from typing import Any
 from swarm_protocol.validate import ParameterError
 
 __all__ = [
+    "FAULT_NET",
     "LAW_TABLES",
+    "PROCESS_FAULTS",
     "Scenario",
     "ScenarioError",
     "Stage",
@@ -134,7 +138,16 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
                "add": (int, None),
                # where added agents appear (default: as [agents]); they keep min_spacing
                # from every agent already flying
-               "init": (str, None), "spread": (VEC3_OR_NUMBER, None), "centre": (VEC3, None)},
+               "init": (str, None), "spread": (VEC3_OR_NUMBER, None), "centre": (VEC3, None),
+               # how removed agents go (swarm up): told to leave, SIGKILL, or SIGSTOP
+               # (SIGCONT after hang_for [s sim], if given); the batch simulator removes them
+               "how": (str, "leave"), "hang_for": (NUMBER, None),
+               # process faults (swarm up only): crash = "world"; router = "restart" with
+               # down [s wall]; net = sense|command|all with impairment keys (and agent)
+               "crash": (str, None), "router": (str, None), "down": (NUMBER, 1.0),
+               "net": (str, None), "agent": (int, None),
+               "latency": (NUMBER, None), "jitter": (NUMBER, None), "loss": (NUMBER, None),
+               "ge_p": (NUMBER, None), "ge_r": (NUMBER, None), "ge_loss": (NUMBER, None)},
     # the distributed runtime (swarm up / swarm world); the batch simulator ignores these
     "network": {  # every link's impairment (world.core.impairment), scheduled in sim time
         "latency": (NUMBER, 0.0),  # [s] fixed delay, world -> agent (what it senses)
@@ -168,6 +181,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         # [s wall] a formation not acknowledged by every live agent by then has failed
         "order_deadline": (NUMBER, 10.0),
         "telemetry_dt": (NUMBER, 0.1),  # [s sim] telemetry period
+        # agent: the world's liveliness token gone -> failsafe at once; then "exit" after
+        # world_timeout [s wall] without a world, or "wait" (in failsafe) for a new one
+        "world_lost": (str, "exit"),
+        "world_timeout": (NUMBER, 3.0),
     },
 }
 #: tables whose contents a schedule entry may change (the law, not the vehicles)
@@ -447,14 +464,18 @@ def _check_values(fail, data: dict[str, Any]) -> None:
             fail(f"{where}.agent", f"must be an agent id >= 0, got {ln['agent']!r}")
     if rt["clock"] not in ("lockstep", "realtime"):
         fail("runtime.clock", f"unknown value {rt['clock']!r}; known: lockstep, realtime")
+    if rt["world_lost"] not in ("exit", "wait"):
+        fail("runtime.world_lost", f"unknown value {rt['world_lost']!r}; known: exit, wait")
     for key in ("speed", "deadline", "watchdog", "heartbeat", "heartbeat_timeout",
-                "join_timeout", "telemetry_dt", "order_deadline"):
+                "join_timeout", "telemetry_dt", "order_deadline", "world_timeout"):
         if not rt[key] > 0:
             fail(f"runtime.{key}", f"must be > 0, got {rt[key]!r}")
     for i, f in enumerate(data["faults"]):
-        kinds = [k for k in ("remove", "ids", "add") if f[k] is not None]
+        kinds = [k for k in FAULT_KINDS if f[k] is not None]
         if len(kinds) != 1:
-            fail(f"faults[{i}]", "needs exactly one of remove = k, ids = [...], add = k")
+            fail(f"faults[{i}]", "needs exactly one of remove = k, ids = [...], add = k, "
+                 'crash = "world", router = "restart", net = "sense|command|all"')
+        _check_fault(fail, f"faults[{i}]", f, kinds[0])
         if not 0 < f["t"] < top["t_end"]:
             fail(f"faults[{i}].t", f"must be inside (0, t_end), got {f['t']:g}")
         for k in ("remove", "add"):
@@ -465,6 +486,48 @@ def _check_values(fail, data: dict[str, Any]) -> None:
         if f["ids"] is not None and not all(isinstance(v, int) and not isinstance(v, bool)
                                             for v in f["ids"]):
             fail(f"faults[{i}].ids", f"must be whole numbers, got {f['ids']!r}")
+
+
+FAULT_KINDS = ("remove", "ids", "add", "crash", "router", "net")
+FAULT_HOW = ("leave", "kill", "hang")  # told to leave, SIGKILL, SIGSTOP
+FAULT_NET = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
+#: faults of processes and radio links: only the distributed runtime has them
+PROCESS_FAULTS = ("crash", "router", "net")
+
+
+def _check_fault(fail, where: str, f: dict, kind: str) -> None:
+    """One [[faults]] entry's keys: only those of its kind, each in range."""
+    own = {"remove": ("how", "hang_for"), "ids": ("how", "hang_for"),
+           "add": ("init", "spread", "centre"), "crash": (), "router": ("down",),
+           "net": ("agent", *FAULT_NET)}[kind]
+    defaults = {"how": "leave", "down": 1.0}
+    for k in ("how", "hang_for", "init", "spread", "centre", "down", "agent", *FAULT_NET):
+        if k not in own and f[k] is not None and f[k] != defaults.get(k):
+            fail(f"{where}.{k}", f"does not go with {kind} (its keys: "
+                 + (", ".join(own) or "none") + ")")
+    if f["how"] not in FAULT_HOW:
+        fail(f"{where}.how", f"unknown value {f['how']!r}; known: " + ", ".join(FAULT_HOW))
+    if f["hang_for"] is not None and (f["how"] != "hang" or not f["hang_for"] > 0):
+        fail(f"{where}.hang_for", 'needs how = "hang" and a time > 0 [s sim]')
+    if kind == "crash" and f["crash"] != "world":
+        fail(f"{where}.crash", f'unknown value {f["crash"]!r}; known: world')
+    if kind == "router" and f["router"] != "restart":
+        fail(f"{where}.router", f'unknown value {f["router"]!r}; known: restart')
+    if not f["down"] >= 0:
+        fail(f"{where}.down", f"must be >= 0 [s wall], got {f['down']!r}")
+    if kind == "net":
+        if f["net"] not in ("sense", "command", "all"):
+            fail(f"{where}.net", f"unknown value {f['net']!r}; known: all, command, sense")
+        if not any(f[k] is not None for k in FAULT_NET):
+            fail(where, "net needs at least one of " + ", ".join(FAULT_NET))
+        for k in ("latency", "jitter"):
+            if f[k] is not None and not f[k] >= 0:
+                fail(f"{where}.{k}", f"must be >= 0 [s], got {f[k]!r}")
+        for k in ("loss", "ge_p", "ge_r", "ge_loss"):
+            if f[k] is not None and not 0 <= f[k] <= 1:
+                fail(f"{where}.{k}", f"must be a probability in [0, 1], got {f[k]!r}")
+        if f["agent"] is not None and f["agent"] < 0:
+            fail(f"{where}.agent", f"must be an agent id >= 0, got {f['agent']!r}")
 
 
 # --------------------------------------------------------------------------------------

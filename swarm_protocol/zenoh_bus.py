@@ -35,6 +35,9 @@ def _config(mode: str, listen: list[str] | None = None,
         c.insert_json5("listen/endpoints", json.dumps(listen))
     if connect is not None:
         c.insert_json5("connect/endpoints", json.dumps(connect))
+    if mode == "client":  # a router that restarts is found again within 0.1-1 s
+        c.insert_json5("connect/retry", json.dumps(
+            {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}))
     return c
 
 
@@ -106,6 +109,9 @@ class ZenohBus:
 
         self._keep.append(self.session.liveliness().declare_subscriber(
             key_expr, deliver, history=True))
+
+    def connected(self) -> bool:
+        return any(True for _ in self.session.info.routers_zid())
 
     def close(self) -> None:
         if self.session.is_closed():

@@ -55,7 +55,10 @@ def test_every_swarm_command_in_compose_is_the_native_cli():
         args = parser.parse_args(argv)  # SystemExit on a flag the CLI does not have
         assert getattr(args, "connect", None) == "tcp/router:7447", argv
     world = parser.parse_args([_expand(w) for w in services["world"]["command"][1:]])
-    assert world.record == "/runs/flight.rec" and world.overrides == ["agents.n=12"]
+    # the world runs swarm up's default, the demo, with as many agents as there are replicas
+    replicas = _expand(str(services["agent"]["deploy"]["replicas"]))
+    assert world.record == "/runs/flight.rec" and world.overrides == [f"agents.n={replicas}"]
+    assert world.scenario == "demo" and (ROOT / "scenarios" / "demo.toml").exists()
     viewer = services["viewer"]["command"]
     help_text = subprocess.run([sys.executable, "-m", "rerun", "--help"], capture_output=True,
                                text=True, timeout=60).stdout

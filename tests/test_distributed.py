@@ -116,7 +116,7 @@ def test_sigkill_is_detected_within_a_second_and_a_new_process_joins(tmp_path):
 def test_a_hung_agent_is_detected_by_its_missing_heartbeat(tmp_path, clock, speed):
     """SIGSTOP keeps the process (and its liveliness token) alive: only the application
     heartbeat (runtime.heartbeat_timeout = 1 s) can tell. SIGCONT afterwards lets it see
-    it was removed and leave."""
+    it was removed and join again, as agent 2."""
     def stop(procs, d):
         procs.procs["agent-2"].send_signal(signal.SIGSTOP)
 
@@ -128,7 +128,9 @@ def test_a_hung_agent_is_detected_by_its_missing_heartbeat(tmp_path, clock, spee
                    driver, clock=clock, speed=speed)
     fails = [e for _, e in driver.events if e.kind == "fail" and e.agent == 2]
     assert fails and "heartbeat" in fails[0].text
-    assert 2 not in got["final"]["ids"] and got["n"] == 5
+    back = [e for _, e in driver.events if e.kind == "join" and "rejoined" in e.text]
+    assert [e.agent for e in back] == [2] and back[0].t > fails[0].t
+    assert got["final"]["ids"] == list(range(6))
     assert got["runtime"]["clock"] == clock
 
 

@@ -22,6 +22,7 @@ from swarm_protocol.messages import (
     EXAMPLES,
     MAX_BYTES,
     MESSAGES,
+    SCHEMA_VERSION,
     Command,
     DecodeError,
     Sense,
@@ -90,7 +91,8 @@ def _wire(name, **changes):
 @pytest.mark.parametrize(("payload", "reason"), [
     (b"\xc1", "not msgpack"),
     (msgpack.packb([1, 2]), "expected a map"),
-    (_wire("tick", v=2), "schema version 2"),
+    (_wire("tick", v=SCHEMA_VERSION + 1), f"schema version {SCHEMA_VERSION + 1}"),
+    (_wire("tick", v=SCHEMA_VERSION - 1), f"schema version {SCHEMA_VERSION - 1}"),
     (_wire("tick", type="nope"), "unknown type 'nope'"),
     (_wire("tick", extra=1), "extra: unknown field"),
     (_wire("tick", t="soon"), "tick: t: expected a number"),

@@ -136,7 +136,7 @@ def test_the_record_of_a_world_killed_with_sigkill_replays(tmp_path):
     endpoint = free_endpoint()
     drv = Driver(endpoint).at(3.0, lambda procs, d: procs.procs["world"].send_signal(
         signal.SIGKILL))
-    with pytest.raises(UpError, match="the world stopped"):
+    with pytest.raises(UpError, match="the world was killed by SIGKILL"):
         swarm_up("fig4_14_ring", ["agents.n=6", "t_end=20.0"], tmp_path, driver=drv)
     rec_path = tmp_path / "run" / "flight.rec"
     rec = read_record(rec_path)

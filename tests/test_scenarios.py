@@ -16,6 +16,7 @@ import pytest
 import scenarios
 from swarm.run import run_scenario
 from swarm_protocol.scenario import list_scenarios, load_scenario
+from tests.shapes import angular_gaps, cluster
 
 ALL = [p.stem for p in list_scenarios(scenarios.folder())]
 
@@ -43,11 +44,6 @@ def at(name, t):
     k = int(np.argmin(np.abs(np.asarray(r.t) - t)))
     assert abs(r.t[k] - t) < 1e-6, (r.t[k], t)
     return r.positions[k], r.ids[k]
-
-
-def angular_gaps(p, centre=(0.0, 0.0)):
-    a = np.sort(np.arctan2(p[:, 1] - centre[1], p[:, 0] - centre[0]))
-    return np.diff(np.concatenate([a, [a[0] + 2 * math.pi]]))
 
 
 def test_every_scenario_file_is_checked():
@@ -434,18 +430,8 @@ def test_fig5_15_addition_fifty_form_one_cluster():
     p, _ = at("fig5_15_addition", 80.0)
     assert p.shape[0] == 50
     assert np.linalg.norm(p.mean(0)) < 0.01
-    d = np.linalg.norm(p[:, None] - p[None], axis=-1)
-    np.fill_diagonal(d, np.inf)
-    assert d.min(axis=1).max() < 1.5
-    # connected: grow from one agent through links shorter than 1.5 m
-    seen, todo = {0}, [0]
-    while todo:
-        i = todo.pop()
-        for j in np.nonzero(d[i] < 1.5)[0]:
-            if j not in seen:
-                seen.add(int(j))
-                todo.append(int(j))
-    assert len(seen) == 50
+    nearest, reached = cluster(p, 1.5)  # every agent within 1.5 m of another, connected
+    assert nearest < 1.5 and reached == 50
 
 
 def test_fig5_16_cluster_passes_the_obstacles_and_forms_the_ring():

@@ -71,6 +71,7 @@ from swarm_protocol.messages import (
     Join,
     Order,
     OrderStatus,
+    Restart,
     Sense,
     Spawn,
     Status,
@@ -81,7 +82,7 @@ from swarm_protocol.messages import (
     encode,
 )
 from swarm_protocol.record import RecordWriter
-from swarm_protocol.scenario import Scenario, ScenarioError
+from swarm_protocol.scenario import FAULT_NET, Scenario, ScenarioError
 from swarm_protocol.validate import ParameterError, RunFailure
 from world.autopilot import Autopilots
 from world.core.build import initial_state
@@ -98,6 +99,10 @@ STATUS_DT = 0.5  # [s wall] the status for ground stations goes out this often
 RTO_MIN, RTO_MAX = 0.005, 1.0  # [s wall] bounds of the adaptive re-send timeout
 RTO_GAIN = 2.0  # the re-send timeout in smoothed round trips
 ACK_QUIET = 0.01  # [s wall] no acknowledgement for this long: the missing ones are lost
+#: [s wall] a liveliness token gone this long, with the router still there, is a dead
+#: process (a router that went away takes every token with it: that is no agent's failure)
+TOKEN_CONFIRM = 0.1
+LINK_CHECK = 0.1  # [s wall] how often the world asks whether its router is there
 NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
 NET_PATHS = {"sense": (DOWN, UP), "command": (CMD_DOWN, CMD_UP),
              "all": (DOWN, UP, CMD_DOWN, CMD_UP)}
@@ -203,6 +208,8 @@ class _Stats:
     cmd_lost: int = 0
     failsafe: int = 0
     unanswered: int = 0  # sense messages delivered whose command never came
+    from_removed: int = 0  # messages from agents already removed (a hung one's backlog)
+    outages: list = field(default_factory=list)  # [s wall] each router outage
     #: [s wall] sense sent -> its command back (per command), and, in realtime, how late a
     #: packet left against its scheduled arrival (the injected latency's fidelity)
     loop: list = field(default_factory=list)
@@ -231,6 +238,14 @@ class World:
         self.joins: list[Join] = []  # waiting for the next tick
         self.by_nonce: dict[str, int] = {}  # join requests answered (a resend is no new agent)
         self.failed: dict[int, str] = {}  # id -> reason, removed at the next tick
+        self.hung: set[int] = set()  # failed by a silent heartbeat: told to rejoin
+        self.token_lost: dict[int, float] = {}  # id -> wall time its token went
+        self.departed: dict[int, Array] = {}  # removed agents' last states (a rejoin)
+        self.told: dict[int, tuple[bytes, float]] = {}  # removed: (Control, wall time)
+        self.cont_at: list[tuple[float, list[int]]] = []  # [s sim] SIGCONT due
+        self.next_link_check = 0.0
+        self.resend_sense = False  # after an outage: re-send this tick's sense messages
+        self.last_sense: dict[int, tuple[int, bytes]] = {}  # agent -> (tick, payload)
         self.failsafe: set[int] = set()  # agents whose vehicle is in failsafe
         self.collided: set[tuple[int, int]] = set()
         #: (agent, tick) -> wall time its sense message went out, until the command comes
@@ -253,6 +268,7 @@ class World:
         self.orders: dict[tuple[str, int], _Order] = {}
         self.cmd_down, self.cmd_up = DelayLine(), DelayLine()  # the command path in flight
         self.paused = False
+        self.crash_due = False  # a console's crash order: after its answer has gone out
         #: the flight record: every tick's states and commands, the events, the result
         self.recorder = RecordWriter(cfg.record, clock) if cfg.record else None
         #: live telemetry in rerun (None: off)
@@ -272,7 +288,8 @@ class World:
             bus.subscribe(expr, self.inbox)
         bus.watch(k.alive("agent", "*"), self.inbox)
         bus.token(k.alive("world", "0"))
-        for key in (k.tick, k.spawn, k.done, k.telemetry, k.event, k.status, k.order):
+        for key in (k.tick, k.spawn, k.restart, k.done, k.telemetry, k.event, k.status,
+                    k.order):
             bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
 
     # ---------------------------------------------------------------- messages
@@ -296,10 +313,12 @@ class World:
         key, payload = item
         if isinstance(payload, bool):  # a liveliness token appeared or vanished
             ident = id_from_key(key, "agent")
-            if not payload and ident is not None and ident.isdigit():
+            if ident is not None and ident.isdigit():
                 a = int(ident)
-                if a in self.agents and self.agents[a].live and a not in self.failed:
-                    self.failed[a] = "process gone (liveliness token lost)"
+                if payload:
+                    self.token_lost.pop(a, None)
+                elif a in self.agents and self.agents[a].live and a not in self.failed:
+                    self.token_lost.setdefault(a, self.clock())  # confirmed in _liveness
             return
         if key == self.keys.gs_cmd:
             self._on_order(payload)
@@ -328,7 +347,11 @@ class World:
             msg = decode(payload, (Command, Heartbeat))
             if str(msg.id) != sender:
                 raise DecodeError(f"{msg.TYPE}: id: {msg.id} on agent {sender}'s key")
-            if msg.id not in self.agents or not self.agents[msg.id].live:
+            if msg.id in self.agents and not self.agents[msg.id].live:
+                self.stats.from_removed += 1  # late, from an agent already removed:
+                self._tell_again(msg.id)  # its leave or rejoin may have been lost
+                return
+            if msg.id not in self.agents:
                 raise DecodeError(f"{msg.TYPE}: id: unknown agent id {msg.id}")
             if isinstance(msg, Command) and msg.mavlink:
                 if self.autopilots is None:
@@ -378,13 +401,62 @@ class World:
             item = self.inbox.get(0) if limit is None or n < limit else None
 
     def _check_heartbeats(self) -> None:
+        """Failures: a token gone for TOKEN_CONFIRM with the router there (a dead process),
+        a heartbeat silent for runtime.heartbeat_timeout (a hung one). A router that went
+        away is no agent's failure: sim time holds until it is back (:meth:`_outage`)."""
         now = self.clock()
+        if not self._confirm_tokens():
+            return
         for a, ag in self.agents.items():
             if (ag.live and a not in self.failed
                     and now - ag.last_seen > self.rt["heartbeat_timeout"]):
                 self.failed[a] = (f"no heartbeat for {now - ag.last_seen:.2f} s "
                                   f"(hung, runtime.heartbeat_timeout = "
                                   f"{self.rt['heartbeat_timeout']:g} s)")
+                self.hung.add(a)
+
+    def _confirm_tokens(self) -> bool:
+        """Tokens gone for TOKEN_CONFIRM with the router there: those agents failed. False
+        when the router had gone (the outage has been waited out)."""
+        now = self.clock()
+        if now >= self.next_link_check or self.token_lost:
+            self.next_link_check = now + LINK_CHECK
+            if not self.bus.connected():
+                self._outage()
+                return False
+        for a, lost in list(self.token_lost.items()):
+            ag = self.agents.get(a)
+            if ag is None or not ag.live or a in self.failed:
+                del self.token_lost[a]
+            elif now - lost >= TOKEN_CONFIRM:
+                del self.token_lost[a]
+                self.failed[a] = "process gone (liveliness token lost)"
+        return True
+
+    def _outage(self) -> None:
+        """The router is gone: hold sim time, then, once it is back, give every live agent
+        a heartbeat timeout to be heard again (their sessions reconnect on their own)."""
+        start = self.clock()
+        self._event("router_lost", -1, f"router at {self.cfg.connect} lost at t = "
+                    f"{self.t:g} s: sim time holds")
+        while not self.bus.connected():
+            time.sleep(0.05)
+        back = self.clock()
+        self.token_lost.clear()
+        grace = back + self.rt["heartbeat_timeout"]
+        live = [a for a, ag in self.agents.items() if ag.live]
+        while self.clock() < grace and any(self.agents[a].last_seen < back for a in live):
+            self.pump(0.05)
+        now = self.clock()
+        for a in live:  # the outage is no silence of theirs
+            self.agents[a].last_seen = max(self.agents[a].last_seen, now)
+        self.token_lost.clear()
+        if self.wall0 is not None and self.cfg.clock == "realtime":
+            self.wall0 += now - start  # the wall clock paused with sim time
+        self.stats.outages.append(now - start)
+        self.resend_sense = True  # lockstep: this tick's sense messages may be lost
+        self._event("router_back", -1, f"router back after {back - start:.2f} s; "
+                    f"{len(live)} agents heard again; sim time runs at t = {self.t:g} s")
 
     # ---------------------------------------------------------------- joining
 
@@ -407,7 +479,8 @@ class World:
             nonce=nonce, id=agent_id, tick=self.tick, t=self.t, model=self.model.name,
             n_input=self.law.n_input, tables=self.tables, formation=self.formation,
             clock=self.cfg.clock, speed=self.cfg.speed, watchdog=self.rt["watchdog"],
-            heartbeat=self.rt["heartbeat"])))
+            heartbeat=self.rt["heartbeat"], world_lost=self.rt["world_lost"],
+            world_timeout=self.rt["world_timeout"])))
 
     def _admit(self, wanted: list[int], timeout: float, what: str) -> None:
         """Welcome joiners into the ids ``wanted`` (the requested id if free, else the
@@ -680,6 +753,8 @@ class World:
         self._event(kind, -1, f"order {o.seq} {o.text!r} {rec.state}{flag}: {rec.text}",
                     order=o.seq, forced=o.forced)
         self._publish_order(key)
+        if self.crash_due:
+            self.crash()
 
     def _execute(self, o: Order) -> _Order:
         """Carry out an order (formations: accept it for its tick); ParameterError
@@ -695,21 +770,23 @@ class World:
                           f"{t_apply:g} s")
         if o.action == "net":
             return _Order(o, "applied", text=self._set_net(a))
-        if o.action == "kill":
+        if o.action in ("kill", "hang", "cont"):
             ids = a.get("ids")
             if not isinstance(ids, list) or not ids or not all(type(i) is int for i in ids):
                 raise ParameterError("ids", f"must be a list of agent ids, got {ids!r}")
             for i in ids:
                 if i not in self.agents or not self.agents[i].live:
                     raise ParameterError("ids", f"no live agent with id {i}")
-            for i in ids:
-                ag = self.agents[i]
-                if ag.host == self.host:
-                    with contextlib.suppress(ProcessLookupError, PermissionError):
-                        os.kill(ag.pid, signal.SIGKILL)
-                else:  # on another host: told to leave
-                    self._leave(i, "killed from the console")
-            return _Order(o, "applied", text=f"SIGKILL to agents {ids}")
+                if o.action != "kill" and self.agents[i].host != self.host:
+                    raise ParameterError("ids", f"agent {i} runs on {self.agents[i].host}: "
+                                         f"the world signals processes on {self.host} only")
+            hang_for = a.get("for")
+            if o.action == "hang" and hang_for is not None and (
+                    isinstance(hang_for, bool) or not isinstance(hang_for, int | float)
+                    or not hang_for > 0):
+                raise ParameterError("for", f"must be a time > 0 [s sim], got {hang_for!r}")
+            return _Order(o, "applied", text=self._signal(o.action, ids, "the console",
+                                                          hang_for))
         if o.action == "add":
             n = a.get("n")
             if type(n) is not int or not 1 <= n <= 1000:
@@ -718,6 +795,14 @@ class World:
             self.bus.put(self.keys.spawn, encode(Spawn(ids=np.arange(first, first + n),
                                                        t=self.t)))
             return _Order(o, "applied", text=f"{n} agent processes asked for")
+        if o.action == "crash":
+            self.crash_due = True  # after the answer has gone out
+            return _Order(o, "applied", text=f"the world crashes at t = {self.t:g} s")
+        if o.action == "router":
+            down = a.get("down", 1.0)
+            if isinstance(down, bool) or not isinstance(down, int | float) or not down >= 0:
+                raise ParameterError("down", f"must be a time >= 0 [s wall], got {down!r}")
+            return _Order(o, "applied", text=self._restart_router(float(down)))
         if o.action in ("pause", "resume"):
             self.paused = o.action == "pause"
             return _Order(o, "applied", text=f"{'paused' if self.paused else 'running'} at "
@@ -799,11 +884,85 @@ class World:
             self.wall0 += self.clock() - start  # the wall clock paused with it
         self.log(f"resumed at t = {self.t:g} s")
 
+    # ---------------------------------------------------------------- faults
+
+    def _signal(self, how: str, ids: list[int], by: str, hang_for: float | None = None
+                ) -> str:
+        """SIGKILL (kill), SIGSTOP (hang; SIGCONT after ``hang_for`` [s sim]) or SIGCONT
+        (cont) to agent processes on this host; an agent elsewhere is told to leave
+        instead of killed. The world finds out as it would about a real failure."""
+        sig = {"kill": signal.SIGKILL, "hang": signal.SIGSTOP, "cont": signal.SIGCONT}[how]
+        done, told = [], []
+        for i in ids:
+            ag = self.agents[i]
+            if ag.host == self.host:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.kill(ag.pid, sig)
+                done.append(i)
+            else:
+                self._leave(i, f"killed by {by}")
+                told.append(i)
+        text = f"{sig.name} to agents {done}" if done else ""
+        if how == "hang" and hang_for is not None:
+            self.cont_at.append((self.t + hang_for, done))
+            text += f", SIGCONT at t = {self.t + hang_for:g} s"
+        if told:
+            text += ("; " if text else "") + f"agents {told} on other hosts told to leave"
+        self._event("fault", -1, f"{text} ({by})")
+        return text
+
+    def _conts_due(self, t: float) -> None:
+        due = [ids for t_c, ids in self.cont_at if t_c <= t + 1e-9]
+        if due:
+            self.cont_at = [c for c in self.cont_at if c[0] > t + 1e-9]
+            for ids in due:
+                for i in ids:
+                    ag = self.agents.get(i)
+                    if ag is not None and ag.host == self.host:
+                        with contextlib.suppress(ProcessLookupError, PermissionError):
+                            os.kill(ag.pid, signal.SIGCONT)
+                self._event("fault", -1, f"SIGCONT to agents {ids} (hang_for over)")
+
+    def _restart_router(self, down: float) -> str:
+        self.bus.put(self.keys.restart, encode(Restart(role="router", down=down, t=self.t)))
+        text = f"the launcher asked to restart the router ({down:g} s down)"
+        self._event("fault", -1, text)
+        return text
+
+    def crash(self) -> None:
+        """A crash on purpose: the flight record is flushed (so it shows the run up to
+        here), then SIGKILL to itself: no Done, no result, the liveliness token goes."""
+        self._event("fault", -1, f"the world crashes at t = {self.t:g} s (SIGKILL)")
+        if self.recorder is not None:
+            self.recorder.flush()
+        time.sleep(0.2)  # the order's answer and the event leave the session first
+        os.kill(os.getpid(), signal.SIGKILL)
+
     def fault(self, t: float, event: dict, x: Array, ids: NDArray[np.int64]) -> None:
         self.t = t
-        if event["event"] == "remove":
+        kind = event["event"]
+        f = self.sc["faults"][event["fault"]]
+        by = f"faults[{event['fault']}]"
+        if kind == "remove":
             for a in event["ids"]:
                 self._leave(a, "removed by the scenario's fault schedule")
+            return
+        if kind in ("kill", "hang"):
+            live = [a for a in event["ids"] if a in self.agents and self.agents[a].live]
+            self._signal(kind, live, by, f["hang_for"])
+            return
+        if kind == "crash":
+            self.crash()
+            return
+        if kind == "router":
+            self._restart_router(f["down"])
+            return
+        if kind == "net":
+            changes = {k: f[k] for k in FAULT_NET if f[k] is not None}
+            if f["agent"] is not None:
+                changes["agent"] = f["agent"]
+            text = self._set_net({"path": f["net"], **changes})
+            self._event("fault", -1, f"{text} ({by})")
             return
         new = [int(a) for a in event["ids"]]
         self.bus.put(self.keys.spawn, encode(Spawn(ids=np.array(new), t=t)))
@@ -811,12 +970,22 @@ class World:
         for a in new:
             self._event("join", a, f"agent {a} joined (pid {self.agents[a].pid})")
 
-    def _leave(self, a: int, reason: str) -> None:
+    def _leave(self, a: int, reason: str, rejoin: bool = False) -> None:
         if a in self.agents:
             self.agents[a].live = False
         if self.autopilots is not None:
             self.autopilots.remove(a)
-        self.bus.put(self.keys.ctl(a), encode(Control(id=a, action="leave", reason=reason)))
+        payload = encode(Control(id=a, action="rejoin" if rejoin else "leave", reason=reason))
+        self.told[a] = (payload, self.clock())
+        self.bus.put(self.keys.ctl(a), payload)
+
+    def _tell_again(self, a: int) -> None:
+        """A removed agent still talks (its link was cut when it was told): once a second,
+        tell it again."""
+        told = self.told.get(a)
+        if told is not None and self.clock() - told[1] >= 1.0:
+            self.told[a] = (told[0], self.clock())
+            self.bus.put(self.keys.ctl(a), told[0])
 
     def membership(self, t, x, ids, u, next_id):
         events = []
@@ -824,24 +993,45 @@ class World:
         if gone:
             keep = ~np.isin(ids, gone)
             for a in gone:
+                self.departed[a] = x[ids == a][0].copy()
                 self._event("fail", a, f"agent {a} removed: {self.failed[a]}")
-                self._leave(a, self.failed[a])
+                self._leave(a, self.failed[a], rejoin=a in self.hung)
             events.append({"t": t, "event": "fail", "ids": gone})
             x, ids, u = x[keep], ids[keep], u[keep]
         self.failed.clear()
+        self.hung.clear()
         if self.joins:
-            k = len(self.joins)
-            new_ids = list(range(next_id, next_id + k))
-            where = dict(self.sc["agents"])
-            new = initial_state(where, self.model, k, self.rng_join, self.mparams,
-                                avoid=self.model.positions(x))
+            # a removed agent that asks for its id back (it was hung, and runs again)
+            # returns where it left the swarm, unless another has come that close since
+            back = [j.requested_id for j in self.joins if j.requested_id in self.departed
+                    and not self.agents[j.requested_id].live]
+            back = sorted(set(back))
+            k = len(self.joins) - len(back)
+            new_ids = back + list(range(next_id, next_id + k))
+            rows = []
+            pos = self.model.positions(x)
+            spacing = max(self.sc["agents"]["min_spacing"],
+                          2 * self.sc["safety"]["d_collision"])
+            for a in back:
+                row = self.departed.pop(a)
+                p = self.model.positions(row[None])[0]
+                if pos.shape[0] and np.sqrt(((pos - p) ** 2).sum(1)).min() < spacing:
+                    row = initial_state(dict(self.sc["agents"]), self.model, 1,
+                                        self.rng_join, self.mparams, avoid=pos)[0]
+                rows.append(row)
+            if k:
+                rows.extend(initial_state(dict(self.sc["agents"]), self.model, k,
+                                          self.rng_join, self.mparams, avoid=pos))
             self._admit(new_ids, self.rt["join_timeout"], "join")
             for a in new_ids:
-                self._event("join", a, f"agent {a} joined mid-run (pid {self.agents[a].pid})")
+                self._event("join", a, f"agent {a} {'rejoined' if a in back else 'joined'} "
+                            f"mid-run (pid {self.agents[a].pid})")
             events.append({"t": t, "event": "join", "ids": new_ids})
-            x = np.concatenate([x, new])
+            x = np.concatenate([x, np.array(rows)])
             ids = np.concatenate([ids, np.array(new_ids, dtype=np.int64)])
-            u = np.concatenate([u, np.zeros((k, u.shape[1]))])
+            u = np.concatenate([u, np.zeros((len(new_ids), u.shape[1]))])
+            order = np.argsort(ids, kind="stable")  # rows by id (a rejoiner's is lower):
+            x, ids, u = x[order], ids[order], u[order]  # neighbour ids go out ascending
             next_id += k
         return x, ids, u, next_id, events
 
@@ -900,6 +1090,7 @@ class World:
                 "commands_received": s.cmd_received, "commands_lost": s.cmd_lost,
                 "commands_unanswered": s.unanswered,
                 "failsafe_ticks": s.failsafe, "ticks": self.tick,
+                "from_removed": s.from_removed, "outages": list(s.outages),
                 "wall_s": getattr(self, "wall_run", 0.0),
                 "loop_ms": _percentiles(s.loop), "delivery_error_ms":
                 _percentiles(s.delivery_error),
@@ -964,6 +1155,7 @@ class _Source:
         realtime = w.cfg.clock == "realtime"
         for a, (arrival, tick, _, payload) in latest.items():
             w.bus.put(w.keys.sense(a), payload)
+            w.last_sense[a] = (tick, payload)
             now = w.clock()
             w.sent_at[(a, tick)] = now
             if realtime and len(w.stats.delivery_error) < _SAMPLES:
@@ -979,11 +1171,18 @@ class _Source:
                        if (a, k) in w.sent_at and a not in w.failed]
             if not missing:
                 return
+            if w.resend_sense:  # a router outage may have lost them: again, same tick
+                w.resend_sense = False
+                for a in missing:
+                    if a in w.last_sense and w.last_sense[a][0] == expected[a]:
+                        w.bus.put(w.keys.sense(a), w.last_sense[a][1])
+                deadline = w.clock() + w.rt["deadline"]
             left = deadline - w.clock()
             if left <= 0:
                 w.stats.late += len(missing)
                 return
-            w.pump(min(left, 0.05))
+            w.pump(min(left, 0.02 if w.token_lost else 0.05))
+            w._confirm_tokens()  # a dead agent's command is not waited for
 
     def _apply(self, t: float, u: Array) -> Array:
         """Commands whose uplink delivered them by t, into the rows of u (a copy); then a
@@ -1012,6 +1211,7 @@ class _Source:
         w.t, w.tick = t, round(t / w.period)
         w.pump(0.0)
         w.hold()
+        w._conts_due(t)
         if w.cfg.clock == "realtime":
             self._pace(t)
         w.pump(0.0)

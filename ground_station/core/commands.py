@@ -54,6 +54,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "net": ("latency=100ms jitter=20ms loss=0.2 [agent=ID] [path=sense|command|all]",
             "change the injected network impairment now"),
     "kill": ("ID [ID ...]", "SIGKILL agent processes (a failure the swarm must absorb)"),
+    "hang": ("ID [ID ...] [for=5s]", "SIGSTOP agent processes (hung: their heartbeat stops), "
+             "SIGCONT after for= sim seconds; they rejoin"),
+    "cont": ("ID [ID ...]", "SIGCONT hung agent processes (they rejoin)"),
+    "crash": ("world", "crash the world process (SIGKILL): the agents go failsafe"),
+    "router": ("restart [down=1s]", "stop the router and start it again after down= wall "
+               "seconds (swarm up): every client reconnects"),
     "add": ("N", "start N new agent processes that join the swarm"),
     "setpoint": ("ID vx=M/S vy=M/S [yaw=DEG] | ID x=M y=M",
                  "a UAV flies this velocity (or toward this point) instead of its guidance "
@@ -68,7 +74,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                 "law in force or with these changes"),
     "history": ("", "the commands of this session and their delivery"),
     "help": ("[COMMAND]", "this help"),
-    "quit": ("", "leave the console (the swarm runs on)"),
+    "quit": ("", "leave the console (the swarm runs on; under swarm up it stops)"),
 }
 
 #: the console's pattern names -> (steering kind, a check on the parameters)
@@ -308,6 +314,33 @@ def parse(line: str, tables: Mapping[str, Any] | None = None) -> Parsed:
         if not rest:
             raise CommandError("kill: give the agent ids")
         return Parsed(verb, text, args={"ids": [_id("kill", w) for w in rest]})
+    if verb in ("hang", "cont"):
+        words = [w for w in rest if not w.startswith("for=")]
+        if not words:
+            raise CommandError(f"{verb}: give the agent ids")
+        args: dict[str, Any] = {"ids": [_id(verb, w) for w in words]}
+        for _k, v in _pairs([w for w in rest if w.startswith("for=")], verb):
+            if verb == "cont":
+                raise CommandError("cont: for=: only hang takes a time")
+            args["for"] = number("for", v)
+            if not args["for"] > 0:
+                raise CommandError(f"for: {v!r}: must be > 0 [s sim]")
+        return Parsed(verb, text, args=args)
+    if verb == "crash":
+        if rest != ["world"]:
+            raise CommandError("crash: use crash world")
+        return Parsed(verb, text, args={})
+    if verb == "router":
+        if not rest or rest[0] != "restart":
+            raise CommandError("router: use router restart [down=1s]")
+        args = {"down": 1.0}
+        for k, v in _pairs(rest[1:], "router restart"):
+            if k != "down":
+                raise CommandError(f"router restart: {k}=: unknown; known: down=")
+            args["down"] = number("down", v)
+            if not args["down"] >= 0:
+                raise CommandError(f"down: {v!r}: must be >= 0 [s wall]")
+        return Parsed(verb, text, args=args)
     if verb == "add":
         if len(rest) != 1:
             raise CommandError("add: give how many agents (add 5)")

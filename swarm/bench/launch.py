@@ -1,0 +1,92 @@
+"""``swarm bench launch``: the demo as a user launches it, and its faults, in one run.
+
+* ``demo``: ``swarm up`` (router, world, one process per agent; headless) of the demo
+  scenario with 30 agents, realtime at 20 Hz, for 30 s of sim time. Figures: commands
+  lost, late and unanswered (all three 0 is the target), the sense -> command loop p50 /
+  p99 against the control period (``loop_p99_vs_period``, < 1 keeps up), the injected
+  delivery's error, and the wall time against sim time (``wall_vs_sim``, 1.0 is realtime:
+  the baseline is the clock itself).
+* ``faults``: the same launcher, lockstep, 12 agents of Fig. 4.14's ring with a fault from
+  the scenario's fault schedule: a SIGSTOPped agent and how long its heartbeat had been
+  silent when the world removed it (``runtime.heartbeat_timeout`` = 1 s is the floor:
+  ``hang_detect_vs_floor``), and a router restart with ``down`` = 0.5 s and how long the
+  world's outage lasted (the launcher's restart, the router's start and every client's
+  reconnection: ``router_outage_vs_down``), and how many agents it lost (0 is right).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from swarm.up import up_scenario
+
+__all__ = ["bench_launch", "table"]
+
+
+def bench_demo(n: int = 30, t_end: float = 30.0) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = up_scenario("demo", [f"agents.n={n}", f"t_end={t_end}"], Path(tmp) / "run")
+    rt = out["runtime"]
+    period = 0.05
+    loop = rt["loop_ms"] or {"p50": float("nan"), "p99": float("nan")}
+    err = rt["delivery_error_ms"] or {"p50": float("nan"), "p99": float("nan")}
+    return {"agents": n, "t_end": t_end, "clock": rt["clock"],
+            "commands_lost": rt["commands_lost"], "late_commands": rt["late_commands"],
+            "commands_unanswered": rt["commands_unanswered"],
+            "commands_received": rt["commands_received"],
+            "failsafe_ticks": rt["failsafe_ticks"], "collisions": out["metrics"]["collisions"],
+            "loop_p50_ms": loop["p50"], "loop_p99_ms": loop["p99"],
+            "loop_p99_vs_period": loop["p99"] / (1e3 * period),
+            "delivery_error_p50_ms": err["p50"], "delivery_error_p99_ms": err["p99"],
+            "wall_s": rt["wall_s"], "wall_vs_sim": rt["wall_s"] / t_end}
+
+
+_RING = ["agents.n=12", "t_end=12.0", "control.dt=0.04"]
+
+
+def _event_t(out: dict, kind: str) -> list[dict]:
+    return [e for e in out["events"] if e["event"] == kind and "agent" in e]
+
+
+def bench_faults() -> dict[str, Any]:
+    """Each fault once, from the scenario's fault schedule; the delays are the world's own
+    measurements (the heartbeat silence it reports, the outage it held sim time for)."""
+    res: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = up_scenario("fig4_14_ring", [*_RING, 'faults=[{t = 4.0, ids = [3], how = "hang"}]'],
+                          Path(tmp) / "hang")
+        (fail,) = _event_t(out, "fail")
+        silent = float(fail["text"].split("no heartbeat for ")[1].split(" s")[0])
+        res["hang_detect_ms"] = 1e3 * silent
+        res["hang_detect_vs_floor"] = silent / 1.0
+        out = up_scenario("fig4_14_ring", [*_RING, 'faults=[{t = 4.0, router = "restart", '
+                                           'down = 0.5}]'], Path(tmp) / "router")
+        (outage,) = out["runtime"]["outages"]
+        res["router_outage_ms"] = 1e3 * outage
+        res["router_outage_vs_down"] = outage / 0.5
+        res["router_run_agents_lost"] = len(_event_t(out, "fail"))
+    return res
+
+
+def bench_launch(quick: bool = False) -> dict[str, Any]:
+    out: dict[str, Any] = {"what": "launch"}
+    out["demo"] = bench_demo(n=10 if quick else 30, t_end=10.0 if quick else 30.0)
+    out["faults"] = bench_faults()
+    return out
+
+
+def table(result: dict) -> str:
+    d, f = result["demo"], result["faults"]
+    return "\n".join([
+        f"demo, {d['agents']} agents, {d['clock']} 20 Hz, {d['t_end']:g} s: commands lost "
+        f"{d['commands_lost']}, late {d['late_commands']}, unanswered "
+        f"{d['commands_unanswered']} of {d['commands_received']}; loop p50 / p99 "
+        f"{d['loop_p50_ms']:.1f} / {d['loop_p99_ms']:.1f} ms ({d['loop_p99_vs_period']:.2f} "
+        f"of the period); delivery error p50 / p99 {d['delivery_error_p50_ms']:.1f} / "
+        f"{d['delivery_error_p99_ms']:.1f} ms; wall / sim {d['wall_vs_sim']:.3f}; "
+        f"collisions {d['collisions']}",
+        f"hung agent seen after {f['hang_detect_ms']:.0f} ms (heartbeat_timeout 1 s: "
+        f"{f['hang_detect_vs_floor']:.2f}x); router down 0.5 s: outage {f['router_outage_ms']:.0f}"
+        f" ms ({f['router_outage_vs_down']:.2f}x), agents lost {f['router_run_agents_lost']}"])

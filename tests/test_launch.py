@@ -1,0 +1,288 @@
+"""`swarm up` as the main job, and fault injection (issue 8): the demo, the console on the
+terminal, the fault schedule and the console's faults, on real processes and a real zenoh
+router on 127.0.0.1, lockstep unless said.
+
+* Fig. 5.14 distributed: 10 of 30 agent processes SIGKILLed; the 20 survivors re-form one
+  evenly spaced ring (the batch test's tolerances: radius 2 %, gaps 10 %), no collision;
+* Fig. 5.15 distributed: 20 new processes join a cluster of 30; one cluster of 50;
+* a hung agent (SIGSTOP) is removed for its silent heartbeat and rejoins after SIGCONT;
+* the world crashes: every agent goes failsafe and exits by itself, no orphan remains,
+  `swarm up` says so and exits non-zero;
+* the router restarts: every client reconnects, sim time holds meanwhile, and the lockstep
+  run ends exactly as the batch simulator's (1e-9 relative);
+* the console of `swarm up` in a pseudo-terminal: status, hang, quit stops everything.
+"""
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pexpect
+import pytest
+
+from ground_station.core.commands import CommandError, parse
+from swarm.run import run_scenario
+from swarm.sinks import Sinks, launch_sinks
+from swarm.up import UpError, free_endpoint
+from swarm_protocol.scenario import ScenarioError
+from tests.runtime_util import Driver, batch_json, rel_diff, scenario, swarm_up
+from tests.shapes import angular_gaps, cluster
+
+
+def _orphans(endpoint):
+    left = subprocess.run(["pgrep", "-f", endpoint], capture_output=True, text=True)
+    return left.stdout.strip()
+
+
+# ------------------------------------------------------------------ the demo (batch)
+
+
+def test_the_demo_shows_four_patterns_without_a_collision():
+    """`swarm up`'s default ("demo"): a double ring at r -/+ sqrt(mu) = 3.27 / 6.73 m with
+    10 agents on each (within 0.1 m), one cluster about the origin (the 0D attractor), one
+    ring of 4 m (within 0.1 m: repulsion holds it slightly out), the Hopf limit cycle of
+    sqrt(16) = 4 m (within 0.05 m); no pair closer than d_collision, the actuator limit
+    (5 N) never exceeded."""
+    out = run_scenario(scenario("demo")).to_json()
+    st = out["stages"]
+    assert [s["steering"]["kind"] for s in st] == ["pitchfork_ring", "point",
+                                                   "pitchfork_ring", "hopf"]
+    rings = st[0]["pattern"]["groups"]
+    assert [g["count"] for g in rings] == [10, 10]
+    np.testing.assert_allclose([g["mean_radius"] for g in rings], [3.268, 6.732], atol=0.1)
+    (cluster,) = st[1]["pattern"]["groups"]
+    assert cluster["kind"] == "point" and cluster["count"] == 20
+    assert np.linalg.norm(cluster["mean_position"]) < 0.5
+    assert abs(st[2]["pattern"]["groups"][0]["mean_radius"] - 4.0) < 0.1
+    (cycle,) = st[3]["pattern"]["groups"]
+    assert cycle["kind"] == "limit_cycle" and abs(cycle["mean_radius"] - 4.0) < 0.05
+    assert out["metrics"]["collisions"] == 0
+    assert out["metrics"]["max_control_force"] <= 5.0 + 1e-9
+
+
+# ------------------------------------------------------------------ faults: the schema
+
+
+@pytest.mark.parametrize(("fault", "where"), [
+    ('{t = 5.0, remove = 2, how = "hung"}', "faults[0].how: unknown value 'hung'"),
+    ('{t = 5.0, remove = 2, hang_for = 3.0}', 'faults[0].hang_for: needs how = "hang"'),
+    ('{t = 5.0, crash = "router"}', "faults[0].crash: unknown value 'router'"),
+    ('{t = 5.0, router = "reboot"}', "faults[0].router: unknown value 'reboot'"),
+    ('{t = 5.0, router = "restart", down = -1.0}', "faults[0].down: must be >= 0"),
+    ('{t = 5.0, net = "sense"}', "faults[0]: net needs at least one of latency"),
+    ('{t = 5.0, net = "uplink", loss = 0.5}', "faults[0].net: unknown value 'uplink'"),
+    ('{t = 5.0, net = "all", loss = 1.5}', "faults[0].loss: must be a probability"),
+    ('{t = 5.0, add = 2, loss = 0.5}', "faults[0].loss: does not go with add"),
+    ('{t = 5.0, crash = "world", remove = 2}', "faults[0]: needs exactly one of"),
+])
+def test_a_bad_fault_entry_names_its_key(fault, where):
+    with pytest.raises(ScenarioError, match=where.replace("(", r"\(").replace("[", r"\[")):
+        scenario("fig4_14_ring", [f"faults=[{fault}]"])
+
+
+def test_the_batch_simulator_notes_process_faults_and_removes_killed_agents():
+    """A world crash, a router restart and a radio change are process faults: the batch
+    run records each with a note and goes on; agents killed or hung are removed at once,
+    as `remove` would (the same random pick)."""
+    faults = ('faults=[{t = 1.0, crash = "world"}, {t = 1.5, router = "restart"}, '
+              '{t = 2.0, net = "all", loss = 0.5}, {t = 2.5, remove = 2, how = "kill"}, '
+              '{t = 3.0, ids = [0], how = "hang", hang_for = 1.0}]')
+    out = run_scenario(scenario("fig4_14_ring", ["agents.n=8", "t_end=4.0", faults]))
+    kinds = [(e["event"], "note" in e) for e in out.events]
+    assert kinds == [("crash", True), ("router", True), ("net", True), ("remove", False),
+                     ("remove", True)]
+    plain = run_scenario(scenario("fig4_14_ring", [
+        "agents.n=8", "t_end=4.0", "faults=[{t = 2.5, remove = 2}, {t = 3.0, ids = [0]}]"]))
+    assert out.final_ids.tolist() == plain.final_ids.tolist()
+    assert len(out.final_ids) == 5
+
+
+# ------------------------------------------------------------------ launch choices
+
+
+@pytest.mark.parametrize(("given", "headless", "env", "want", "says"), [
+    (Sinks(), False, {"DISPLAY": ":0"}, Sinks(spawn=True), "a display is there"),
+    (Sinks(), False, {}, Sinks(web=9090), "no display: the web viewer"),
+    (Sinks(), True, {"DISPLAY": ":0"}, Sinks(), "telemetry: none (headless)"),
+    (Sinks(rrd="x.rrd"), False, {}, Sinks(rrd="x.rrd"), "the recording x.rrd (as asked)"),
+])
+def test_swarm_up_says_where_its_telemetry_goes(given, headless, env, want, says):
+    got, line = launch_sinks(given, headless, None, env)
+    assert got == want and says in line
+
+
+def test_record_adds_the_rerun_file_to_whatever_else_is_chosen():
+    got, line = launch_sinks(Sinks(), False, "run/telemetry.rrd", {})
+    assert got == Sinks(web=9090, rrd="run/telemetry.rrd")
+    assert "web viewer on port 9090 and the recording run/telemetry.rrd" in line
+
+
+@pytest.mark.parametrize(("line", "args"), [
+    ("hang 2 3 for=5s", {"ids": [2, 3], "for": 5.0}),
+    ("hang 4", {"ids": [4]}),
+    ("cont 2", {"ids": [2]}),
+    ("crash world", {}),
+    ("router restart", {"down": 1.0}),
+    ("router restart down=500ms", {"down": 0.5}),
+])
+def test_the_console_fault_commands(line, args):
+    assert parse(line).args == args
+
+
+@pytest.mark.parametrize(("line", "word"), [
+    ("hang", "give the agent ids"), ("hang x", "'x' is not a whole number"),
+    ("hang 2 for=0", "must be > 0"), ("cont 2 for=1s", "only hang takes a time"),
+    ("crash agent", "use crash world"), ("router stop", "use router restart"),
+    ("router restart up=2", "up=: unknown"),
+])
+def test_a_bad_fault_command_names_the_word_at_fault(line, word):
+    with pytest.raises(CommandError, match=word):
+        parse(line)
+
+
+# ------------------------------------------------------------------ distributed
+
+
+def test_fig5_14_distributed_ten_processes_sigkilled_the_survivors_reform_one_ring(tmp_path):
+    """Fig. 5.14 with its fault as SIGKILL (faults[0].how = "kill"): at t = 60 s the world
+    kills 10 of the 30 agent processes (the batch run's random pick); it finds out from
+    their liveliness tokens and removes them; the 20 survivors re-form one ring of radius
+    10 m (each within 2 %) evenly spaced (gaps within 10 % of 18 deg), no collisions.
+    Control at 20 Hz (3,200 lockstep ticks)."""
+    over = ['faults[0].how="kill"', "control.dt=0.05"]
+    got = swarm_up("fig5_14_failure", over, tmp_path)
+    kill = [e for e in got["events"] if e["event"] == "fault"]
+    assert kill and "SIGKILL to agents" in kill[0]["text"]
+    fails = [e for e in got["events"] if e["event"] == "fail" and "agent" in e]  # world's
+    gone = sorted(e["agent"] for e in fails)
+    assert len(gone) == 10 and all("liveliness token lost" in e["text"] for e in fails)
+    ref = batch_json("fig5_14_failure", ["control.dt=0.05"])
+    assert gone == ref["events"][0]["ids"]  # the same ten
+    p = np.asarray(got["final"]["positions"])
+    assert p.shape[0] == 20 and not set(gone) & set(got["final"]["ids"])
+    np.testing.assert_allclose(np.hypot(p[:, 0], p[:, 1]), 10.0, rtol=0.02)
+    np.testing.assert_allclose(angular_gaps(p), 2 * math.pi / 20, rtol=0.1)
+    assert got["metrics"]["collisions"] == 0
+
+
+def test_fig5_15_distributed_twenty_new_processes_join_one_cluster_of_fifty(tmp_path):
+    """Fig. 5.15: at t = 30 s the world asks the launcher for 20 agent processes and waits
+    for them to join; by t = 50 s (the figure runs to 80 s; 5,000 lockstep ticks here) the
+    50 form one cluster: centre within 0.01 m of the origin, every agent within 1.5 m of
+    another, one connected group, as in the batch test; and the run is the batch run's to
+    1e-9 relative (the newcomers' random placement included, and with it the scenario's
+    one close pair: min separation 0.038 m < d_collision, in both)."""
+    over = ["t_end=50.0"]
+    got = swarm_up("fig5_15_addition", over, tmp_path)
+    assert got["n"] == 50 and got["final"]["ids"] == list(range(50))
+    assert all((tmp_path / "run" / f"agent-{a}.log").exists() for a in range(30, 50))
+    p = np.asarray(got["final"]["positions"])
+    assert np.linalg.norm(p.mean(0)) < 0.01
+    nearest, reached = cluster(p, 1.5)
+    assert nearest < 1.5 and reached == 50
+    ref = batch_json("fig5_15_addition", over)
+    assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) <= 1e-9
+    assert got["metrics"]["collisions"] == ref["metrics"]["collisions"]
+
+
+BOUNDED = ['steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}', "control.dt=0.1"]
+
+
+def test_a_hung_agent_is_removed_and_rejoins_after_sigcont(tmp_path):
+    """faults: agent 2 SIGSTOPped at t = 2 s, SIGCONT 3 sim seconds later. Its heartbeat
+    stops (runtime.heartbeat_timeout = 1 s): it is removed and told to rejoin; once it runs
+    again it joins as agent 2, where it left the swarm, and flies to the end; a radio
+    fault at t = 8 s (all of agent 1's sense messages lost) puts agent 1 in failsafe."""
+    over = ["agents.n=6", "t_end=14.0", *BOUNDED,
+            'faults=[{t = 2.0, ids = [2], how = "hang", hang_for = 3.0}, '
+            '{t = 8.0, net = "sense", loss = 1.0, agent = 1}]']
+    driver = Driver(free_endpoint())
+    got = swarm_up("fig4_14_ring", over, tmp_path, driver)
+    ev = [(e.kind, e.agent, e.text) for _, e in driver.events]
+    fail = [x for x in ev if x[0] == "fail"]
+    assert len(fail) == 1 and fail[0][1] == 2 and "no heartbeat" in fail[0][2]
+    assert ("join", 2) in [(k, a) for k, a, _ in ev if "rejoined" in _]
+    assert any("SIGSTOP to agents [2]" in t for k, _, t in ev if k == "fault")
+    assert any("SIGCONT to agents [2]" in t for k, _, t in ev if k == "fault")
+    assert ("state", 1, "agent 1 is failsafe") in ev
+    assert got["final"]["ids"] == [0, 1, 2, 3, 4, 5]
+    log = (tmp_path / "run" / "agent-2.log").read_text()
+    assert "joining again as agent 2" in log
+    assert got["metrics"]["collisions"] == 0
+
+
+def test_the_world_crashes_agents_go_failsafe_and_exit_no_orphan_remains(tmp_path):
+    """faults: crash = "world" at t = 2 s (the world flushes its record and SIGKILLs
+    itself). Each agent sees the world's liveliness token go, asks for failsafe at once
+    and, runtime.world_lost = "exit", exits after runtime.world_timeout = 1 s; swarm up
+    reports it in one line and fails; no process is left."""
+    endpoint = free_endpoint()
+    over = ["agents.n=4", "t_end=10.0", "control.dt=0.04", "runtime.world_timeout=1.0",
+            'faults=[{t = 2.0, crash = "world"}]']
+    with pytest.raises(UpError, match=r"the world was killed by SIGKILL; 4 of 4 agents went "
+                       r"failsafe, 4 exited by themselves \(runtime.world_lost = 'exit'\)"):
+        swarm_up("fig4_14_ring", over, tmp_path, connect=endpoint)
+    assert _orphans(endpoint) == ""
+    for a in range(4):
+        log = (tmp_path / "run" / f"agent-{a}.log").read_text()
+        assert "liveliness token went" in log and "failsafe" in log
+        assert "no world for 1 s (runtime.world_timeout): exiting" in log
+    assert "the world crashes at t = 2 s" in (tmp_path / "run" / "world.log").read_text()
+
+
+def test_the_router_restarts_clients_reconnect_and_the_run_ends_as_the_batch_run(tmp_path):
+    """faults: router = "restart", down = 1 s, at t = 2 s: the launcher SIGKILLs the router
+    and starts it again on the same endpoint a second later. The world holds sim time while
+    its router is gone (the lost liveliness tokens are no agent's failure), every session
+    reconnects by itself, and the lockstep run goes on: no agent removed, and the final
+    positions equal the batch run's to 1e-9 relative."""
+    over = ["agents.n=6", "t_end=5.0", "control.dt=0.04",
+            'faults=[{t = 2.0, router = "restart", down = 1.0}]']
+    got = swarm_up("fig4_14_ring", over, tmp_path)
+    kinds = [e["event"] for e in got["events"]]
+    assert "router_lost" in kinds and "router_back" in kinds and "fail" not in kinds
+    (outage,) = got["runtime"]["outages"]
+    assert outage >= 1.0
+    ref = batch_json("fig4_14_ring", over)
+    assert got["final"]["ids"] == ref["final"]["ids"] == list(range(6))
+    assert rel_diff(got["final"]["positions"], ref["final"]["positions"]) <= 1e-9
+    assert (tmp_path / "run" / "router.log").read_text().count("listening on") == 2
+
+
+def test_swarm_up_with_its_console_on_a_terminal(tmp_path):
+    """`swarm up` in a pseudo-terminal, as a user runs it: it says where telemetry goes
+    (here --rrd, as asked) and starts the console; `status` shows the fleet, `hang 1
+    for=2s` hangs an agent that rejoins, `quit` stops every process; exit 0."""
+    endpoint = free_endpoint()
+    rrd = tmp_path / "t.rrd"
+    child = pexpect.spawn(sys.executable, [
+        "-m", "swarm", "up", "fig4_14_ring", "--agents", "4", "--clock", "realtime",
+        "--set", "control.dt=0.04", "--connect", endpoint, "--run-dir", str(tmp_path / "run"),
+        "--rrd", str(rrd)], encoding="utf-8", timeout=90, dimensions=(40, 160),
+        env={**os.environ, "PROMPT_TOOLKIT_NO_CPR": "1"})
+    try:
+        child.expect(r"telemetry: the recording .*t\.rrd \(as asked\)")
+        child.expect("quit \\(or Ctrl-C\\) stops the swarm")
+        child.expect("gs>")
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            child.sendline("status")
+            if child.expect(["ok: 4", "gs>"]) == 0:
+                break
+        child.expect("gs>")
+        child.sendline("hang 1 for=2s")
+        child.expect("SIGSTOP to agents \\[1\\]")
+        child.expect("agent 1 removed: no heartbeat")
+        child.expect("agent 1 rejoined")
+        child.sendline("quit")
+        child.expect("bye: stopping the swarm")
+        child.expect("stopped from the console at t = ")
+        child.expect(pexpect.EOF)
+    finally:
+        child.close()
+    assert child.exitstatus == 0
+    assert _orphans(endpoint) == ""
+    assert rrd.exists() and rrd.stat().st_size > 0
