@@ -449,11 +449,9 @@ def _up_main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        m = out["metrics"]
-        print(f"{out['scenario']}: {out['n']} agents at t = {out['t_end']:g} s in "
-              f"{time.perf_counter() - wall0:.1f} s; min separation "
-              f"{m['min_separation']:.3g} m, max force {m['max_control_force']:.3g}, "
-              f"collisions {m['collisions']}; runtime {out['runtime']}")
+        from swarm.report import up_summary
+
+        print(up_summary(out, time.perf_counter() - wall0, sc["dynamics"]["model"]))
     return 0
 
 

@@ -51,8 +51,15 @@ def human_summary(result: RunResult, wall_s: float) -> str:
     ]
     for ev in result.events:
         lines.append(f"  t = {ev['t']:g} s: {ev['event']} agents {ev['ids']}")
-    eq = "5.26" if result.model_name in SPEED_HEADING_MODELS else "5.13"
-    for s in result.stages:
+    return "\n".join(lines + stage_lines(result.stages, result.model_name))
+
+
+def stage_lines(stages: list[dict], model_name: str) -> list[str]:
+    """Each stage's pattern, separation and force against the theory (the JSON's
+    ``stages``), two lines per stage."""
+    lines = []
+    eq = "5.26" if model_name in SPEED_HEADING_MODELS else "5.13"
+    for s in stages:
         params = ", ".join(f"{k}={v:g}" for k, v in s["steering"].items()
                            if isinstance(v, int | float) and not isinstance(v, bool)
                            and k not in ("phi_deg", "theta_deg"))
@@ -66,7 +73,27 @@ def human_summary(result: RunResult, wall_s: float) -> str:
             f"{_x_min(s['x_min'])}, head-on {_x_min(s['x_min_head_on'])}, static "
             f"{_x_min(s['x_min_static'])}), max command {_fmt(s['max_control_force'])} (bound "
             f"{_fmt(s['force_bound'])}), energy {energy}, collisions {s['collisions']}")
-    return "\n".join(lines)
+    return lines
+
+
+def up_summary(out: dict, wall_s: float, model_name: str) -> str:
+    """`swarm up`'s result (the JSON contract) for a person: what ran, each stage against
+    the theory, and the runtime's counters that say whether the swarm kept up."""
+    rt = out["runtime"]
+    loop = rt["loop_ms"]
+    lp = f"; loop p50 / p99 {loop['p50']:.1f} / {loop['p99']:.1f} ms" if loop else ""
+    faults = [e for e in out["events"] if e["event"] in ("fault", "fail", "join",
+                                                          "router_lost", "router_back")]
+    head = [f"{out['scenario']}: {out['n']} agents at t = {out['t_end']:g} s in {wall_s:.1f} s "
+            f"wall ({rt['clock']}); min separation {out['metrics']['min_separation']:.3g} m, "
+            f"collisions {out['metrics']['collisions']}"]
+    head += [f"  t = {e['t']:g} s: {e['event']}: {e['text']}" for e in faults
+             if "text" in e and (e["event"] != "join" or "mid-run" in e["text"])]
+    tail = [f"  runtime: commands received {rt['commands_received']}, lost "
+            f"{rt['commands_lost']}, late {rt['late_commands']}, unanswered "
+            f"{rt['commands_unanswered']}; bad messages {rt['bad_messages']}; router outages "
+            f"{len(rt['outages'])}{lp}"]
+    return "\n".join(head + stage_lines(out["stages"], model_name) + tail)
 
 
 def save_run(result: RunResult, out: str) -> None:

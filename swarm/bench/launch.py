@@ -16,18 +16,25 @@
 
 from __future__ import annotations
 
+import json
 import tempfile
 from pathlib import Path
 from typing import Any
 
+import scenarios
 from swarm.up import up_scenario
+from swarm_protocol.scenario import find_scenario, load_scenario
 
 __all__ = ["bench_launch", "table"]
 
 
 def bench_demo(n: int = 30, t_end: float = 30.0) -> dict[str, Any]:
+    sc = load_scenario(find_scenario("demo", scenarios.folder()))
+    keep = [c for c in sc["schedule"] if c["t"] < t_end]  # the changes within t_end
+    sched = "schedule=[" + ", ".join(_toml(c) for c in keep) + "]"
     with tempfile.TemporaryDirectory() as tmp:
-        out = up_scenario("demo", [f"agents.n={n}", f"t_end={t_end}"], Path(tmp) / "run")
+        out = up_scenario("demo", [f"agents.n={n}", f"t_end={t_end}", sched],
+                          Path(tmp) / "run")
     rt = out["runtime"]
     period = 0.05
     loop = rt["loop_ms"] or {"p50": float("nan"), "p99": float("nan")}
@@ -41,6 +48,15 @@ def bench_demo(n: int = 30, t_end: float = 30.0) -> dict[str, Any]:
             "loop_p99_vs_period": loop["p99"] / (1e3 * period),
             "delivery_error_p50_ms": err["p50"], "delivery_error_p99_ms": err["p99"],
             "wall_s": rt["wall_s"], "wall_vs_sim": rt["wall_s"] / t_end}
+
+
+def _toml(change: dict) -> str:
+    """A schedule entry as an inline TOML table ({t = 20.0, steering = {kind = ...}})."""
+    def value(v):
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + "}"
+        return json.dumps(v)
+    return value(change)
 
 
 _RING = ["agents.n=12", "t_end=12.0", "control.dt=0.04"]
@@ -82,7 +98,7 @@ def table(result: dict) -> str:
     return "\n".join([
         f"demo, {d['agents']} agents, {d['clock']} 20 Hz, {d['t_end']:g} s: commands lost "
         f"{d['commands_lost']}, late {d['late_commands']}, unanswered "
-        f"{d['commands_unanswered']} of {d['commands_received']}; loop p50 / p99 "
+        f"{d['commands_unanswered']} ({d['commands_received']} received); loop p50 / p99 "
         f"{d['loop_p50_ms']:.1f} / {d['loop_p99_ms']:.1f} ms ({d['loop_p99_vs_period']:.2f} "
         f"of the period); delivery error p50 / p99 {d['delivery_error_p50_ms']:.1f} / "
         f"{d['delivery_error_p99_ms']:.1f} ms; wall / sim {d['wall_vs_sim']:.3f}; "
