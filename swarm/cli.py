@@ -423,9 +423,10 @@ def _up_main(args: argparse.Namespace) -> int:
     build_plan(sc)  # every stage's law and the model: a bad value stops here, not in a process
     run_dir = Path(args.run_dir or f"runs/{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     console = not args.headless and not args.json and sys.stdin.isatty()
+    why = "headless" if args.headless or args.json else "no terminal"
     sinks, where = launch_sinks(sinks_from_args(args), not console,
                                 str(run_dir / "telemetry.rrd") if args.record else None,
-                                dict(os.environ))
+                                dict(os.environ), why)
     cfg = Launch(sc, args.scenario, overrides, run_dir, connect=args.connect,
                  swarm=args.swarm, clock=args.clock, speed=args.speed,
                  router=not args.no_router, mission=args.mission, paused=args.paused,
@@ -435,8 +436,8 @@ def _up_main(args: argparse.Namespace) -> int:
     clock = args.clock or sc["runtime"]["clock"]
     print(f"swarm up: {sc.name} ({sc['']['title']}), {sc['agents']['n']} agents, {clock}; logs in "
           f"{run_dir}", file=sys.stderr)
-    print(f"swarm up: {where}" + ("" if console else "; no console (" + (
-        "headless" if args.headless or args.json else "no terminal") + ")"), file=sys.stderr)
+    print(f"swarm up: {where}" + ("" if console else f"; no console ({why})"),
+          file=sys.stderr)
     wall0 = time.perf_counter()
     for sig in (signal.SIGHUP, signal.SIGTERM):  # the terminal closed, or a kill: as Ctrl-C,
         signal.signal(sig, _interrupt)  # so that every process started is stopped

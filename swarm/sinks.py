@@ -63,15 +63,16 @@ def sinks_from_args(args: argparse.Namespace) -> Sinks:
 
 
 def launch_sinks(given: Sinks, headless: bool, record: str | None,
-                 env: dict[str, str]) -> tuple[Sinks, str]:
+                 env: dict[str, str], why: str = "headless") -> tuple[Sinks, str]:
     """`swarm up`'s telemetry and the line that says where it goes: the flags if any;
     else, with a console, the native viewer when a display exists (``DISPLAY`` or
     ``WAYLAND_DISPLAY``), otherwise the web viewer on port 9090; headless, none.
-    ``record`` (``--record``) also saves the recording to that .rrd file."""
+    ``record`` (``--record``) also saves the recording to that .rrd file; ``why`` says
+    why there is no console (headless, or no terminal)."""
     if given.active:
         chosen, why = given, "as asked"
     elif headless:
-        chosen, why = Sinks(), "headless"
+        chosen = Sinks()
     elif env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"):
         chosen, why = Sinks(spawn=True), "a display is there"
     else:
