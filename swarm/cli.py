@@ -112,7 +112,8 @@ def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="run a benchmark and report figures",
                        description="Benchmarks, each measured against a baseline in the same "
                        "run; figures are ratios.")
-    p.add_argument("what", choices=("forces", "sim", "runtime", "gs", "telemetry", "launch"),
+    p.add_argument("what", choices=("forces", "sim", "runtime", "gs", "telemetry", "launch",
+                                    "fuzz"),
                    help="what to measure")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repeats and sizes (smoke run)")
@@ -152,6 +153,12 @@ def _bench_main(args: argparse.Namespace) -> int:
 
         result = launch.bench_launch(quick=args.quick)
         print(json.dumps(result) if args.json else launch.table(result))
+    elif args.what == "fuzz":
+        from swarm.bench import fuzz
+
+        result = fuzz.bench_fuzz(quick=args.quick)
+        print(json.dumps(result) if args.json else fuzz.table(result))
+        return 1 if result["crashes"] else 0
     return 0
 
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from swarm_protocol.validate import RunFailure
 
-__all__ = ["MAGIC", "Record", "RecordError", "RecordWriter", "read_record"]
+__all__ = ["MAGIC", "Record", "RecordError", "RecordWriter", "parse_record", "read_record"]
 
 MAGIC = b"SWARM-RECORD 1\n"
 _HEAD = struct.Struct("<II")
@@ -164,6 +164,12 @@ def read_record(path: str | Path) -> Record:
         data = path.read_bytes()
     except OSError as exc:
         raise RecordError(f"{path}: {exc.strerror or exc}") from None
+    return parse_record(data, path)
+
+
+def parse_record(data: bytes, path: str | Path = "<bytes>") -> Record:
+    """A flight record's bytes (as :func:`read_record`; ``path`` names it in messages)."""
+    path = Path(path)
     if not data.startswith(MAGIC):
         raise RecordError(f"{path}: not a flight record (it does not start with "
                           f"{MAGIC.strip().decode()!r})")
