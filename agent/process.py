@@ -131,8 +131,10 @@ class Agent:
         deadline = self.clock() + self.cfg.join_timeout
         request = encode(Join(nonce=self.nonce, requested_id=requested_id,
                               pid=os.getpid(), host=socket.gethostname()))
+        # under its own id when it has one (with access control, only it may put there)
+        key = self.keys.join_as(requested_id) if requested_id >= 0 else self.keys.join
         while True:
-            self.bus.put(self.keys.join, request)
+            self.bus.put(key, request)
             resend = self.clock() + 1.0  # the world may not be up yet
             while self.clock() < resend:
                 item = self.inbox.get(0.05)
@@ -361,11 +363,11 @@ def run(cfg: AgentConfig, bus: Bus, clock: Callable[[], float] = time.monotonic)
 
 
 def main(args: argparse.Namespace) -> int:
-    from swarm_protocol.zenoh_bus import ZenohBus
+    from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
 
     signal.signal(signal.SIGTERM, _exit)
     cfg = AgentConfig(args.connect, args.swarm, args.id, args.join_timeout, args.quiet)
-    with ZenohBus(cfg.connect) as bus:
+    with ZenohBus(cfg.connect, auth=auth_from_args(args)) as bus:
         return run(cfg, bus)
 
 

@@ -16,6 +16,7 @@ import signal
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from swarm.sinks import add_sink_args, sinks_from_args
 from swarm_protocol.scenario import ScenarioError
@@ -183,6 +184,14 @@ def _router_parser(sub) -> None:
     p.add_argument("--listen", default=DEFAULT_ENDPOINT, help="endpoint to listen on")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="another router to mesh with (repeatable)")
+    p.add_argument("--users", metavar="FILE", default=None,
+                   help="require user/password authentication: one user:password per line")
+    p.add_argument("--acl", metavar="FILE.json", default=None,
+                   help="zenoh access control (swarm up writes RUN_DIR/credentials/acl.json)")
+    p.add_argument("--tls-ca", metavar="FILE", default=None, help="TLS: the CA certificate")
+    p.add_argument("--tls-cert", metavar="FILE", default=None, help="TLS: the router's")
+    p.add_argument("--tls-key", metavar="FILE", default=None, help="TLS: the router's key")
+    p.add_argument("--mtls", action="store_true", help="clients must present certificates")
     p.set_defaults(func=_router_main)
 
 
@@ -190,12 +199,22 @@ def _router_main(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from swarm_protocol.zenoh_bus import open_router
+    from swarm_protocol.zenoh_bus import Auth, open_router
 
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    session = open_router(args.listen, args.connect)
+    auth = None
+    if args.users or args.acl or args.tls_ca:
+        acl = None
+        if args.acl:
+            try:
+                acl = json.loads(Path(args.acl).read_text())
+            except (OSError, ValueError) as exc:
+                raise ParameterError("--acl", f"{args.acl}: {exc}") from None
+        auth = Auth(users=args.users, acl=acl, ca=args.tls_ca, cert=args.tls_cert,
+                    key=args.tls_key, mtls=args.mtls)
+    session = open_router(args.listen, args.connect, auth)
     print(f"swarm router: listening on {args.listen}", file=sys.stderr, flush=True)
     try:
         stop.wait()
@@ -209,6 +228,18 @@ def _bus_args(p) -> None:
 
     p.add_argument("--connect", default=DEFAULT_ENDPOINT, help="the router's endpoint")
     p.add_argument("--swarm", default="default", help="swarm name (key prefix)")
+    _auth_args(p)
+
+
+def _auth_args(p) -> None:
+    p.add_argument("--auth", metavar="FILE", default=None,
+                   help="this process's credential file (user:password; default $SWARM_AUTH; "
+                   "swarm up writes them to RUN_DIR/credentials)")
+    p.add_argument("--tls-ca", metavar="FILE", default=None,
+                   help="TLS: the certificate authority to trust (endpoints tls/HOST:PORT)")
+    p.add_argument("--tls-cert", metavar="FILE", default=None,
+                   help="mutual TLS: this process's certificate (with --tls-key)")
+    p.add_argument("--tls-key", metavar="FILE", default=None, help="mutual TLS: its key")
 
 
 def _world_parser(sub) -> None:
@@ -226,6 +257,9 @@ def _world_parser(sub) -> None:
     p.add_argument("--paused", action="store_true",
                    help="start paused: sim time waits for a console's resume")
     add_sink_args(p)
+    p.add_argument("--id-limit", type=int, default=None, metavar="N",
+                   help="with --auth: agent ids below N have credentials (an add beyond is "
+                   "refused)")
     p.add_argument("--record", metavar="FILE", default=None,
                    help="write the flight record here (every tick, event and the result; "
                    "`swarm replay FILE`)")
@@ -280,6 +314,17 @@ def _up_parser(sub) -> None:
     p.add_argument("--record", action="store_true",
                    help="also save the rerun recording to RUN_DIR/telemetry.rrd (the flight "
                    "record RUN_DIR/flight.rec is always written)")
+    p.add_argument("--tls", action="store_true",
+                   help="TLS on every link, with certificates made for the run (RUN_DIR/tls)")
+    p.add_argument("--mtls", action="store_true",
+                   help="mutual TLS: the clients present certificates too (implies --tls)")
+    p.add_argument("--credentials", metavar="DIR", default=None,
+                   help="use these credentials (a users file and one user:password file per "
+                   "user, e.g. an earlier run's RUN_DIR/credentials) instead of new ones")
+    p.add_argument("--no-auth", action="store_true",
+                   help="no authentication and no access control on the bus (by default "
+                   "every process has its own credentials in RUN_DIR/credentials and may "
+                   "put only on its own keys)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default=None)
     p.add_argument("--speed", type=float, default=None, help="realtime: sim s per wall s")
@@ -355,7 +400,7 @@ def _gs_main(args: argparse.Namespace) -> int:
     from ground_station.core.mission import load_mission
     from ground_station.station import Station
     from swarm_protocol.mavlink import key_file
-    from swarm_protocol.zenoh_bus import ZenohBus
+    from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
 
     if args.action in ("exec", "mission") and not args.rest:
         raise ParameterError(args.action, "give the command(s)" if args.action == "exec"
@@ -373,7 +418,7 @@ def _gs_main(args: argparse.Namespace) -> int:
         from swarm.viewer import SwarmView
 
         view = SwarmView(sinks, f"swarm {args.swarm} (ground station)")
-    with ZenohBus(args.connect) as bus:
+    with ZenohBus(args.connect, auth=auth_from_args(args)) as bus:
         station = Station(bus, args.swarm, lead=args.lead, mavlink_key=key, view=view)
         bridge = None
         try:
@@ -438,13 +483,20 @@ def _up_main(args: argparse.Namespace) -> int:
                  swarm=args.swarm, clock=args.clock, speed=args.speed,
                  router=not args.no_router, mission=args.mission, paused=args.paused,
                  mavlink=_up_mavlink(args.mavlink, sc), mavlink_key=args.mavlink_key,
-                 sinks=sinks, console=console)
+                 sinks=sinks, console=console, auth=not args.no_auth, tls=args.tls,
+                 mtls=args.mtls, credentials=Path(args.credentials) if args.credentials
+                 else None)
     key_file(args.mavlink_key)  # a bad key file stops here
     clock = args.clock or sc["runtime"]["clock"]
     print(f"swarm up: {sc.name} ({sc['']['title']}), {sc['agents']['n']} agents, {clock}; logs in "
           f"{run_dir}", file=sys.stderr)
     print(f"swarm up: {where}" + ("" if console else f"; no console ({why})"),
           file=sys.stderr)
+    creds = Path(args.credentials) if args.credentials else run_dir / "credentials"
+    gs = f"swarm gs --connect {args.connect}" + (
+        "" if args.no_auth else f" --auth {creds / 'gs'}")
+    print(f"swarm up: {'no access control' if args.no_auth else 'access control on'}; "
+          f"another ground station: {gs}", file=sys.stderr)
     wall0 = time.perf_counter()
     for sig in (signal.SIGHUP, signal.SIGTERM):  # the terminal closed, or a kill: as Ctrl-C,
         signal.signal(sig, _interrupt)  # so that every process started is stopped

@@ -21,6 +21,7 @@ restarted from its flight record: a run that lost its world is over.)
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import signal
@@ -33,6 +34,14 @@ from pathlib import Path
 from typing import Any
 
 from swarm.sinks import Sinks
+from swarm_protocol.access import (
+    USERS_FILE,
+    acl,
+    agent_user,
+    existing_credentials,
+    read_credential,
+    write_credentials,
+)
 from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
 from swarm_protocol.messages import DecodeError, Restart, Spawn, Status, decode
@@ -81,6 +90,14 @@ class Launch:
     mavlink_key: str | None = None  # the signing key's file (world and bridge)
     sinks: Sinks | None = None  # the world's live telemetry in rerun
     console: bool = False  # the ground station's console on this terminal
+    #: user/password authentication and access control on the bus (swarm_protocol.access):
+    #: credentials generated into RUN_DIR/credentials (0600) for every process
+    auth: bool = True
+    #: TLS on every link (certificates made for the run in RUN_DIR/tls; the endpoint's
+    #: tcp/ becomes tls/); mtls: every client presents a certificate as well
+    tls: bool = False
+    mtls: bool = False
+    credentials: Path | None = None  # the user's credentials folder (else made for the run)
 
 
 RECORD = "flight.rec"  # the world's flight record in the run folder (`swarm replay`)
@@ -165,7 +182,7 @@ class Processes:
 
 def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
     """Run the swarm to t_end and return the world's JSON (raises UpError)."""
-    from swarm_protocol.zenoh_bus import ZenohBus, open_router
+    from swarm_protocol.zenoh_bus import Auth, ZenohBus, open_router
 
     cfg.run_dir.mkdir(parents=True, exist_ok=True)
     procs = Processes(cfg.run_dir, cfg.env)
@@ -176,13 +193,36 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
     sets = [a for o in cfg.overrides for a in ("--set", o)]
     n = cfg.scenario["agents"]["n"]
     common = ["--connect", cfg.connect, "--swarm", cfg.swarm]
+    creds = _credentials(cfg) if cfg.auth else None
+    tls: list[str] = []  # every client's TLS flags
+    router_tls: list[str] = []
+    if cfg.tls or cfg.mtls:
+        from swarm.certs import make_certs
+
+        certs = make_certs(cfg.run_dir / "tls")
+        cfg = dataclasses.replace(cfg, connect=cfg.connect.replace("tcp/", "tls/", 1))
+        tls = ["--tls-ca", str(certs["ca"])]
+        if cfg.mtls:
+            tls += ["--tls-cert", str(certs["client"]), "--tls-key", str(certs["client_key"])]
+        router_tls = ["--tls-ca", str(certs["ca"]), "--tls-cert", str(certs["router"]),
+                      "--tls-key", str(certs["router_key"])] + (["--mtls"] if cfg.mtls else [])
+    common = ["--connect", cfg.connect, "--swarm", cfg.swarm, *tls]
+
+    def auth(user: str) -> list[str]:
+        return ["--auth", str(creds[user])] if creds else []
+
     try:
         if cfg.router:
             # the router's port must be free: find out here, with one clear error
-            probe = open_router(cfg.connect)
+            probe = open_router(cfg.connect, auth=_tls(router_tls))
             probe.close()
-            procs.start("router", _cmd("router", "--listen", cfg.connect))
-        with ZenohBus(cfg.connect, retry=10.0) as bus:
+            router_argv = _cmd("router", "--listen", cfg.connect, *router_tls) + (
+                ["--users", str(creds[USERS_FILE]), "--acl", str(creds["acl"])] if creds
+                else [])
+            procs.start("router", router_argv)
+        own = Auth(read_credential(creds["launcher"]) if creds else None,
+                   **_tls_fields(tls)) if creds or tls else None
+        with ZenohBus(cfg.connect, retry=10.0, auth=own) as bus:
             inbox = Inbox()
             keys = Keys(cfg.swarm)
             bus.subscribe(keys.spawn, inbox)
@@ -199,22 +239,31 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
                 world_args += ["--paused"]
             key = ["--mavlink-key", cfg.mavlink_key] if cfg.mavlink_key else []
             world_args += key + (cfg.sinks.argv() if cfg.sinks is not None else [])
+            if creds:
+                world_args += [*auth("world"), "--id-limit", str(creds["limit"])]
             world = procs.start("world", _cmd(*world_args))
             gs = None
             if cfg.mission:
-                gs = procs.start("gs", _cmd("gs", "mission", cfg.mission, *common, *key))
+                gs = procs.start("gs", _cmd("gs", "mission", cfg.mission, *common, *key,
+                                            *auth("gs")))
             if cfg.mavlink:
                 procs.start("bridge", _cmd("gs", "bridge", "--mavlink", cfg.mavlink, *common,
-                                           *key))
+                                           *key, *auth("gs")))
             agent = ["nice", "-n", str(cfg.agent_nice)] if cfg.agent_nice else []
+
+            def start_agent(a: int) -> None:
+                procs.start(f"agent-{a}", agent + _cmd("agent", *common, "--id", str(a),
+                                                       *auth(agent_user(a))))
+
             for i in range(n):
-                procs.start(f"agent-{i}", agent + _cmd("agent", *common, "--id", str(i)))
+                start_agent(i)
             console = None
             if cfg.sinks is not None and cfg.sinks.web:
                 _say_web_url(cfg.run_dir, world)
             if cfg.console:
                 tty = _terminal()
-                console = procs.attach("console", _cmd("gs", *common, *key, "--up"))
+                console = procs.attach("console", _cmd("gs", *common, *key, "--up",
+                                                       *auth("gs")))
             if on_start is not None:
                 on_start(procs)
             router_due: float | None = None  # [s monotonic] a restarted router starts
@@ -226,8 +275,7 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
                     raise Stopped(console.returncode, t_sim)
                 if router_due is not None and time.monotonic() >= router_due:
                     router_due = None
-                    procs.start("router", _cmd("router", "--listen", cfg.connect),
-                                append=True)
+                    procs.start("router", router_argv, append=True)
                 item = inbox.get(0.1)
                 if item is None:
                     continue
@@ -244,7 +292,8 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
                         router_due = time.monotonic() + msg.down
                     continue
                 for a in msg.ids.tolist():
-                    procs.start(f"agent-{a}", agent + _cmd("agent", *common, "--id", str(a)))
+                    if creds is None or agent_user(a) in creds:
+                        start_agent(a)
         if world.returncode != 0:
             raise UpError(_world_lost(cfg, procs, world.returncode))
         if gs is not None and gs.wait(30.0) != 0:
@@ -273,6 +322,46 @@ def _say_web_url(run_dir: Path, world: subprocess.Popen, wait: float = 20.0) -> 
                     print(f"swarm up: {line}", file=sys.stderr, flush=True)
                     return
         time.sleep(0.1)
+
+
+def _tls_fields(flags: list[str]) -> dict[str, Any]:
+    """--tls-ca/--tls-cert/--tls-key flags as Auth's fields."""
+    f = dict(zip(flags[::2], flags[1::2], strict=False))
+    return {"ca": f.get("--tls-ca"), "cert": f.get("--tls-cert"), "key": f.get("--tls-key"),
+            "mtls": "--tls-cert" in f}
+
+
+def _tls(router_flags: list[str]) -> Any:
+    from swarm_protocol.zenoh_bus import Auth
+
+    if not router_flags:
+        return None
+    flags = [x for x in router_flags if x != "--mtls"]
+    return Auth(**{**_tls_fields(flags), "mtls": "--mtls" in router_flags})
+
+
+def _credentials(cfg: Launch) -> dict[str, Any]:
+    """Fresh credentials for this run in RUN_DIR/credentials: the world, the ground
+    station, the launcher, and agent-K for every id the run may use (its agents, those its
+    fault schedule adds, and room for as many again, at least 32, for the console's
+    add); the router's dictionary and access-control list."""
+    sc = cfg.scenario
+    n = sc["agents"]["n"]
+    added = sum(f["add"] for f in sc["faults"] if f["add"] is not None)
+    if cfg.credentials is not None:  # the user's own
+        files, ids = existing_credentials(cfg.credentials)
+        if len(ids) < n + added:
+            raise UpError(f"--credentials {cfg.credentials}: credentials for {len(ids)} "
+                          f"agents; the run needs {n + added}")
+        out: dict[str, Any] = dict(files)
+        limit = len(ids)
+    else:
+        limit = n + added + max(32, n)
+        out = dict(write_credentials(cfg.run_dir / "credentials", range(limit)))
+    out["acl"] = cfg.run_dir / "acl.json"
+    out["acl"].write_text(json.dumps(acl(Keys(cfg.swarm), range(limit))))
+    out["limit"] = limit
+    return out
 
 
 def _terminal() -> Any:

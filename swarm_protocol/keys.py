@@ -10,6 +10,7 @@
     swarm/v1/<swarm>/world/spawn             world -> launcher start agent processes (faults)
     swarm/v1/<swarm>/world/restart           world -> launcher restart a process (router fault)
     swarm/v1/<swarm>/world/done              world -> all      the run is over
+    swarm/v1/<swarm>/agent/<id>/join         agent -> world    join request under its own id
     swarm/v1/<swarm>/agent/<id>/sense        world -> agent    own state + sensed neighbours
     swarm/v1/<swarm>/agent/<id>/cmd          agent -> world    control (force, velocity, ...)
     swarm/v1/<swarm>/agent/<id>/ctl          world -> agent    leave, or rejoin (was hung)
@@ -95,6 +96,11 @@ class Keys:
 
     def sense(self, agent_id: int) -> str:
         return self.agent(agent_id, "sense")
+
+    def join_as(self, agent_id: int | str = "*") -> str:
+        """An agent's join request under its own id (the generic ``join`` is for an agent
+        that lets the world choose; with access control, only agent K may put here)."""
+        return self.agent(agent_id, "join")
 
     def cmd(self, agent_id: int | str = "*") -> str:
         return self.agent(agent_id, "cmd")

@@ -432,11 +432,12 @@ def _check_values(fail, data: dict[str, Any]) -> None:
     if integ["method"] not in ("rk4", "dopri5"):
         fail("integration.method", f"unknown value {integ['method']!r}; known: dopri5, rk4")
     for key in ("dt", "sample_dt", "rtol", "atol"):
-        if not integ[key] > 0:
-            fail(f"integration.{key}", f"must be > 0, got {integ[key]!r}")
+        if not 0 < integ[key] < math.inf:
+            fail(f"integration.{key}", f"must be > 0 and finite, got {integ[key]!r}")
     if data["control"]["dt"] is not None:
         ratio = data["control"]["dt"] / integ["dt"]
-        if data["control"]["dt"] <= 0 or abs(ratio - round(ratio)) > 1e-9:
+        if (not 0 < data["control"]["dt"] < math.inf or not math.isfinite(ratio)
+                or abs(ratio - round(ratio)) > 1e-9):
             fail("control.dt", f"must be a whole multiple of integration.dt = {integ['dt']}, "
                  f"got {data['control']['dt']!r}")
     if not data["safety"]["d_collision"] >= 0:

@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
+from typing import Any
 
 import zenoh
 
+from swarm_protocol.access import Credential
 from swarm_protocol.bus import Inbox
 from swarm_protocol.validate import RunFailure
 
-__all__ = ["BusError", "ZenohBus", "open_router"]
+__all__ = ["Auth", "BusError", "ZenohBus", "auth_from_args", "open_router"]
 
 
 class BusError(RunFailure):
@@ -26,7 +29,7 @@ class BusError(RunFailure):
 
 
 def _config(mode: str, listen: list[str] | None = None,
-            connect: list[str] | None = None) -> zenoh.Config:
+            connect: list[str] | None = None, auth: Auth | None = None) -> zenoh.Config:
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
@@ -38,7 +41,49 @@ def _config(mode: str, listen: list[str] | None = None,
     if mode == "client":  # a router that restarts is found again within 0.1-1 s
         c.insert_json5("connect/retry", json.dumps(
             {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}))
+    if auth is not None:
+        for key, value in auth.config(mode).items():
+            c.insert_json5(key, json.dumps(value))
     return c
+
+
+@dataclass(frozen=True)
+class Auth:
+    """Authentication and access control (:mod:`swarm_protocol.access`), and TLS.
+
+    A client: ``credential`` (its user and password). The router: ``users`` (the
+    dictionary file) and ``acl`` (the access_control table). TLS: ``ca`` (the certificate
+    authority every side trusts), the router's ``cert`` and ``key``; ``mtls``: clients
+    present theirs too (``cert``, ``key``)."""
+
+    credential: Credential | None = None
+    users: str | None = None
+    acl: dict | None = None
+    ca: str | None = None
+    cert: str | None = None
+    key: str | None = None
+    mtls: bool = False
+
+    def config(self, mode: str) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        if mode == "router":
+            if self.users:
+                out["transport/auth/usrpwd/dictionary_file"] = self.users
+            if self.acl is not None:
+                out["access_control"] = self.acl
+        elif self.credential is not None:
+            out["transport/auth/usrpwd/user"] = self.credential.user
+            out["transport/auth/usrpwd/password"] = self.credential.password
+        if self.ca:
+            tls = "transport/link/tls/"
+            out[tls + "root_ca_certificate"] = self.ca
+            side = "listen" if mode == "router" else "connect"
+            if self.cert and (mode == "router" or self.mtls):
+                out[tls + f"{side}_certificate"] = self.cert
+                out[tls + f"{side}_private_key"] = self.key
+            if self.mtls:
+                out[tls + "enable_mtls"] = True
+        return out
 
 
 def _reason(exc: Exception) -> str:
@@ -46,29 +91,49 @@ def _reason(exc: Exception) -> str:
     return text.rstrip(".!") or type(exc).__name__
 
 
-def open_router(endpoint: str, peers: list[str] | None = None) -> zenoh.Session:
+def open_router(endpoint: str, peers: list[str] | None = None, auth: Auth | None = None
+                ) -> zenoh.Session:
     """A zenoh session in router mode listening on ``endpoint`` (meshing with the routers
-    at ``peers``); BusError if it cannot."""
+    at ``peers``; with ``auth``, refusing clients without credentials and applying the
+    access-control list); BusError if it cannot."""
     try:
-        return zenoh.open(_config("router", listen=[endpoint], connect=peers or None))
+        return zenoh.open(_config("router", listen=[endpoint], connect=peers or None,
+                                  auth=auth))
     except zenoh.ZError as exc:
         raise BusError(f"router on {endpoint}: {_reason(exc)}") from None
+
+
+def auth_from_args(args: Any) -> Auth | None:
+    """A process's --auth (a credential file; default $SWARM_AUTH) and --tls-* flags."""
+    import os
+
+    from swarm_protocol.access import read_credential
+
+    path = getattr(args, "auth", None) or os.environ.get("SWARM_AUTH") or None
+    ca = getattr(args, "tls_ca", None)
+    if path is None and ca is None:
+        return None
+    return Auth(credential=read_credential(path) if path else None, ca=ca,
+                cert=getattr(args, "tls_cert", None), key=getattr(args, "tls_key", None),
+                mtls=bool(getattr(args, "tls_cert", None)))
 
 
 class ZenohBus:
     """A client session on the router at ``endpoint`` (retried for ``retry`` s wall, so a
     process may start just before its router)."""
 
-    def __init__(self, endpoint: str, retry: float = 5.0):
+    def __init__(self, endpoint: str, retry: float = 5.0, auth: Auth | None = None):
         self.endpoint = endpoint
         deadline = time.monotonic() + retry
         while True:
             try:
-                self.session = zenoh.open(_config("client", connect=[endpoint]))
+                self.session = zenoh.open(_config("client", connect=[endpoint], auth=auth))
                 break
             except zenoh.ZError as exc:
                 if time.monotonic() >= deadline:
-                    raise BusError(f"--connect {endpoint}: {_reason(exc)}") from None
+                    who = (f" as {auth.credential.user} (a wrong password is refused like "
+                           "this)" if auth is not None and auth.credential else "")
+                    raise BusError(f"--connect {endpoint}{who}: {_reason(exc)}") from None
                 time.sleep(0.1)
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._keep: list = []  # subscribers and tokens live as long as the session

@@ -69,6 +69,17 @@ class Driver:
         self.actions.sort(key=lambda a: a[0])
         return self
 
+    def auth(self):
+        """The ground station's credentials of the run being driven (access control on),
+        else None."""
+        from swarm_protocol.access import read_credential
+        from swarm_protocol.zenoh_bus import Auth
+
+        path = self.procs.run_dir / "credentials" / "gs" if self.procs is not None else None
+        if path is not None and path.exists():
+            return Auth(read_credential(path))
+        return None
+
     def start_agent(self, name: str, *extra: str) -> None:
         self.procs.start(name, _cmd("agent", "--connect", self.endpoint, *extra))
 
@@ -78,7 +89,7 @@ class Driver:
         from swarm_protocol.zenoh_bus import ZenohBus
 
         try:
-            with ZenohBus(self.endpoint, retry=20.0) as bus:
+            with ZenohBus(self.endpoint, retry=20.0, auth=self.auth()) as bus:
                 inbox = Inbox()
                 bus.subscribe(self.keys.telemetry, inbox)
                 bus.subscribe(self.keys.event, inbox)
@@ -112,16 +123,31 @@ class Driver:
         assert not self.errors, self.errors
 
 
+def gs_auth(tmp_path: Path) -> list[str]:
+    """--auth for a `swarm gs` on the run in tmp_path/run (access control on), else []."""
+    path = tmp_path / "run" / "credentials" / "gs"
+    return ["--auth", str(path)] if path.exists() else []
+
+
+def gs_bus_auth(tmp_path: Path):
+    """The same credentials for a bus opened in the test itself (None: no access control)."""
+    from swarm_protocol.access import read_credential
+    from swarm_protocol.zenoh_bus import Auth
+
+    path = tmp_path / "run" / "credentials" / "gs"
+    return Auth(read_credential(path)) if path.exists() else None
+
+
 def swarm_up(name, overrides, tmp_path: Path, driver: Driver | None = None, clock=None,
              speed=None, **launch):
     """Run `swarm up` (real processes) and return its JSON (``launch``: more of Launch's
     fields)."""
     options = {"connect": driver.endpoint} if driver else {}
     options.update(launch)
+    on_start = options.pop("on_start", driver.on_start if driver else None)
     try:
-        return up_scenario(name, list(overrides), tmp_path / "run",
-                           on_start=driver.on_start if driver else None, clock=clock,
-                           speed=speed, **options)
+        return up_scenario(name, list(overrides), tmp_path / "run", on_start=on_start,
+                           clock=clock, speed=speed, **options)
     finally:
         if driver is not None:
             driver.done()

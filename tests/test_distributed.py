@@ -101,7 +101,10 @@ def test_sigkill_is_detected_within_a_second_and_a_new_process_joins(tmp_path):
         procs.procs["agent-3"].send_signal(signal.SIGKILL)
 
     driver = Driver(free_endpoint()).at(5.0, kill).at(5.5, lambda p, d: d.start_agent("new"))
-    got = swarm_up("fig4_14_ring", ["agents.n=10", "t_end=120.0", *BOUNDED], tmp_path, driver)
+    # a process nobody asked for joins only without access control (with it, the world
+    # admits the agents it expects: tests/test_security.py)
+    got = swarm_up("fig4_14_ring", ["agents.n=10", "t_end=120.0", *BOUNDED], tmp_path, driver,
+                   auth=False)
     fails = [(w, e) for w, e in driver.events if e.kind == "fail" and e.agent == 3]
     assert fails and "liveliness" in fails[0][1].text
     assert fails[0][0] - killed["wall"] < 1.0
@@ -188,7 +191,8 @@ def test_garbage_on_the_real_bus_is_counted_and_changes_nothing(tmp_path):
     """During a lockstep run a rogue client puts malformed msgpack, a wrong schema version,
     NaN, an oversized payload, an impersonated id and an unknown id on the world's and the
     agents' keys: the world counts them, logs once per sender, and the result still equals
-    the batch run."""
+    the batch run. Without access control, so that every piece of garbage reaches the
+    world's decoders (with it, the router drops most of it: tests/test_security.py)."""
     import msgpack
 
     from swarm_protocol.keys import Keys
@@ -223,7 +227,7 @@ def test_garbage_on_the_real_bus_is_counted_and_changes_nothing(tmp_path):
     over = ["agents.n=4", "t_end=20.0"]
     driver = Driver(free_endpoint()).at(0.0, connect).at(1.0, flood)
     try:
-        got = swarm_up("fig4_14_ring", over, tmp_path, driver)
+        got = swarm_up("fig4_14_ring", over, tmp_path, driver, auth=False)
     finally:
         for bus in rogue:
             bus.close()

@@ -30,3 +30,20 @@ def test_a_thousand_inputs_no_crash_every_refusal_counted(name):
     assert o.inputs == 1000 == o.accepted + sum(o.rejected.values())
     if t.errors:  # a decoder that refuses: most garbage is refused, each with a reason
         assert sum(o.rejected.values()) > 300 and all(o.rejected)
+
+
+@pytest.mark.parametrize(("override", "key"), [
+    ("control.dt=1e309", "control.dt"), ("integration.dt=1e-320", "control.dt"),
+    ("integration.dt=inf", "integration.dt"),
+])
+def test_what_the_fuzzer_found_an_infinite_ratio_of_time_steps_is_one_line(override, key):
+    """`swarm bench fuzz` (100,000 scenario inputs, seed 0) found one crash: a control
+    period over an integration step that overflows (OverflowError in round()). Now it is
+    the scenario's one-line error naming the key."""
+    import scenarios
+    from swarm_protocol.scenario import ScenarioError, load_scenario
+
+    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+        load_scenario(scenarios.folder() / "fig4_14_ring.toml",
+                      [override, "control.dt=0.02"] if key == "control.dt" and
+                      override.startswith("integration") else [override])

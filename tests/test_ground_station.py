@@ -26,7 +26,7 @@ from swarm_protocol.messages import Event, decode
 from swarm_protocol.scenario import ScenarioError, merge_change, stages
 from swarm_protocol.validate import ParameterError
 from swarm_protocol.zenoh_bus import ZenohBus
-from tests.runtime_util import batch_json, rel_diff, scenario
+from tests.runtime_util import batch_json, gs_auth, gs_bus_auth, rel_diff, scenario
 from world.core.orders import plan_formation
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -212,16 +212,17 @@ def test_commands_with_50_percent_loss_on_the_command_path_apply_once_and_at_onc
         assert text.count("formation 1 applied") == 1 and text.count("formation 2 applied") == 1
 
 
-def _gs(endpoint: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "swarm", "gs", *args, "--connect", endpoint],
-                          capture_output=True, text=True, timeout=120)
+def _gs(endpoint: str, tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
+    """`swarm gs ARGS` on the run in tmp_path/run, with its ground-station credentials."""
+    return subprocess.run([sys.executable, "-m", "swarm", "gs", *args, "--connect", endpoint,
+                           *gs_auth(tmp_path)], capture_output=True, text=True, timeout=120)
 
 
-def _console(endpoint: str, history: Path) -> pexpect.spawn:
+def _console(endpoint: str, history: Path, tmp_path: Path) -> pexpect.spawn:
     """`swarm gs` (the interactive console) in a pseudo-terminal, as a user runs it, at its
     first prompt."""
     child = pexpect.spawn(sys.executable, ["-m", "swarm", "gs", "--connect", endpoint,
-                                           "--history", str(history)],
+                                           "--history", str(history), *gs_auth(tmp_path)],
                           encoding="utf-8", timeout=60, dimensions=(40, 160),
                           env={**os.environ, "PROMPT_TOOLKIT_NO_CPR": "1"})
     child.expect("gs>")
@@ -255,7 +256,7 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
     seen: dict = {}
 
     def script():
-        child = _console(endpoint, tmp_path / "hist")
+        child = _console(endpoint, tmp_path / "hist", tmp_path)
         child.sendline("status")
         child.expect("formation 0")
         child.expect("gs>")
@@ -269,23 +270,23 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
         child.sendline("quit")
         child.expect(pexpect.EOF)
         seen["console"] = True
-        with ZenohBus(endpoint) as bus:  # the refusal is an event on the bus
+        with ZenohBus(endpoint, auth=gs_bus_auth(tmp_path)) as bus:  # the refusal: an event
             inbox = Inbox()
             bus.subscribe(Keys().event, inbox)
-            r = _gs(endpoint, "exec", "set repulsion.Cr=0.0001")
+            r = _gs(endpoint, tmp_path, "exec", "set repulsion.Cr=0.0001")
             seen["refused"] = (r.returncode, r.stdout)
             item = inbox.get(5.0)
             while item is not None:
                 ev = decode(item[1], Event)
                 seen.setdefault("events", []).append((ev.kind, ev.text))
                 item = inbox.get(0.5)
-        r = _gs(endpoint, "exec", "set repulsion.Cr=0.0001 at=+3s --force")
+        r = _gs(endpoint, tmp_path, "exec", "set repulsion.Cr=0.0001 at=+3s --force")
         seen["forced"] = (r.returncode, r.stdout)
-        r = _gs(endpoint, "exec", "kill 99")
+        r = _gs(endpoint, tmp_path, "exec", "kill 99")
         seen["kill"] = (r.returncode, r.stdout)
 
     def after():
-        seen["resume"] = _gs(endpoint, "exec", "resume").returncode
+        seen["resume"] = _gs(endpoint, tmp_path, "exec", "resume").returncode
 
     got = up_scenario("table5_1_bounded", ["agents.n=4", "t_end=20.0", "schedule=[]"],
                       tmp_path / "run",
@@ -319,7 +320,7 @@ def test_console_add_starts_agents_that_join_the_fleet(tmp_path):
     seen: dict = {}
 
     def script():
-        child = _console(endpoint, tmp_path / "hist")
+        child = _console(endpoint, tmp_path / "hist", tmp_path)
         child.sendline("add 2")
         child.expect("applied: 2 agent processes asked for")
         child.expect("gs>")
@@ -340,7 +341,7 @@ def test_console_add_starts_agents_that_join_the_fleet(tmp_path):
     got = up_scenario("table5_1_bounded", ["agents.n=3", "t_end=150.0", "schedule=[]"],
                       tmp_path / "run", connect=endpoint, paused=True,
                       on_start=_in_thread(seen, script,
-                                          lambda: _gs(endpoint, "exec", "resume")))
+                                          lambda: _gs(endpoint, tmp_path, "exec", "resume")))
     assert "error" not in seen, seen
     assert seen.get("five"), seen
     joins = [e for e in got["events"] if e["event"] == "join" and "agent" in e]

@@ -38,7 +38,7 @@ from swarm_protocol.mavlink import (
 from swarm_protocol.messages import Command, DecodeError, decode, encode
 from swarm_protocol.setpoint import from_setpoint, through_wire, to_setpoint
 from swarm_protocol.validate import ParameterError
-from tests.runtime_util import batch_json, in_memory, rel_diff
+from tests.runtime_util import batch_json, gs_auth, in_memory, rel_diff
 from world.autopilot import Autopilots
 from world.core.uav import UAVParams
 
@@ -365,7 +365,8 @@ def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
             console["out"] = subprocess.run(
                 [sys.executable, "-m", "swarm", "gs", "exec", "setpoint 0 vx=10 vy=0",
                  "guidance 0 off", "status", "guidance 0", "setpoint 7 vx=1 vy=1",
-                 "--connect", endpoint], capture_output=True, text=True, timeout=120)
+                 "--connect", endpoint, *gs_auth(procs.run_dir.parent)],
+                capture_output=True, text=True, timeout=120)
 
         threading.Thread(target=go, daemon=True).start()
 

@@ -15,7 +15,7 @@ from rerun.chunk import RrdReader
 from swarm.sinks import Sinks, add_sink_args, sinks_from_args
 from swarm_protocol.record import read_record
 from swarm_protocol.validate import ParameterError
-from tests.runtime_util import swarm_up
+from tests.runtime_util import gs_auth, swarm_up
 
 SWARM = {"/swarm/agents", "/swarm/commands", "/swarm/trails", "/swarm/pattern",
          "/swarm/obstacles", "/metrics/min_separation", "/metrics/max_command",
@@ -131,12 +131,12 @@ def test_a_ground_station_shows_a_running_swarm_from_the_bus(tmp_path):
     def attach(procs):
         def go():
             p = subprocess.Popen([sys.executable, "-m", "swarm", "gs", "view", "--rrd",
-                                  str(rrd), "--connect", endpoint],
+                                  str(rrd), "--connect", endpoint, *gs_auth(tmp_path)],
                                  stderr=subprocess.PIPE, text=True)
             gs["p"] = p
             gs["ready"] = p.stderr.readline()  # "swarm gs view: on swarm ..."
             gs["exec"] = _swarm("gs", "exec", "set r=8 at=+1s", "resume", "--connect",
-                                endpoint)
+                                endpoint, *gs_auth(tmp_path))
 
         threading.Thread(target=go, daemon=True).start()
 

@@ -129,6 +129,11 @@ class WorldConfig:
     mavlink_key: bytes | None = None  # MAVLink 2 signing: the UAVs sign, and want signed
     record: str | None = None  # the flight record's file (swarm_protocol.record)
     sinks: Sinks | None = None  # live telemetry in rerun (swarm.viewer)
+    #: access control is on (swarm up's default): the world listens only to the agents it
+    #: expects (its agents.n, those it asks the launcher for, removed ones rejoining), each
+    #: on its own keys; ids below id_limit have credentials (None: no limit)
+    expected_only: bool = False
+    id_limit: int | None = None
 
     @property
     def runtime(self) -> dict[str, Any]:
@@ -284,13 +289,39 @@ class World:
         if self.model.name == "uav":
             self.autopilots = Autopilots(k, self.mparams, self._bad, self.log, cfg.mavlink_key)
             bus.subscribe(k.mavlink("*", "down"), self.inbox)
-        for expr in (k.join, k.cmd("*"), k.heartbeat("*"), k.ack("*"), k.gs_cmd):
+        self.listening: set[int] = set()
+        for expr in (k.join, k.gs_cmd):
             bus.subscribe(expr, self.inbox)
+        if cfg.expected_only:
+            for a in range(self.sc["agents"]["n"]):
+                self._listen(a)
+        else:  # any agent, under any id
+            for expr in (k.join_as("*"), k.cmd("*"), k.heartbeat("*"), k.ack("*")):
+                bus.subscribe(expr, self.inbox)
         bus.watch(k.alive("agent", "*"), self.inbox)
         bus.token(k.alive("world", "0"))
         for key in (k.tick, k.spawn, k.restart, k.done, k.telemetry, k.event, k.status,
                     k.order):
             bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
+
+    def _listen(self, a: int) -> None:
+        """Access control on: hear agent a (its join, commands, heartbeats, acks), once.
+        What an agent no one expects puts reaches no subscriber: the router drops it."""
+        if self.cfg.expected_only and a not in self.listening:
+            self.listening.add(a)
+            k = self.keys
+            for expr in (k.join_as(a), k.cmd(a), k.heartbeat(a), k.ack(a)):
+                self.bus.subscribe(expr, self.inbox)
+
+    def _ask_for(self, ids: list[int], what: str) -> None:
+        """Ask the launcher for agent processes with these ids (and listen for them)."""
+        if self.cfg.id_limit is not None and ids and max(ids) >= self.cfg.id_limit:
+            raise ParameterError(what, f"agent ids up to {max(ids)}: this run has credentials "
+                                 f"for ids below {self.cfg.id_limit} only")
+        for a in ids:
+            self._listen(a)
+        self.bus.put(self.keys.spawn, encode(Spawn(ids=np.array(ids, dtype=np.int64),
+                                                   t=self.t)))
 
     # ---------------------------------------------------------------- messages
 
@@ -329,9 +360,13 @@ class World:
         if key.endswith("/down"):
             self._on_mavlink(key, payload)
             return
-        if key == self.keys.join:
+        if key == self.keys.join or key.endswith("/join"):
             try:
                 j = decode(payload, Join)
+                own = id_from_key(key, "agent")
+                if own is not None and str(j.requested_id) != own:
+                    raise DecodeError(f"join: requested_id: {j.requested_id} on agent "
+                                      f"{own}'s key")
             except DecodeError as exc:
                 self._bad(key, exc)
                 return
@@ -792,8 +827,7 @@ class World:
             if type(n) is not int or not 1 <= n <= 1000:
                 raise ParameterError("n", f"must be a whole number in [1, 1000], got {n!r}")
             first = max(self.agents, default=-1) + 1
-            self.bus.put(self.keys.spawn, encode(Spawn(ids=np.arange(first, first + n),
-                                                       t=self.t)))
+            self._ask_for(list(range(first, first + n)), "n")
             return _Order(o, "applied", text=f"{n} agent processes asked for")
         if o.action == "crash":
             self.crash_due = True  # after the answer has gone out
@@ -965,7 +999,7 @@ class World:
             self._event("fault", -1, f"{text} ({by})")
             return
         new = [int(a) for a in event["ids"]]
-        self.bus.put(self.keys.spawn, encode(Spawn(ids=np.array(new), t=t)))
+        self._ask_for(new, f"{by}.add")
         self._admit(new, self.rt["join_timeout"], f"faults at t = {t:g} s")
         for a in new:
             self._event("join", a, f"agent {a} joined (pid {self.agents[a].pid})")
@@ -1315,21 +1349,24 @@ def result_json(result: RunResult, world: World) -> dict[str, Any]:
 
 def main(args: argparse.Namespace, scenario: Scenario) -> int:
     """`swarm world` (the CLI has parsed and loaded the scenario)."""
-    from swarm_protocol.zenoh_bus import ZenohBus
+    from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
 
     clock = args.clock or scenario["runtime"]["clock"]
     speed = args.speed if args.speed is not None else scenario["runtime"]["speed"]
     if not speed > 0:
         raise ScenarioError("--speed", "speed", f"must be > 0, got {speed}")
+    auth = auth_from_args(args)
     cfg = WorldConfig(scenario, args.connect, args.swarm, clock, speed,
                       getattr(args, "json_out", None), paused=getattr(args, "paused", False),
                       mavlink_key=key_file(getattr(args, "mavlink_key", None)),
-                      record=getattr(args, "record", None), sinks=sinks_from_args(args))
+                      record=getattr(args, "record", None), sinks=sinks_from_args(args),
+                      expected_only=auth is not None and auth.credential is not None,
+                      id_limit=getattr(args, "id_limit", None))
     if clock == "realtime":
         # the pacing loop competes for the GIL with zenoh's callback threads: hand it over
         # within 0.5 ms instead of 5 ms, so a packet leaves when it falls due
         sys.setswitchinterval(5e-4)
-    with ZenohBus(cfg.connect) as bus:
+    with ZenohBus(cfg.connect, auth=auth) as bus:
         result, world = run(cfg, bus)
         out = result_json(result, world)
     if world.recorder is not None:

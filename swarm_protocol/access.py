@@ -1,0 +1,184 @@
+"""Who may say what on the bus (issue 9): credentials and the router's access-control list.
+
+Every process authenticates to the router with a user name and password (zenoh's
+user/password authentication); the router denies by default and allows each user only its
+own keys (zenoh's access control, applied by the router to what enters it and what leaves
+it). The roles, and what each may put (each may also subscribe to what it listens to):
+
+* ``world``: the clock, welcomes, status, orders' states, spawn and restart requests, the
+  run's end (``world/**``), each agent's ``sense``, ``ctl`` and ``formation``, telemetry,
+  events, the UAVs' MAVLink ``up``; its liveliness token.
+* ``gs`` (console, missions, the MAVLink bridge, viewers): orders (``gs/cmd``), MAVLink
+  ``down`` frames and events (its refusals). Only the ground station commands the swarm.
+* ``launcher``: nothing (it listens for spawn and restart requests and the status).
+* ``agent-K``: its join request (``agent/K/join``), its own ``cmd``, ``ack`` and
+  ``heartbeat``, its liveliness token; it hears only its own ``sense``, ``ctl`` and
+  ``formation``, the clock, welcomes and the run's end.
+
+A credential file holds one line ``user:password`` (mode 0600); the router's dictionary is
+one such line per user. Pure: no zenoh here (``zenoh_bus`` turns these into its config).
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from swarm_protocol.keys import Keys
+from swarm_protocol.validate import RunFailure
+
+__all__ = ["USERS_FILE", "AccessError", "Credential", "acl", "agent_user",
+           "existing_credentials", "read_credential",
+           "write_credentials"]
+
+ROLES = ("world", "gs", "launcher")
+USERS_FILE = "users"  # the router's dictionary, in the credentials folder
+
+
+class AccessError(RunFailure):
+    """A credential file that cannot be used (missing, unreadable, not user:password)."""
+
+    exit_code = 2
+
+
+@dataclass(frozen=True)
+class Credential:
+    user: str
+    password: str
+
+
+def agent_user(agent_id: int) -> str:
+    return f"agent-{agent_id}"
+
+
+def read_credential(path: str | Path) -> Credential:
+    """The ``user:password`` line of a credential file; AccessError naming the file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8").strip()
+    except OSError as exc:
+        raise AccessError(f"--auth {path}: {exc.strerror or exc}") from None
+    user, sep, password = text.partition(":")
+    if not sep or not user or not password or "\n" in text:
+        raise AccessError(f"--auth {path}: expected one line user:password")
+    return Credential(user, password)
+
+
+def _write(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text)
+    os.chmod(path, 0o600)
+
+
+def write_credentials(folder: Path, agent_ids: range) -> dict[str, Path]:
+    """A fresh password per user (world, gs, launcher, agent-K for each id) into
+    ``folder`` (mode 0700, files 0600); returns user -> its credential file, plus
+    ``users`` -> the router's dictionary."""
+    folder.mkdir(parents=True, exist_ok=True)
+    os.chmod(folder, 0o700)
+    users = [*ROLES, *(agent_user(a) for a in agent_ids)]
+    out, lines = {}, []
+    for u in users:
+        pw = secrets.token_urlsafe(18)
+        lines.append(f"{u}:{pw}")
+        out[u] = folder / u
+        _write(out[u], f"{u}:{pw}\n")
+    out[USERS_FILE] = folder / USERS_FILE
+    _write(out[USERS_FILE], "\n".join(lines) + "\n")
+    return out
+
+
+def existing_credentials(folder: Path) -> tuple[dict[str, Path], range]:
+    """A credentials folder the user supplies (one made by an earlier `swarm up`, or by
+    hand: the ``users`` dictionary and one ``user:password`` file per user in it):
+    user -> file, and the agent ids it covers (0 .. K-1, each agent-K needed). AccessError
+    naming what is missing or does not match."""
+    users = folder / USERS_FILE
+    try:
+        lines = [ln.strip() for ln in users.read_text(encoding="utf-8").splitlines()
+                 if ln.strip()]
+    except OSError as exc:
+        raise AccessError(f"--credentials {folder}: {USERS_FILE}: {exc.strerror or exc}"
+                          ) from None
+    table = dict(ln.split(":", 1) for ln in lines if ":" in ln)
+    out: dict[str, Path] = {USERS_FILE: users}
+    for u in (*ROLES, *(x for x in table if x.startswith("agent-"))):
+        if u not in table:
+            raise AccessError(f"--credentials {folder}: {USERS_FILE} has no user {u!r}")
+        c = read_credential(folder / u)
+        if (c.user, c.password) != (u, table[u]):
+            raise AccessError(f"--credentials {folder}: {u}: not the password {USERS_FILE} "
+                              "has for it")
+        out[u] = folder / u
+    ids = sorted(int(u.split("-", 1)[1]) for u in table if u.startswith("agent-")
+                 and u.split("-", 1)[1].isdigit())
+    if ids != list(range(len(ids))):
+        raise AccessError(f"--credentials {folder}: agent ids must be 0..K-1, got {ids[:5]}...")
+    return out, range(len(ids))
+
+
+def _rule(rid: str, messages: list[str], flow: str, keys: list[str]) -> dict[str, Any]:
+    return {"id": rid, "messages": messages, "flows": [flow], "permission": "allow",
+            "key_exprs": keys}
+
+
+_PUT = ["put", "delete"]
+_SUB = ["declare_subscriber"]
+_TOKEN = ["liveliness_token"]
+_WATCH = ["declare_liveliness_subscriber", "liveliness_query"]
+_HEAR = ["put", "delete", "liveliness_token", "reply"]  # what reaches a subscriber
+
+
+def acl(keys: Keys, agent_ids: range) -> dict[str, Any]:
+    """The router's ``access_control`` (default deny) for this swarm and these agents."""
+    r = keys.root
+    role_keys = {
+        "world": {
+            "put": [f"{r}/world/**", f"{r}/agent/*/sense", f"{r}/agent/*/ctl",
+                    f"{r}/agent/*/formation", keys.telemetry, keys.event,
+                    f"{r}/mavlink/*/up"],
+            "token": [f"{r}/alive/world/*"],
+            "hear": [f"{r}/world/join", f"{r}/agent/*/join", f"{r}/agent/*/cmd",
+                     f"{r}/agent/*/heartbeat", f"{r}/agent/*/ack", keys.gs_cmd,
+                     f"{r}/mavlink/*/down"],
+            "watch": [f"{r}/alive/agent/*"]},
+        "gs": {
+            "put": [keys.gs_cmd, f"{r}/mavlink/*/down", keys.event],
+            "token": [],
+            "hear": [keys.status, keys.order, keys.event, keys.telemetry,
+                     f"{r}/mavlink/*/up", keys.done],
+            "watch": []},
+        "launcher": {
+            "put": [], "token": [],
+            "hear": [keys.spawn, keys.restart, keys.status],
+            "watch": []},
+    }
+    for a in agent_ids:
+        role_keys[agent_user(a)] = {
+            "put": [keys.join_as(a), keys.cmd(a), keys.ack(a), keys.heartbeat(a)],
+            "token": [keys.alive("agent", a)],
+            "hear": [f"{r}/world/join/*", keys.sense(a), keys.ctl(a), keys.formation(a),
+                     keys.tick, keys.done],
+            "watch": [f"{r}/alive/world/*"]}
+    rules, subjects, policies = [], [], []
+    for user, k in role_keys.items():
+        ids = []
+        for name, messages, flow, exprs in (
+                ("put", _PUT, "ingress", k["put"]), ("token", _TOKEN, "ingress", k["token"]),
+                # who listens to what it puts (zenoh sends a put only where a subscriber is)
+                ("routes", _SUB, "egress", k["put"]),
+                ("sub", _SUB, "ingress", k["hear"]), ("hear", _HEAR, "egress", k["hear"]),
+                ("watch", _WATCH, "ingress", k["watch"]),
+                ("seen", _HEAR, "egress", k["watch"])):
+            if exprs:
+                rid = f"{user}:{name}"
+                rules.append(_rule(rid, messages, flow, exprs))
+                ids.append(rid)
+        subjects.append({"id": user, "usernames": [user]})
+        policies.append({"rules": ids, "subjects": [user]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
