@@ -48,7 +48,8 @@ from swarm_protocol.messages import DecodeError, Restart, Spawn, Status, decode
 from swarm_protocol.scenario import Scenario
 from swarm_protocol.validate import RunFailure
 
-__all__ = ["Launch", "Stopped", "UpError", "free_endpoint", "up", "up_scenario"]
+__all__ = ["Launch", "Stopped", "UpError", "free_endpoint", "station_auth", "up",
+           "up_scenario"]
 
 GRACE = 3.0  # [s] between SIGTERM and SIGKILL
 
@@ -322,6 +323,17 @@ def _say_web_url(run_dir: Path, world: subprocess.Popen, wait: float = 20.0) -> 
                     print(f"swarm up: {line}", file=sys.stderr, flush=True)
                     return
         time.sleep(0.1)
+
+
+def station_auth(run_dir: Path) -> Any:
+    """The ground station's credentials of the run in ``run_dir`` as a bus Auth (None
+    when the run has none: --no-auth), for another client of that run (a bench, a test)."""
+    path = run_dir / "credentials" / "gs"
+    if not path.exists():
+        return None
+    from swarm_protocol.zenoh_bus import Auth
+
+    return Auth(read_credential(path))
 
 
 def _tls_fields(flags: list[str]) -> dict[str, Any]:

@@ -227,3 +227,24 @@ def test_plot_for_orbits_and_uavs(tmp_path, scenario, extra):
     proc = swarm("sim", scenario, "--plot", str(png), "--quiet", *extra)
     assert proc.returncode == 0, proc.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+@pytest.mark.parametrize(("what", "figures"), [
+    ("runtime", ("rtt_ratio_vs_zenoh_p50", "max_agents_realtime", "rss_mb_per_agent")),
+    ("gs", ("ratio_bridge_vs_pymavlink_parse",)),
+    ("telemetry", ("what",)),
+    ("launch", ("demo", "faults")),
+    ("fuzz", ("crashes", "inputs")),
+])
+def test_every_benchmark_runs_and_names_its_figures(what, figures):
+    """Each `swarm bench X --quick --json` runs to its end and reports its named figures
+    (a change to the runtime's protocol once broke `bench runtime` unseen: a join on the
+    agent's own key)."""
+    proc = swarm("bench", what, "--quick", "--json", timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout)
+    assert out["what"] == what and all(f in out for f in figures), sorted(out)
+    if what == "fuzz":
+        assert out["crashes"] == 0 and out["inputs"] >= 24 * 2_000
+    if what == "launch":
+        assert out["demo"]["commands_lost"] == 0 and out["faults"]["router_run_agents_lost"] == 0

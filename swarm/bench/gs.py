@@ -28,7 +28,7 @@ import numpy as np
 
 from ground_station.bridge import Bridge, BridgeConfig
 from ground_station.station import Station
-from swarm.up import free_endpoint, up_scenario
+from swarm.up import free_endpoint, station_auth, up_scenario
 from swarm_protocol.mavlink import AUTOPILOT, Endpoint
 
 SCENARIO = "fig4_14_ring"
@@ -52,7 +52,7 @@ def bench_delivery(n: int, commands: int = 20, loss: float = 0.3) -> dict[str, A
             from swarm_protocol.zenoh_bus import ZenohBus
 
             try:
-                with ZenohBus(endpoint) as bus:
+                with ZenohBus(endpoint, auth=station_auth(procs.run_dir)) as bus:
                     st = Station(bus, deadline=60.0)
                     try:
                         _wait_fleet(st, n)

@@ -96,7 +96,7 @@ def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
             keys = Keys("bench")
             inbox = Inbox()
             # ---- ours: a real agent process; this process plays the world
-            bus.subscribe(keys.join, inbox)
+            bus.subscribe(keys.join_as(0), inbox)  # it asks for id 0, on its own key
             procs.append(subprocess.Popen(
                 [sys.executable, "-m", "swarm", "agent", "--connect", endpoint, "--swarm",
                  "bench", "--id", "0", "--quiet"], stdin=subprocess.DEVNULL))
@@ -107,7 +107,7 @@ def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
             bus.put(keys.welcome(join.nonce), encode(Welcome(
                 nonce=join.nonce, id=0, tick=0, t=0.0, model="point_mass", n_input=3,
                 tables=tables, formation=0, clock="lockstep", speed=1.0, watchdog=1e9,
-                heartbeat=10.0)))
+                heartbeat=10.0, world_lost="wait", world_timeout=1e9)))
             inbox.get(30.0)  # the first heartbeat: ready
             sense = EXAMPLES["sense"]
             tick = [0]
