@@ -242,6 +242,8 @@ class Agent:
         self.state = "ok"
         self.watchdog, self.heartbeat = w.watchdog, w.heartbeat
         self.world_lost, self.world_timeout = w.world_lost, w.world_timeout
+        self.router_timeout = w.router_timeout
+        self.router_gone: float | None = None  # [s wall] since when the router is away
         self.world_gone = self.token_gone = None
         self.t_seen = self.t_sensed = w.t
         self.realtime, self.speed = w.clock == "realtime", w.speed
@@ -301,7 +303,7 @@ class Agent:
         if not present:
             self.token_gone = self.token_gone or self.clock()
             return
-        self.token_gone = None
+        self.token_gone = self.router_gone = None
         if self.world_gone is not None:
             self._log("a world is there again: joining it")
             self.world_gone = None
@@ -315,8 +317,13 @@ class Agent:
         if now - self.token_gone < TOKEN_CONFIRM or self.world_gone is not None:
             return
         if not self.bus.connected():
-            self.token_gone = now  # the router is away: ask again later
-            return
+            self.router_gone = self.router_gone or now
+            if now - self.router_gone <= self.router_timeout:
+                self.token_gone = now  # the router is away: ask again later
+                return
+            self._log(f"the router has been gone for {self.router_timeout:g} s "
+                      "(runtime.router_timeout): the world is lost")
+        self.router_gone = None
         self.world_gone = now
         self.t_seen = self.t_sensed + self.watchdog  # stale now, not in a while
         self._log(f"the world's liveliness token went at t = {self.t_sensed:g} s: "

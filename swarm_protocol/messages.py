@@ -284,14 +284,15 @@ class Join(_Message):
 @_message("welcome", nonce=STR, id=ID, tick=INT, t=FLOAT, model=STR, n_input=INT,
           tables=TABLES, formation=INT, clock=_choice("lockstep", "realtime"), speed=FLOAT,
           watchdog=FLOAT, heartbeat=FLOAT, world_lost=_choice("exit", "wait"),
-          world_timeout=FLOAT)
+          world_timeout=FLOAT, router_timeout=FLOAT)
 class Welcome(_Message):
     """The world's answer to a join: the agent's id, the law's tables in force (steering,
     repulsion, ..., dynamics), the formation sequence number they belong to, the clock
     mode and speed (sim s per wall s, realtime), the stale-data watchdog [s sim time],
     the heartbeat period [s wall], and what the agent does when the world's liveliness
     token goes (failsafe at once, then ``exit`` after ``world_timeout`` [s wall] or
-    ``wait`` for a new world)."""
+    ``wait`` for a new world; a router gone ``router_timeout`` [s wall] counts as the
+    world's loss)."""
 
     nonce: str
     id: int
@@ -307,6 +308,7 @@ class Welcome(_Message):
     heartbeat: float
     world_lost: str
     world_timeout: float
+    router_timeout: float
 
 
 @_message("formation", seq=INT, apply_at=FLOAT, tables=TABLES)
@@ -597,7 +599,8 @@ EXAMPLES: dict[str, _Message] = {
     "join": Join(nonce="3f2a9c", requested_id=-1, pid=4242, host="ground-1"),
     "welcome": Welcome(nonce="3f2a9c", id=7, tick=0, t=0.0, model="point_mass", n_input=3,
                        tables=_TABLES, formation=0, clock="lockstep", speed=1.0, watchdog=1.0,
-                       heartbeat=0.1, world_lost="exit", world_timeout=3.0),
+                       heartbeat=0.1, world_lost="exit", world_timeout=3.0,
+                       router_timeout=30.0),
     "formation": Formation(seq=1, apply_at=30.0, tables=_TABLES),
     "ack": Ack(id=7, seq=1, state="received", t=30.0),
     "order": Order(origin="a41c", seq=3, action="formation", apply_at=31.0,

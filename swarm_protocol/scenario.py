@@ -185,6 +185,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         # world_timeout [s wall] without a world, or "wait" (in failsafe) for a new one
         "world_lost": (str, "exit"),
         "world_timeout": (NUMBER, 3.0),
+        # [s wall] a router gone this long is gone for good: the world stops with an
+        # error, an agent takes its world for lost
+        "router_timeout": (NUMBER, 30.0),
     },
 }
 #: tables whose contents a schedule entry may change (the law, not the vehicles)
@@ -468,7 +471,8 @@ def _check_values(fail, data: dict[str, Any]) -> None:
     if rt["world_lost"] not in ("exit", "wait"):
         fail("runtime.world_lost", f"unknown value {rt['world_lost']!r}; known: exit, wait")
     for key in ("speed", "deadline", "watchdog", "heartbeat", "heartbeat_timeout",
-                "join_timeout", "telemetry_dt", "order_deadline", "world_timeout"):
+                "join_timeout", "telemetry_dt", "order_deadline", "world_timeout",
+                "router_timeout"):
         if not rt[key] > 0:
             fail(f"runtime.{key}", f"must be > 0, got {rt[key]!r}")
     for i, f in enumerate(data["faults"]):

@@ -133,7 +133,11 @@ class ZenohBus:
                 if time.monotonic() >= deadline:
                     who = (f" as {auth.credential.user} (a wrong password is refused like "
                            "this)" if auth is not None and auth.credential else "")
-                    raise BusError(f"--connect {endpoint}{who}: {_reason(exc)}") from None
+                    hint = ("" if auth is not None and auth.credential else
+                            " (no router there, or one that wants credentials: --auth FILE, "
+                            "e.g. a swarm up's RUN_DIR/credentials/gs)")
+                    raise BusError(f"--connect {endpoint}{who}: {_reason(exc)}{hint}"
+                                   ) from None
                 time.sleep(0.1)
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._keep: list = []  # subscribers and tokens live as long as the session

@@ -286,3 +286,18 @@ def test_swarm_up_with_its_console_on_a_terminal(tmp_path):
     assert child.exitstatus == 0
     assert _orphans(endpoint) == ""
     assert rrd.exists() and rrd.stat().st_size > 0
+
+
+def test_a_router_gone_for_good_stops_the_run_with_one_line_and_no_orphan(tmp_path):
+    """The router is SIGKILLed at t = 1 s and not restarted (runtime.router_timeout = 2 s):
+    the world stops with one line naming the key, the agents take their world for lost
+    and exit by themselves, swarm up fails and leaves no process behind."""
+    endpoint = free_endpoint()
+    over = ["agents.n=3", "t_end=20.0", "control.dt=0.04", "runtime.router_timeout=2.0",
+            "runtime.world_timeout=1.0"]
+    driver = Driver(endpoint).at(1.0, lambda procs, d: procs.kill("router"))
+    with pytest.raises(UpError, match=r"has been gone for 2 s \(runtime.router_timeout\)"):
+        swarm_up("fig4_14_ring", over, tmp_path, driver)
+    assert _orphans(endpoint) == ""
+    log = (tmp_path / "run" / "agent-0.log").read_text()
+    assert "router has been gone for 2 s" in log and "exiting" in log

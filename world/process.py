@@ -475,6 +475,9 @@ class World:
         self._event("router_lost", -1, f"router at {self.cfg.connect} lost at t = "
                     f"{self.t:g} s: sim time holds")
         while not self.bus.connected():
+            if self.clock() - start > self.rt["router_timeout"]:
+                raise WorldError(f"the router at {self.cfg.connect} has been gone for "
+                                 f"{self.rt['router_timeout']:g} s (runtime.router_timeout)")
             time.sleep(0.05)
         back = self.clock()
         self.token_lost.clear()
@@ -515,7 +518,8 @@ class World:
             n_input=self.law.n_input, tables=self.tables, formation=self.formation,
             clock=self.cfg.clock, speed=self.cfg.speed, watchdog=self.rt["watchdog"],
             heartbeat=self.rt["heartbeat"], world_lost=self.rt["world_lost"],
-            world_timeout=self.rt["world_timeout"])))
+            world_timeout=self.rt["world_timeout"],
+            router_timeout=self.rt["router_timeout"])))
 
     def _admit(self, wanted: list[int], timeout: float, what: str) -> None:
         """Welcome joiners into the ids ``wanted`` (the requested id if free, else the

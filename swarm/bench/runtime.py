@@ -107,7 +107,8 @@ def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
             bus.put(keys.welcome(join.nonce), encode(Welcome(
                 nonce=join.nonce, id=0, tick=0, t=0.0, model="point_mass", n_input=3,
                 tables=tables, formation=0, clock="lockstep", speed=1.0, watchdog=1e9,
-                heartbeat=10.0, world_lost="wait", world_timeout=1e9)))
+                heartbeat=10.0, world_lost="wait", world_timeout=1e9,
+                router_timeout=1e9)))
             inbox.get(30.0)  # the first heartbeat: ready
             sense = EXAMPLES["sense"]
             tick = [0]
