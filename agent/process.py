@@ -22,6 +22,12 @@ liveliness token goes (the world crashed) the agent asks for failsafe at once an
 as the run's ``runtime.world_lost`` says, exits (code 3) after ``world_timeout`` wall
 seconds without a world, or waits in failsafe and joins the next world that appears.
 A router that restarts is reconnected to by the session itself.
+
+The loop: sense messages come on a channel the main thread reads itself (one thread
+wake-up per message, :class:`swarm_protocol.bus.Channel`); everything else (the world's
+clock and end, formations, control, the world's liveliness) into the inbox, and a
+:class:`~swarm_protocol.bus.Waker` wakes the main thread for those and at the next
+deadline (the next heartbeat).
 """
 
 from __future__ import annotations
@@ -42,7 +48,7 @@ import numpy as np
 
 from agent.core.build import build_law
 from agent.core.control import agent_command
-from swarm_protocol.bus import Bus, Inbox
+from swarm_protocol.bus import Bus, Channel, Inbox, Waker
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
 from swarm_protocol.mavlink import COMPANION, Endpoint, sysid
 from swarm_protocol.messages import (
@@ -119,7 +125,7 @@ class Agent:
         self.world_gone: float | None = None  # [s wall] when the world was found lost
         self.token_gone: float | None = None  # [s wall] when the world's token went
         self.rejoin_due = False  # a new world is there (after the old one was lost)
-        self.subscribed: set[int] = set()  # ids whose keys are subscribed and declared
+        self.channels: dict[int, Channel] = {}  # id -> its sense channel (keys declared)
 
     def _log(self, text: str) -> None:
         if not self.cfg.quiet:
@@ -251,13 +257,15 @@ class Agent:
         k = self.keys
         # lockstep: the watchdog counts sim time by the world's clock messages; realtime:
         # by the agent's own wall clock (sim time runs at `speed`) from the world's start
-        if not self.subscribed:
+        if not self.channels:
             for expr in (k.tick, k.done):
                 self.bus.subscribe(expr, self.inbox)
             self.bus.watch(k.alive("world", "*"), self.inbox)
-        if self.id not in self.subscribed:  # a rejoin under the same id keeps its keys
-            self.subscribed.add(self.id)
-            for expr in (k.sense(self.id), k.ctl(self.id), k.formation(self.id)):
+        if self.id not in self.channels:  # a rejoin under the same id keeps its keys
+            # its sense messages come on a channel its main thread reads (the hot path:
+            # one thread wake-up per message); the rest into the inbox (swarm_protocol.bus)
+            self.channels[self.id] = self.bus.channel(k.sense(self.id))
+            for expr in (k.ctl(self.id), k.formation(self.id)):
                 self.bus.subscribe(expr, self.inbox)
             for key in (k.cmd(self.id), k.ack(self.id), k.heartbeat(self.id)):
                 self.bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
@@ -268,17 +276,38 @@ class Agent:
                       np.ones((1, 3)), np.zeros((1, 3)))
         self._log(f"joined (pid {os.getpid()}, {w.clock})")
         self._heartbeat(force=True)
+        channel = self.channels[self.id]
+        waker = Waker(channel, self.inbox, self.clock)
+        try:
+            return self._loop(channel, waker)
+        finally:
+            waker.stop()
+
+    def _loop(self, channel: Channel, waker: Waker) -> int | str:
+        sense_key = self.keys.sense(self.id)
         while True:
-            item = self.inbox.get(max(0.0, self.next_hb - self.clock()))
+            # the next heartbeat: the realtime watchdog, a vanished world token and a lost
+            # world's exit are looked at then too (a token is confirmed gone no sooner:
+            # at 0.1 s, a loaded session was seen still to count a killed router as there)
+            waker.set_deadline(self.next_hb)
+            waker.rearm()
+            key, payload = channel.recv()  # a sense message, or the waker's empty one
+            if len(self.inbox):  # first what came before it on the other keys, in order
+                for item in self.inbox.drain():
+                    code = self._dispatch(item)
+                    if code is not None:
+                        return code
+            if payload:
+                if key == sense_key:
+                    try:
+                        self._on_sense(decode(payload, Sense))
+                    except DecodeError as exc:
+                        self._bad(exc)
             if self.token_gone is not None:
                 self._check_world()
             if self.realtime or self.world_gone is not None:
                 self._watch_wall_clock()
             self._heartbeat()
-            if item is not None:
-                code = self._dispatch(item)
-                if code is not None:
-                    return code
 
     def _watch_wall_clock(self) -> None:
         """realtime: no sense message for ``watchdog`` sim seconds of wall time -> failsafe,
@@ -343,9 +372,7 @@ class Agent:
                 return _REJOIN
             return None
         try:
-            if key == k.sense(self.id):
-                self._on_sense(decode(payload, Sense))
-            elif key == k.tick:
+            if key == k.tick:
                 self._on_tick(decode(payload, Tick))
             elif key == k.formation(self.id):
                 self._on_formation(decode(payload, Formation))

@@ -10,15 +10,26 @@ report ``(key, True)`` when one appears and ``(key, False)`` when its process is
 Delivery never runs user code on the transport's thread: a subscription only appends to an
 inbox (bounded: when full the oldest message is dropped and counted, latest-value
 semantics under a flood); the process's own loop takes messages out with ``get``.
+
+A process's one hot key (an agent's ``sense``) may come instead through a :class:`Channel`
+(``Bus.channel``), which its main thread reads itself: the transport wakes that thread and
+nothing else, where a callback costs two thread wake-ups per message (measured on this
+2-core VM: the agent's sense -> command round trip 0.57 -> 0.33 ms). A channel has no timed
+receive, so a :class:`Waker` thread stands in for one: it wakes the main thread (an empty
+payload on the channel, from this process only) when the process's inbox has messages or
+its deadline passes.
 """
 
 from __future__ import annotations
 
 import collections
+import math
 import threading
+import time
+from collections.abc import Callable
 from typing import Any, Protocol
 
-__all__ = ["Bus", "Inbox", "MemoryBus", "key_matches"]
+__all__ = ["Bus", "Channel", "Inbox", "MemoryBus", "Waker", "key_matches"]
 
 
 class Inbox:
@@ -29,6 +40,7 @@ class Inbox:
         self._cv = threading.Condition()
         self.capacity = capacity
         self.dropped = 0
+        self._poked = False
 
     def put(self, item: Any) -> None:
         """Append (never blocks; drops the oldest item when full)."""
@@ -48,6 +60,22 @@ class Inbox:
                 self._cv.wait_for(lambda: bool(self._q), timeout)
             return self._q.popleft() if self._q else None
 
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s wall] for an item (or :meth:`interrupt`); whether one
+        is there. Takes nothing out."""
+        with self._cv:
+            if not self._q and timeout > 0:
+                self._cv.wait_for(lambda: bool(self._q) or self._poked,
+                                  timeout if math.isfinite(timeout) else None)
+            self._poked = False
+            return bool(self._q)
+
+    def interrupt(self) -> None:
+        """End a :meth:`wait` now (its caller looks again at why it waits)."""
+        with self._cv:
+            self._poked = True
+            self._cv.notify_all()
+
     def drain(self) -> list:
         with self._cv:
             items = list(self._q)
@@ -58,12 +86,74 @@ class Inbox:
         return len(self._q)
 
 
+class Channel(Protocol):
+    """One key's messages, read by the process's main thread itself (latest ``capacity``
+    kept: when full the oldest goes)."""
+
+    def recv(self) -> tuple[str, bytes]:
+        """The next (key, payload), waiting as long as it takes; an empty payload is a
+        :meth:`wake` (no message on the bus is empty)."""
+        ...
+
+    def wake(self) -> None:
+        """Make :meth:`recv` return (key, b"") (another thread of this process calls it;
+        nothing goes on the bus)."""
+        ...
+
+
+class Waker:
+    """Wakes a main thread that waits in ``channel.recv()`` when ``inbox`` has messages or
+    ``deadline`` [s, of ``clock``] has passed: one wake, then none until the main thread
+    calls :meth:`rearm` (which it does when it has looked at both)."""
+
+    def __init__(self, channel: Channel, inbox: Inbox,
+                 clock: Callable[[], float] = time.monotonic):
+        self.channel, self.inbox, self.clock = channel, inbox, clock
+        self.deadline = math.inf
+        self.armed = threading.Event()
+        self.armed.set()
+        self._stopped = False
+        self._thread = threading.Thread(target=self._run, name="waker", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            self.armed.wait()
+            if self._stopped:
+                return
+            has = self.inbox.wait(self.deadline - self.clock())
+            if self._stopped:
+                return
+            if not has and self.clock() < self.deadline:
+                continue  # the deadline moved
+            self.armed.clear()
+            self.channel.wake()
+
+    def set_deadline(self, deadline: float) -> None:
+        earlier = deadline < self.deadline
+        self.deadline = deadline
+        if earlier:
+            self.inbox.interrupt()  # it may be waiting for a later one
+
+    def rearm(self) -> None:
+        if not self.armed.is_set():
+            self.armed.set()
+
+    def stop(self) -> None:
+        self._stopped = True
+        self.armed.set()
+        self.inbox.interrupt()
+        self._thread.join(5.0)
+
+
 class Bus(Protocol):
     def declare(self, key: str) -> None: ...
 
     def put(self, key: str, payload: bytes) -> None: ...
 
     def subscribe(self, key_expr: str, inbox: Inbox) -> None: ...
+
+    def channel(self, key: str, capacity: int = 64) -> Channel: ...
 
     def token(self, key: str) -> None: ...
 
@@ -91,6 +181,17 @@ def key_matches(expr: str, key: str) -> bool:
         return (e[i] == "*" or e[i] == k[j]) and match(i + 1, j + 1)
 
     return match(0, 0)
+
+
+class _MemoryChannel:
+    def __init__(self, key: str, capacity: int):
+        self.key, self.inbox = key, Inbox(capacity)
+
+    def recv(self) -> tuple[str, bytes]:
+        return self.inbox.get(None)
+
+    def wake(self) -> None:
+        self.inbox.put((self.key, b""))
 
 
 class _Hub:
@@ -127,6 +228,11 @@ class MemoryBus:
     def subscribe(self, key_expr: str, inbox: Inbox) -> None:
         with self.hub.lock:
             self.hub.subs.append((key_expr, inbox, self))
+
+    def channel(self, key: str, capacity: int = 64) -> Channel:
+        ch = _MemoryChannel(key, capacity)
+        self.subscribe(key, ch.inbox)
+        return ch
 
     def token(self, key: str) -> None:
         with self.hub.lock:

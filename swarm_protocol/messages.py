@@ -16,6 +16,7 @@ type and the field; a process counts it, logs it once per sender, and drops the 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -178,21 +179,27 @@ def _dec_tables(msg: str, field: str, kind: _Kind, v: Any) -> dict:
 
 
 def _dec_array(msg: str, field: str, kind: _Kind, v: Any) -> NDArray:
-    if type(v) is not dict or len(v) != 2 or "shape" not in v or "data" not in v:
+    shape = v.get("shape") if type(v) is dict and len(v) == 2 else None
+    data = v.get("data") if shape is not None else None
+    if type(shape) is not list or data is None:
         _fail(msg, field, "expected an array {shape, data}")
-    shape, data = v["shape"], v["data"]
-    if (type(shape) is not list or len(shape) != len(kind.shape)
-            or not all(type(s) is int and 0 <= s <= MAX_ID for s in shape)):
+    if len(shape) != len(kind.shape):
         _fail(msg, field, f"bad shape {shape!r}, expected {len(kind.shape)} dimensions")
+    n = 8
     for got, want in zip(shape, kind.shape, strict=True):
+        if type(got) is not int or not 0 <= got <= MAX_ID:
+            _fail(msg, field, f"bad shape {shape!r}, expected {len(kind.shape)} dimensions")
         if want is not None and got != want:
             _fail(msg, field, f"shape {tuple(shape)}, expected {kind.shape}")
-    if type(data) is not bytes or len(data) != 8 * math.prod(shape):
+        n *= got
+    if type(data) is not bytes or len(data) != n:
         _fail(msg, field, f"{len(data) if isinstance(data, bytes) else type(data).__name__} "
               f"bytes of data for shape {tuple(shape)}")
     a = np.frombuffer(data, dtype=kind.dtype).reshape(shape)
     if kind.dtype == "<f8":
-        if not np.isfinite(a).all():
+        # a finite sum has only finite terms (a NaN or inf in one makes the sum so); a sum
+        # that overflows is looked at term by term
+        if not math.isfinite(a.sum()) and not np.isfinite(a).all():
             _fail(msg, field, "NaN or inf in the array")
     elif a.size and (a.min() < 0 or a.max() > MAX_ID):
         _fail(msg, field, "an id out of range")
@@ -220,6 +227,7 @@ class _Message:
     TYPE: ClassVar[str]
     FIELDS: ClassVar[dict[str, _Kind]]
     DECODE: ClassVar[tuple]
+    KEYS: ClassVar[frozenset]  # the keys of its wire map
 
     def check(self) -> None:
         """Cross-field rules (shapes that must agree); raises DecodeError."""
@@ -247,6 +255,7 @@ def _message(type_name: str, **fields: _Kind):
         cls = dataclass(frozen=True, eq=False)(cls)
         cls.TYPE, cls.FIELDS = type_name, fields
         cls.DECODE = tuple((name, _DECODERS[kind.name], kind) for name, kind in fields.items())
+        cls.KEYS = frozenset(fields) | {"v", "type"}
         names = [f.name for f in dataclasses.fields(cls)]
         assert names == list(fields), (type_name, names)
         MESSAGES[type_name] = cls
@@ -426,9 +435,10 @@ class Sense(_Message):
         k = self.nbr_ids.shape[0]
         if self.nbr_pos.shape[0] != k or self.nbr_vel.shape[0] != k:
             raise DecodeError(f"sense: nbr_pos: {self.nbr_pos.shape[0]} rows for {k} ids")
-        if k > 1 and np.any(np.diff(self.nbr_ids) <= 0):
+        ids = self.nbr_ids.tolist()
+        if any(b <= a for a, b in itertools.pairwise(ids)):
             raise DecodeError("sense: nbr_ids: not strictly ascending")
-        if np.any(self.nbr_ids == self.id):
+        if self.id in ids:
             raise DecodeError("sense: nbr_ids: contains the agent itself")
 
 
@@ -566,15 +576,18 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None) -> Any:
         raise DecodeError(f"message: unknown type {raw.get('type')!r}")
     if expect is not None and not issubclass(cls, expect):
         raise DecodeError(f"{cls.TYPE}: not a message this key carries")
-    extra = set(raw) - set(cls.FIELDS) - {"v", "type"}
-    if extra:
-        raise DecodeError(f"{cls.TYPE}: {sorted(extra)[0]}: unknown field")
+    if not raw.keys() <= cls.KEYS:
+        extra = sorted(set(raw) - cls.KEYS)[0]
+        raise DecodeError(f"{cls.TYPE}: {extra}: unknown field")
     values = {}
     for name, dec, kind in cls.DECODE:
         if name not in raw:
             raise DecodeError(f"{cls.TYPE}: {name}: missing")
         values[name] = dec(cls.TYPE, name, kind, raw[name])
-    msg = cls(**values)
+    # every field is set here, decoded: the frozen dataclass's __init__ would only set
+    # them again, one object.__setattr__ each (a sense message is decoded N times a tick)
+    msg = object.__new__(cls)
+    msg.__dict__.update(values)
     msg.check()
     return msg
 

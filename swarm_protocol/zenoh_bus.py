@@ -118,6 +118,18 @@ def auth_from_args(args: Any) -> Auth | None:
                 mtls=bool(getattr(args, "tls_cert", None)))
 
 
+class _ZenohChannel:
+    def __init__(self, sub: zenoh.Subscriber, wake: zenoh.Publisher):
+        self._sub, self._wake = sub, wake
+
+    def recv(self) -> tuple[str, bytes]:
+        sample = self._sub.recv()
+        return str(sample.key_expr), sample.payload.to_bytes()
+
+    def wake(self) -> None:
+        self._wake.put(b"")
+
+
 class ZenohBus:
     """A client session on the router at ``endpoint`` (retried for ``retry`` s wall, so a
     process may start just before its router)."""
@@ -168,6 +180,17 @@ class ZenohBus:
             inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
 
         self._keep.append(self.session.declare_subscriber(key_expr, deliver))
+
+    def channel(self, key: str, capacity: int = 64) -> _ZenohChannel:
+        """A ring channel on ``key`` (latest ``capacity`` kept) that the main thread reads
+        (:class:`swarm_protocol.bus.Channel`); its wake is a put that stays in this
+        session (Locality.SESSION_LOCAL: the router never sees it, so no access rule of
+        ours is involved)."""
+        sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+        wake = self.session.declare_publisher(
+            key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        self._keep += [sub, wake]
+        return _ZenohChannel(sub, wake)
 
     def token(self, key: str) -> None:
         self._keep.append(self.session.liveliness().declare_token(key))

@@ -258,3 +258,30 @@ def test_ctrl_c_stops_every_process_and_leaves_no_orphan(tmp_path):
     assert p.returncode == 130 and "interrupted" in err
     left = subprocess.run(["pgrep", "-f", endpoint], capture_output=True, text=True)
     assert left.stdout.strip() == "", left.stdout
+
+
+def test_a_zenoh_channel_wakes_its_own_thread_and_nothing_else():
+    """ZenohBus.channel (the agent's sense path): puts from another session arrive in
+    order; wake() gives its own reader an empty payload, and only it: the wake stays in
+    the session (Locality.SESSION_LOCAL), so another subscriber of the key sees none."""
+    from swarm_protocol.bus import Inbox
+    from swarm_protocol.zenoh_bus import ZenohBus, open_router
+
+    endpoint = free_endpoint()
+    router = open_router(endpoint)
+    try:
+        with ZenohBus(endpoint) as world, ZenohBus(endpoint) as agent, \
+                ZenohBus(endpoint) as other:
+            ch = agent.channel("swarm/v1/t/agent/0/sense")
+            spy = Inbox()
+            other.subscribe("swarm/v1/t/agent/0/sense", spy)
+            time.sleep(0.5)  # the subscriptions reach the router
+            for i in range(3):
+                world.put("swarm/v1/t/agent/0/sense", b"sense %d" % i)
+            assert [ch.recv()[1] for _ in range(3)] == [b"sense 0", b"sense 1", b"sense 2"]
+            ch.wake()
+            assert ch.recv() == ("swarm/v1/t/agent/0/sense", b"")
+            time.sleep(0.3)
+            assert [p for _, p in spy.drain()] == [b"sense 0", b"sense 1", b"sense 2"]
+    finally:
+        router.close()

@@ -163,3 +163,39 @@ def test_inbox_is_bounded_and_keeps_the_latest():
     for i in range(5):
         box.put(i)
     assert box.dropped == 2 and box.drain() == [2, 3, 4]
+
+
+def test_a_channel_is_read_by_its_own_thread_and_woken_by_the_waker():
+    """swarm_protocol.bus.Channel and Waker: the main thread waits in recv(); the waker
+    wakes it (an empty payload) when the inbox has something, when the deadline passes,
+    and at once when the deadline is brought forward; never twice before a rearm."""
+    import time
+
+    from swarm_protocol.bus import Waker
+
+    with MemoryBus() as a:
+        b = a.peer()
+        ch, inbox = b.channel("agent/0/sense"), Inbox()
+        b.subscribe("agent/0/ctl", inbox)
+        waker = Waker(ch, inbox)
+        try:
+            a.put("agent/0/sense", b"s1")
+            assert ch.recv() == ("agent/0/sense", b"s1")  # a message: no wake needed
+            a.put("agent/0/ctl", b"c1")
+            assert ch.recv() == ("agent/0/sense", b"")  # the inbox has one: woken
+            assert inbox.drain() == [("agent/0/ctl", b"c1")]
+            a.put("agent/0/ctl", b"c2")  # not rearmed: no second wake
+            time.sleep(0.2)
+            assert len(ch.inbox) == 0
+            inbox.drain()
+            waker.set_deadline(time.monotonic() + 30.0)
+            waker.rearm()
+            time.sleep(0.1)
+            assert len(ch.inbox) == 0  # nothing in the inbox, the deadline far
+            t0 = time.monotonic()
+            waker.set_deadline(t0 + 0.2)  # brought forward: it is no longer waiting 30 s
+            assert ch.recv() == ("agent/0/sense", b"")
+            assert 0.2 <= time.monotonic() - t0 < 10.0
+        finally:
+            waker.stop()
+        assert not waker._thread.is_alive()

@@ -33,7 +33,9 @@ Shapes: positions and velocities (N, 3) [m], [m/s]; forces (N, 3) in the unit of
 
 from __future__ import annotations
 
+import bisect
 import functools
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -153,23 +155,28 @@ def _dense_geometry(s, sv, i0, i1, d2, d, dot, with_dot):
 @_kernel
 def _list_geometry(t, tv, s, sv, rows, indptr, indices, upper, d2, d, dot,
                    with_dot):
-    """Pairs (m, indices[p]) of CSR rows m < rows (only j > m if ``upper``): as above."""
+    """Pairs (m, indices[p]) of CSR rows m < rows (only j > m if ``upper``): as above.
+    Components by row (t[0] the x's, ...): numpy arrays compiled, or lists uncompiled."""
+    tx, ty, tz = t[0], t[1], t[2]
+    ux, uy, uz = tv[0], tv[1], tv[2]
+    sx, sy, sz = s[0], s[1], s[2]
+    vx, vy, vz = sv[0], sv[1], sv[2]
     q = 0
     for m in range(rows):
-        xi, yi, zi = t[0, m], t[1, m], t[2, m]
-        ui, vi, wi = tv[0, m], tv[1, m], tv[2, m]
+        xi, yi, zi = tx[m], ty[m], tz[m]
+        ui, vi, wi = ux[m], uy[m], uz[m]
         for p in range(indptr[m], indptr[m + 1]):
             j = indices[p]
             if upper and j <= m:
                 continue
-            dx = xi - s[0, j]
-            dy = yi - s[1, j]
-            dz = zi - s[2, j]
+            dx = xi - sx[j]
+            dy = yi - sy[j]
+            dz = zi - sz[j]
             r2 = dx * dx + dy * dy + dz * dz
             d2[q] = r2
             d[q] = math.sqrt(r2)
             if with_dot:
-                dot[q] = (ui - sv[0, j]) * dx + (vi - sv[1, j]) * dy + (wi - sv[2, j]) * dz
+                dot[q] = (ui - vx[j]) * dx + (vi - vy[j]) * dy + (wi - vz[j]) * dz
             q += 1
     return q
 
@@ -201,7 +208,7 @@ def _weights(d2, d, e, dot, k, att, ali, w):
     0 outside Zr and at d = 0."""
     ar, aa, co, zr2 = k[0], k[1], k[2], k[3]
     er, ea, eo = e[0], e[1], e[2]
-    for q in range(d2.shape[0]):
+    for q in range(len(d2)):
         r2 = d2[q]
         if r2 > 0.0 and r2 <= zr2:
             v = ar * er[q]
@@ -298,19 +305,24 @@ def _symmetric_accumulate(s, indptr, indices, w):
 
 @_kernel
 def _agent_accumulate(t, s, w, split):
-    """One agent: S_low over neighbours [0, split), S_high over [split, K), then the sum."""
-    lo = np.zeros(3)
-    hi = np.zeros(3)
-    for q in range(s.shape[1]):
-        acc = lo if q < split else hi
-        acc[0] += w[q] * (t[0, 0] - s[0, q])
-        acc[1] += w[q] * (t[1, 0] - s[1, q])
-        acc[2] += w[q] * (t[2, 0] - s[2, q])
-    out = np.empty(3)
-    out[0] = lo[0] + hi[0]
-    out[1] = lo[1] + hi[1]
-    out[2] = lo[2] + hi[2]
-    return out
+    """One agent: S_low over neighbours [0, split), S_high over [split, K), then the sum
+    (fx, fy, fz)."""
+    tx, ty, tz = t[0][0], t[1][0], t[2][0]
+    sx, sy, sz = s[0], s[1], s[2]
+    lx = ly = lz = hx = hy = hz = 0.0
+    for q in range(len(w)):
+        ax = w[q] * (tx - sx[q])
+        ay = w[q] * (ty - sy[q])
+        az = w[q] * (tz - sz[q])
+        if q < split:
+            lx += ax
+            ly += ay
+            lz += az
+        else:
+            hx += ax
+            hy += ay
+            hz += az
+    return lx + hx, ly + hy, lz + hz
 
 
 # --------------------------------------------------------------------------------------
@@ -416,24 +428,26 @@ def pair_force_agent(
     (neighbours below ``own_id``, then above), so the result equals that agent's row of
     :func:`pair_force_swarm` exactly, where the swarm's indices are in id order.
     """
-    nbr_ids = np.asarray(nbr_ids, dtype=np.int64).reshape(-1)
+    ids = np.asarray(nbr_ids, dtype=np.int64).reshape(-1).tolist()
     nbr_pos = np.asarray(nbr_pos, dtype=np.float64).reshape(-1, 3)
     K = nbr_pos.shape[0]
-    if nbr_ids.shape[0] != K:
-        raise ValueError(f"{nbr_ids.shape[0]} neighbour ids for {K} neighbour positions")
-    if K > 1 and np.any(np.diff(nbr_ids) <= 0):
+    if len(ids) != K:
+        raise ValueError(f"{len(ids)} neighbour ids for {K} neighbour positions")
+    if any(b <= a for a, b in itertools.pairwise(ids)):
         raise ValueError("neighbour ids must be strictly ascending")
-    t = _soa(np.reshape(own_pos, (1, 3)), 1)
-    tv = _soa(None if own_vel is None else np.reshape(own_vel, (1, 3)), 1)
-    s = _soa(nbr_pos, K)
-    sv = _soa(None if nbr_vel is None else np.reshape(nbr_vel, (-1, 3)), K)
-    d2, d, dot, w = (np.empty(K) for _ in range(4))
-    # one agent's neighbours: the kernels run uncompiled (see _Kernel)
-    _list_geometry.py(t, tv, s, sv, 1, np.array([0, K], dtype=np.int64),
-                   np.arange(K, dtype=np.int64), False, d2, d, dot, params.has_alignment)
-    _pair_weights(d2, d, dot, params, np.empty((3, K)), w, compiled=False)
-    split = int(np.searchsorted(nbr_ids, own_id))
-    return _agent_accumulate.py(t, s, w, split)
+    # one agent's few neighbours: the kernels run uncompiled (see _Kernel), on Python
+    # floats (plain lists: the same IEEE operations, without numpy's per-element cost)
+    t = [[float(c)] for c in np.reshape(own_pos, 3)]
+    tv = [[0.0]] * 3 if own_vel is None else [[float(c)] for c in np.reshape(own_vel, 3)]
+    s = nbr_pos.T.tolist()
+    sv = [[0.0] * K] * 3 if nbr_vel is None else np.reshape(nbr_vel, (-1, 3)).T.tolist()
+    d2, d, dot, w = [0.0] * K, [0.0] * K, [0.0] * K, [0.0] * K
+    _list_geometry.py(t, tv, s, sv, 1, (0, K), range(K), False, d2, d, dot,
+                      params.has_alignment)
+    e = _exponentials(np.array(d), params, np.zeros((3, K))).tolist()
+    _weights.py(d2, d, e, dot, params.kernel_constants().tolist(), params.has_attraction,
+                params.has_alignment, w)
+    return np.array(_agent_accumulate.py(t, s, w, bisect.bisect_left(ids, own_id)))
 
 
 def pair_energy_swarm(
