@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import sys
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -178,6 +179,14 @@ def _dec_tables(msg: str, field: str, kind: _Kind, v: Any) -> dict:
     return _check_plain(msg, field, v)
 
 
+#: arrays of at most this many bytes are checked value by value in Python, not by numpy:
+#: an agent decodes a few small arrays per tick, 50 ms apart, with the machine's caches
+#: cold by then, and there every distinct numpy function costs about 25 us (measured on
+#: this 2-core VM: five of them take 6 us hot and 133 us after a 50 ms sleep)
+_SMALL = 8 * 64
+_LITTLE = sys.byteorder == "little"  # the wire is little-endian; memoryview is native
+
+
 def _dec_array(msg: str, field: str, kind: _Kind, v: Any) -> NDArray:
     shape = v.get("shape") if type(v) is dict and len(v) == 2 else None
     data = v.get("data") if shape is not None else None
@@ -195,15 +204,21 @@ def _dec_array(msg: str, field: str, kind: _Kind, v: Any) -> NDArray:
     if type(data) is not bytes or len(data) != n:
         _fail(msg, field, f"{len(data) if isinstance(data, bytes) else type(data).__name__} "
               f"bytes of data for shape {tuple(shape)}")
-    a = np.frombuffer(data, dtype=kind.dtype).reshape(shape)
-    if kind.dtype == "<f8":
-        # a finite sum has only finite terms (a NaN or inf in one makes the sum so); a sum
-        # that overflows is looked at term by term
-        if not math.isfinite(a.sum()) and not np.isfinite(a).all():
+    buf = bytearray(data)  # its own, writable memory
+    a = np.frombuffer(buf, dtype=kind.dtype).reshape(shape)
+    if n <= _SMALL and _LITTLE:  # a few values: looked at in Python (see _SMALL)
+        values = memoryview(buf).cast("d" if kind.dtype == "<f8" else "q")
+        if kind.dtype == "<f8":
+            if not all(map(math.isfinite, values)):
+                _fail(msg, field, "NaN or inf in the array")
+        elif n and (min(values) < 0 or max(values) > MAX_ID):
+            _fail(msg, field, "an id out of range")
+    elif kind.dtype == "<f8":
+        if not np.isfinite(a).all():
             _fail(msg, field, "NaN or inf in the array")
     elif a.size and (a.min() < 0 or a.max() > MAX_ID):
         _fail(msg, field, "an id out of range")
-    return a.copy()  # its own, writable memory (little-endian float64 / int64 here)
+    return a
 
 
 #: one decoder per field kind (looked up once per message type, at registration)

@@ -84,8 +84,13 @@ class PairParams:
     def kernel_constants(self) -> Array:
         """[Cr/Lr, Ca/La, Co, Zr^2]: what the compiled weight kernel reads (the length
         scales enter through the exponentials, :func:`_exponentials`)."""
+        return np.array(self.kernel_tuple)
+
+    @functools.cached_property
+    def kernel_tuple(self) -> tuple[float, float, float, float]:
+        """:meth:`kernel_constants` as Python floats (the uncompiled kernels')."""
         zr2 = self.Zr * self.Zr if math.isfinite(self.Zr) else math.inf
-        return np.array([self.Cr / self.Lr, self.Ca / self.La, self.Co, zr2])
+        return (self.Cr / self.Lr, self.Ca / self.La, self.Co, zr2)
 
     @property
     def has_attraction(self) -> bool:
@@ -444,9 +449,12 @@ def pair_force_agent(
     d2, d, dot, w = [0.0] * K, [0.0] * K, [0.0] * K, [0.0] * K
     _list_geometry.py(t, tv, s, sv, 1, (0, K), range(K), False, d2, d, dot,
                       params.has_alignment)
-    e = _exponentials(np.array(d), params, np.zeros((3, K))).tolist()
-    _weights.py(d2, d, e, dot, params.kernel_constants().tolist(), params.has_attraction,
-                params.has_alignment, w)
+    # the exponentials as _exponentials takes them (the same divisions and floor), in one
+    # numpy call per term: np.exp, not math.exp, which can differ from it in the last bit
+    p = params
+    e = [np.exp([max(x / -L, _EXP_FLOOR) for x in d]).tolist() if on else w
+         for on, L in ((True, p.Lr), (p.has_attraction, p.La), (p.has_alignment, p.Lo))]
+    _weights.py(d2, d, e, dot, p.kernel_tuple, p.has_attraction, p.has_alignment, w)
     return np.array(_agent_accumulate.py(t, s, w, bisect.bisect_left(ids, own_id)))
 
 

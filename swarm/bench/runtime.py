@@ -5,6 +5,8 @@
   (a pong process echoing through a FIFO channel: no codec, no law) and a raw TCP socket
   echo, back to back and paced at 50 Hz, in interleaved rounds (a slow spell of the
   machine hits all three alike); p50 and p99 [ms]; ``rtt_ratio_vs_zenoh_p50``.
+  ``cpu_ratio_vs_zenoh_20hz``: the CPU time one message costs the agent process against
+  the pong process, paced at an agent's 20 Hz (what bounds ``max_agents_realtime``).
 * ``lockstep``: control ticks per second of a 30-agent lockstep run (Fig. 4.14's ring) and
   ``rss_mb_per_agent``: each agent process's resident and proportional set size (PSS counts
   shared pages, such as the interpreter's and numba's, once per sharer) [MB].
@@ -84,7 +86,14 @@ def _loop(send, recv, n: int, paced_hz: float | None) -> list[float]:
     return out
 
 
-def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
+def _cpu_s(pid: int) -> float:
+    """CPU time a process has used, user + system, all threads [s] (/proc, 10 ms ticks)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bench_rtt(n: int = 2000, n_paced: int = 250, n_cpu: int = 400) -> dict[str, Any]:
     from swarm_protocol.zenoh_bus import ZenohBus, open_router
 
     endpoint = free_endpoint()
@@ -160,6 +169,13 @@ def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
                         samples[k]["paced_50hz"] += _loop(snd, rcv, n_paced // ROUNDS, 50.0)
                 for k, modes in samples.items():
                     out[k] = {m: _stats(v) for m, v in modes.items()}
+                # what one message costs the answering process at an agent's 20 Hz: its
+                # CPU time (all threads, user + system) over n_cpu paced round trips
+                out["cpu_us_per_message_20hz"] = {}
+                for k, proc in (("ours", procs[0]), ("zenoh", pong)):
+                    c0 = _cpu_s(proc.pid)
+                    _loop(*pairs[k], n_cpu, 20.0)
+                    out["cpu_us_per_message_20hz"][k] = 1e6 * (_cpu_s(proc.pid) - c0) / n_cpu
     finally:
         for p in procs:
             p.terminate()
@@ -173,6 +189,8 @@ def bench_rtt(n: int = 2000, n_paced: int = 250) -> dict[str, Any]:
                                      / out["zenoh"]["back_to_back"]["p50_ms"])
     out["rtt_ratio_vs_zenoh_p50_paced"] = (out["ours"]["paced_50hz"]["p50_ms"]
                                            / out["zenoh"]["paced_50hz"]["p50_ms"])
+    cpu = out["cpu_us_per_message_20hz"]
+    out["cpu_ratio_vs_zenoh_20hz"] = cpu["ours"] / cpu["zenoh"] if cpu["zenoh"] else None
     return out
 
 
@@ -269,8 +287,10 @@ def bench_latency(n: int = 10, latency: float = 0.05, t_end: float = 10.0) -> di
 def bench_runtime(quick: bool = False) -> dict[str, Any]:
     os.environ.setdefault("RERUN", "off")
     out: dict[str, Any] = {"what": "runtime"}
-    out["rtt"] = bench_rtt(n=300 if quick else 2000, n_paced=50 if quick else 250)
+    out["rtt"] = bench_rtt(n=300 if quick else 2000, n_paced=50 if quick else 250,
+                           n_cpu=60 if quick else 400)
     out["rtt_ratio_vs_zenoh_p50"] = out["rtt"]["rtt_ratio_vs_zenoh_p50"]
+    out["cpu_ratio_vs_zenoh_20hz"] = out["rtt"]["cpu_ratio_vs_zenoh_20hz"]
     out["lockstep"] = bench_lockstep(n=10 if quick else 30, t_end=4.0 if quick else 10.0)
     out["rss_mb_per_agent"] = out["lockstep"]["rss_mb_per_agent"]
     out["pss_mb_per_agent"] = out["lockstep"]["pss_mb_per_agent"]
@@ -297,5 +317,7 @@ def table(result: dict) -> str:
     rows.append(f"rtt_ratio_vs_zenoh_p50 {result['rtt_ratio_vs_zenoh_p50']:.2f}; lockstep "
                 f"{ls['ticks_per_s']:.0f} ticks/s at N = {ls['n']}; rss "
                 f"{ls['rss_mb_per_agent']:.0f} MB (pss {ls['pss_mb_per_agent']:.0f} MB) per "
-                f"agent; max_agents_realtime {result['max_agents_realtime']}")
+                f"agent; max_agents_realtime {result['max_agents_realtime']}; cpu per message "
+                f"at 20 Hz {r['cpu_us_per_message_20hz']['ours']:.0f} us (zenoh pong "
+                f"{r['cpu_us_per_message_20hz']['zenoh']:.0f} us)")
     return "\n".join(rows)
