@@ -121,46 +121,22 @@ def _bench_parser(sub) -> None:
     p.set_defaults(func=_bench_main)
 
 
+#: the swarm sizes of the benchmarks that take them: (--quick, full)
+_BENCH_SIZES = {"forces": ((100, 1_000, 10_000), (100, 1_000, 10_000, 100_000)),
+                "sim": ((100, 300), (100, 300, 1_000))}
+
+
 def _bench_main(args: argparse.Namespace) -> int:
-    from swarm.bench import forces
+    """swarm.bench.<what>: its bench_<what>() and its table(); the fuzzer fails on a crash."""
+    import importlib
 
-    if args.what == "forces":
-        ns = (100, 1_000, 10_000) if args.quick else (100, 1_000, 10_000, 100_000)
-        result = forces.bench_forces(ns=ns, quick=args.quick)
-        print(json.dumps(result) if args.json else forces.table(result))
-    elif args.what == "sim":
-        from swarm.bench import sim
-
-        ns = (100, 300) if args.quick else (100, 300, 1_000)
-        result = sim.bench_sim(ns=ns, quick=args.quick)
-        print(json.dumps(result) if args.json else sim.table(result))
-    elif args.what == "runtime":
-        from swarm.bench import runtime
-
-        result = runtime.bench_runtime(quick=args.quick)
-        print(json.dumps(result) if args.json else runtime.table(result))
-    elif args.what == "gs":
-        from swarm.bench import gs
-
-        result = gs.bench_gs(quick=args.quick)
-        print(json.dumps(result) if args.json else gs.table(result))
-    elif args.what == "telemetry":
-        from swarm.bench import telemetry
-
-        result = telemetry.bench_telemetry(quick=args.quick)
-        print(json.dumps(result) if args.json else telemetry.table(result))
-    elif args.what == "launch":
-        from swarm.bench import launch
-
-        result = launch.bench_launch(quick=args.quick)
-        print(json.dumps(result) if args.json else launch.table(result))
-    elif args.what == "fuzz":
-        from swarm.bench import fuzz
-
-        result = fuzz.bench_fuzz(quick=args.quick)
-        print(json.dumps(result) if args.json else fuzz.table(result))
-        return 1 if result["crashes"] else 0
-    return 0
+    bench = importlib.import_module(f"swarm.bench.{args.what}")
+    options: dict[str, object] = {"quick": args.quick}
+    if args.what in _BENCH_SIZES:
+        options["ns"] = _BENCH_SIZES[args.what][0 if args.quick else 1]
+    result = getattr(bench, f"bench_{args.what}")(**options)
+    print(json.dumps(result) if args.json else bench.table(result))
+    return 1 if result.get("crashes") else 0
 
 
 def _scenario_args(p) -> None:

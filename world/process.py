@@ -83,7 +83,12 @@ from swarm_protocol.messages import (
 )
 from swarm_protocol.record import RecordWriter
 from swarm_protocol.scenario import FAULT_NET, Scenario, ScenarioError
-from swarm_protocol.validate import ParameterError, RunFailure
+from swarm_protocol.validate import (
+    ParameterError,
+    RunFailure,
+    check_nonnegative,
+    check_positive,
+)
 from world.autopilot import Autopilots
 from world.core.build import initial_state
 from world.core.dynamics import failsafe_input
@@ -819,11 +824,9 @@ class World:
                 if o.action != "kill" and self.agents[i].host != self.host:
                     raise ParameterError("ids", f"agent {i} runs on {self.agents[i].host}: "
                                          f"the world signals processes on {self.host} only")
-            hang_for = a.get("for")
-            if o.action == "hang" and hang_for is not None and (
-                    isinstance(hang_for, bool) or not isinstance(hang_for, int | float)
-                    or not hang_for > 0):
-                raise ParameterError("for", f"must be a time > 0 [s sim], got {hang_for!r}")
+            hang_for = a.get("for")  # [s sim]
+            if o.action == "hang" and hang_for is not None:
+                hang_for = check_positive("for", hang_for)
             return _Order(o, "applied", text=self._signal(o.action, ids, "the console",
                                                           hang_for))
         if o.action == "add":
@@ -837,10 +840,8 @@ class World:
             self.crash_due = True  # after the answer has gone out
             return _Order(o, "applied", text=f"the world crashes at t = {self.t:g} s")
         if o.action == "router":
-            down = a.get("down", 1.0)
-            if isinstance(down, bool) or not isinstance(down, int | float) or not down >= 0:
-                raise ParameterError("down", f"must be a time >= 0 [s wall], got {down!r}")
-            return _Order(o, "applied", text=self._restart_router(float(down)))
+            down = check_nonnegative("down", a.get("down", 1.0))  # [s wall]
+            return _Order(o, "applied", text=self._restart_router(down))
         if o.action in ("pause", "resume"):
             self.paused = o.action == "pause"
             return _Order(o, "applied", text=f"{'paused' if self.paused else 'running'} at "

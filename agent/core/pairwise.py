@@ -228,11 +228,10 @@ def _weights(d2, d, e, dot, k, att, ali, w):
 
 
 def _pair_weights(d2: Array, d: Array, dot: Array, params: PairParams, e: Array,
-                  w: Array, compiled: bool = True) -> Array:
+                  w: Array) -> Array:
     _exponentials(d, params, e)
-    (_weights.jit if compiled else _weights.py)(
-        d2, d, e, dot, params.kernel_constants(), params.has_attraction,
-        params.has_alignment, w)
+    _weights.jit(d2, d, e, dot, params.kernel_constants(), params.has_attraction,
+                 params.has_alignment, w)
     return w
 
 
@@ -442,15 +441,17 @@ def pair_force_agent(
         raise ValueError("neighbour ids must be strictly ascending")
     # one agent's few neighbours: the kernels run uncompiled (see _Kernel), on Python
     # floats (plain lists: the same IEEE operations, without numpy's per-element cost)
-    t = [[float(c)] for c in np.reshape(own_pos, 3)]
-    tv = [[0.0]] * 3 if own_vel is None else [[float(c)] for c in np.reshape(own_vel, 3)]
+    t = [[c] for c in np.asarray(own_pos, dtype=np.float64).reshape(3).tolist()]
+    tv = ([[0.0]] * 3 if own_vel is None else
+          [[c] for c in np.asarray(own_vel, dtype=np.float64).reshape(3).tolist()])
     s = nbr_pos.T.tolist()
     sv = [[0.0] * K] * 3 if nbr_vel is None else np.reshape(nbr_vel, (-1, 3)).T.tolist()
     d2, d, dot, w = [0.0] * K, [0.0] * K, [0.0] * K, [0.0] * K
     _list_geometry.py(t, tv, s, sv, 1, (0, K), range(K), False, d2, d, dot,
                       params.has_alignment)
     # the exponentials as _exponentials takes them (the same divisions and floor), in one
-    # numpy call per term: np.exp, not math.exp, which can differ from it in the last bit
+    # numpy call per term: np.exp, not math.exp, which can differ from it in the last bit;
+    # a term that is off has its row read by no one (w stands in for it)
     p = params
     e = [np.exp([max(x / -L, _EXP_FLOOR) for x in d]).tolist() if on else w
          for on, L in ((True, p.Lr), (p.has_attraction, p.La), (p.has_alignment, p.Lo))]
