@@ -8,7 +8,7 @@ from swarm_protocol.bus import MemoryBus
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import EXAMPLES, encode
 from tests.runtime_util import batch_json, in_memory, scenario
-from world.process import World, WorldConfig, _Agent
+from world.process import World, WorldConfig, _Agent, result_json
 
 RING = "fig4_14_ring"
 
@@ -63,3 +63,36 @@ def test_bad_messages_on_the_bus_are_counted_and_dropped():
     assert sum(world.stats.bad.values()) == 8
     assert sum(1 for e in world.events if e["event"] == "bad_message") == 4
     assert world.stats.cmd_received == 0 and not world.up
+
+
+def test_an_agent_that_joins_mid_run_gets_the_id_it_asked_for_in_any_order():
+    """The launcher's processes for `add` (ids 3 and 4) may join at different ticks, in any
+    order; with access control each has credentials for its own id only, so each must get
+    the id it asked for (a bug: the first to arrive took the lowest unused id, 3, and the
+    other was welcomed as 4 and could never be heard)."""
+    import threading
+    import time
+
+    from agent.process import Agent, AgentConfig
+    from world.process import run as run_world
+
+    sc = scenario("fig4_14_ring", ["agents.n=3", "t_end=30.0"])
+    hub = MemoryBus()
+    agents = {i: Agent(AgentConfig(requested_id=i, quiet=True), hub.peer())
+              for i in (0, 1, 2, 4, 3)}
+    threads = {i: threading.Thread(target=a.run, daemon=True) for i, a in agents.items()}
+    for i in (0, 1, 2, 4):  # 4 waits for a free id after the first three are admitted
+        threads[i].start()
+
+    def late():  # 3 asks once 4 has joined
+        while agents[4].id != 4 and threads[4].is_alive():
+            time.sleep(0.01)
+        threads[3].start()
+
+    threading.Thread(target=late, daemon=True).start()
+    res, world = run_world(WorldConfig(sc, quiet=True), hub.peer())
+    for th in threads.values():
+        if th.is_alive():
+            th.join(10.0)
+    assert {i: a.id for i, a in agents.items()} == {i: i for i in agents}
+    assert result_json(res, world)["final"]["ids"] == [0, 1, 2, 3, 4]

@@ -527,16 +527,20 @@ class World:
             router_timeout=self.rt["router_timeout"])))
 
     def _admit(self, wanted: list[int], timeout: float, what: str) -> None:
-        """Welcome joiners into the ids ``wanted`` (the requested id if free, else the
-        lowest free one) and wait until each is ready (its first heartbeat: its
-        subscriptions are declared, so the first sense message reaches it); WorldError
-        after timeout [s wall]."""
+        """Welcome joiners into the ids ``wanted`` (the requested id if free; one that
+        asked for no id, or for one taken, the lowest free one) and wait until each is
+        ready (its first heartbeat: its subscriptions are declared, so the first sense
+        message reaches it); WorldError after timeout [s wall]."""
         free = sorted(set(wanted))
         deadline = self.clock() + timeout
         while True:
             rest = []
-            for j in self.joins:
-                if not free:
+            # those whose requested id is free first: another must not take it; one that
+            # asks for an id no agent has had, not among these, gets it at a later tick
+            # (membership), not another's
+            for j in sorted(self.joins, key=lambda j: j.requested_id not in free):
+                r = j.requested_id
+                if not free or (r >= 0 and r not in free and r not in self.agents):
                     rest.append(j)  # for a later tick
                     continue
                 a = j.requested_id if j.requested_id in free else free[0]
@@ -1046,7 +1050,18 @@ class World:
                     and not self.agents[j.requested_id].live]
             back = sorted(set(back))
             k = len(self.joins) - len(back)
-            new_ids = back + list(range(next_id, next_id + k))
+            # a new agent gets the id it asked for if no agent has had it (with access
+            # control its credentials are for that id only: the launcher's processes may
+            # join at different ticks, in any order); the others the lowest unused ones
+            fresh = sorted({j.requested_id for j in self.joins if j.requested_id >= 0
+                            and j.requested_id not in self.agents})[:k]
+            c = next_id
+            while len(fresh) < k:
+                if c not in self.agents and c not in fresh:
+                    fresh.append(c)
+                c += 1
+            fresh.sort()
+            new_ids = back + fresh
             rows = []
             pos = self.model.positions(x)
             spacing = max(self.sc["agents"]["min_spacing"],
@@ -1071,7 +1086,7 @@ class World:
             u = np.concatenate([u, np.zeros((len(new_ids), u.shape[1]))])
             order = np.argsort(ids, kind="stable")  # rows by id (a rejoiner's is lower):
             x, ids, u = x[order], ids[order], u[order]  # neighbour ids go out ascending
-            next_id += k
+            next_id = max([next_id, *(a + 1 for a in fresh)])
         return x, ids, u, next_id, events
 
     # ---------------------------------------------------------------- ticks
