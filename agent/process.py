@@ -3,7 +3,7 @@
 The agent knows only what it senses. It joins (a join request, answered with its id, the
 law's tables and the clock mode), declares its liveliness token, and then, for every
 ``sense`` message, computes its command with the pure law
-(:func:`agent.core.control.agent_command`, bit for bit the batch simulator's row) and
+(:func:`agent.core.control.agent_command_flat`, bit for bit the batch simulator's row) and
 publishes it (a UAV's as the MAVLink 2 SET_POSITION_TARGET_LOCAL_NED its autopilot takes,
 velocity and yaw, :mod:`swarm_protocol.mavlink`). Formation changes come over the agent's
 command path (relayed by the world, which re-sends each until it is acknowledged); every
@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from agent.core.build import build_law
-from agent.core.control import agent_command
+from agent.core.control import agent_command_flat
 from swarm_protocol.bus import Bus, Channel, Inbox, Waker
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
 from swarm_protocol.mavlink import COMPANION, Endpoint, sysid
@@ -72,7 +72,7 @@ from swarm_protocol.validate import RunFailure
 __all__ = ["Agent", "AgentConfig", "AgentError", "main", "run"]
 
 
-_NO_U = np.zeros(0)  # a UAV's command carries its guidance as a MAVLink frame instead
+_NO_U = ()  # a UAV's command carries its guidance as a MAVLink frame instead
 
 
 class AgentError(RunFailure):
@@ -182,9 +182,10 @@ class Agent:
     def _on_sense(self, s: Sense) -> None:
         if s.id != self.id:
             raise DecodeError(f"sense: id: {s.id} on agent {self.id}'s key")
-        self._apply_formations(s.t_now)
-        u = agent_command(self.law, s.t, self.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos,
-                          s.nbr_vel)
+        if self.pending:
+            self._apply_formations(s.t_now)
+        u = agent_command_flat(self.law, s.t, self.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos,
+                               s.nbr_vel)  # floats in (a flat decode), floats out
         frame = b""
         if self.mav is not None:  # a UAV: the setpoint its autopilot takes (MAVLink 2)
             frame = self.mav.setpoint(s.t, self.mav.system, to_setpoint(u)[0])
@@ -193,9 +194,11 @@ class Agent:
             tick=s.tick, id=self.id, u=u, mode="law", formation=self.formation,
             mavlink=frame)))
         self.commands += 1
-        self.next_hb = self.clock() + self.heartbeat  # a command says "alive" as well
-        self.t_sensed = max(self.t_sensed, s.t_now)
-        self.sensed_wall, self.last_tick = self.clock(), s.tick
+        now = self.clock()
+        self.next_hb = now + self.heartbeat  # a command says "alive" as well
+        if s.t_now > self.t_sensed:
+            self.t_sensed = s.t_now
+        self.sensed_wall, self.last_tick = now, s.tick
         if self.state != "ok":
             self.state = "ok"
             self._log(f"data again at t = {s.t_now:g} s: failsafe off")
@@ -270,10 +273,11 @@ class Agent:
             for key in (k.cmd(self.id), k.ack(self.id), k.heartbeat(self.id)):
                 self.bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
             self.bus.token(k.alive("agent", self.id))
-        # compile and load the law's kernels now, not on the first tick (a fresh process
-        # takes about a second for that): the first heartbeat says "ready"
-        agent_command(self.law, w.t, self.id, np.zeros(3), np.zeros(3), np.array([self.id + 1]),
-                      np.ones((1, 3)), np.zeros((1, 3)))
+        # the hot path once now, not on the first tick (a fresh process takes about a
+        # second to load the law's kernels, and its first pass through the codec and the
+        # law pages their code in: 60 agents doing that at once held up the first ticks by
+        # 0.2 s): the first heartbeat says "ready"
+        self._warm_up(w)
         self._log(f"joined (pid {os.getpid()}, {w.clock})")
         self._heartbeat(force=True)
         channel = self.channels[self.id]
@@ -282,6 +286,19 @@ class Agent:
             return self._loop(channel, waker)
         finally:
             waker.stop()
+
+    def _warm_up(self, w: Welcome) -> None:
+        """Decode a sense message as one comes, compute its command and encode it (no put)."""
+        s = decode(encode(Sense(
+            tick=0, t=w.t, t_now=w.t, id=self.id, pos=np.zeros(3), vel=np.zeros(3),
+            nbr_ids=np.array([self.id + 1]), nbr_pos=np.ones((1, 3)), nbr_vel=np.zeros((1, 3)),
+            formation=w.formation)), Sense, flat=True)
+        u = agent_command_flat(self.law, s.t, self.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos,
+                               s.nbr_vel)
+        if self.mav is not None:  # (its frame is not packed: that would use up a sequence
+            to_setpoint(u)  # number of the link to its autopilot)
+            u = _NO_U
+        encode(Command(tick=0, id=self.id, u=u, mode="law", formation=self.formation))
 
     def _loop(self, channel: Channel, waker: Waker) -> int | str:
         sense_key = self.keys.sense(self.id)
@@ -300,7 +317,7 @@ class Agent:
             if payload:
                 if key == sense_key:
                     try:
-                        self._on_sense(decode(payload, Sense))
+                        self._on_sense(decode(payload, Sense, flat=True))
                     except DecodeError as exc:
                         self._bad(exc)
             if self.token_gone is not None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import struct
 import sys
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -39,6 +40,7 @@ __all__ = [
     "DecodeError",
     "Done",
     "Event",
+    "Flat",
     "Formation",
     "Heartbeat",
     "Join",
@@ -187,7 +189,17 @@ _SMALL = 8 * 64
 _LITTLE = sys.byteorder == "little"  # the wire is little-endian; memoryview is native
 
 
-def _dec_array(msg: str, field: str, kind: _Kind, v: Any) -> NDArray:
+class Flat(list):
+    """An array decoded flat (``decode(..., flat=True)``): its values as Python numbers in
+    C order, with the ``shape`` they have (one agent's hot path then touches no numpy)."""
+
+    __slots__ = ("shape",)
+
+    def tolist(self) -> list:
+        return self
+
+
+def _dec_array(msg: str, field: str, kind: _Kind, v: Any, flat: bool = False) -> NDArray:
     shape = v.get("shape") if type(v) is dict and len(v) == 2 else None
     data = v.get("data") if shape is not None else None
     if type(shape) is not list or data is None:
@@ -204,31 +216,47 @@ def _dec_array(msg: str, field: str, kind: _Kind, v: Any) -> NDArray:
     if type(data) is not bytes or len(data) != n:
         _fail(msg, field, f"{len(data) if isinstance(data, bytes) else type(data).__name__} "
               f"bytes of data for shape {tuple(shape)}")
-    buf = bytearray(data)  # its own, writable memory
-    a = np.frombuffer(buf, dtype=kind.dtype).reshape(shape)
     if n <= _SMALL and _LITTLE:  # a few values: looked at in Python (see _SMALL)
-        values = memoryview(buf).cast("d" if kind.dtype == "<f8" else "q")
+        values = memoryview(data).cast("d" if kind.dtype == "<f8" else "q")
         if kind.dtype == "<f8":
             if not all(map(math.isfinite, values)):
                 _fail(msg, field, "NaN or inf in the array")
         elif n and (min(values) < 0 or max(values) > MAX_ID):
             _fail(msg, field, "an id out of range")
-    elif kind.dtype == "<f8":
-        if not np.isfinite(a).all():
-            _fail(msg, field, "NaN or inf in the array")
-    elif a.size and (a.min() < 0 or a.max() > MAX_ID):
-        _fail(msg, field, "an id out of range")
+        if flat:
+            out = Flat(values.tolist())
+            out.shape = tuple(shape)
+            return out
+    a = np.frombuffer(bytearray(data), dtype=kind.dtype).reshape(shape)  # its own memory
+    if n > _SMALL or not _LITTLE:
+        if kind.dtype == "<f8":
+            if not np.isfinite(a).all():
+                _fail(msg, field, "NaN or inf in the array")
+        elif a.size and (a.min() < 0 or a.max() > MAX_ID):
+            _fail(msg, field, "an id out of range")
+    if flat:
+        out = Flat(a.reshape(-1).tolist())
+        out.shape = tuple(shape)
+        return out
     return a
+
+
+def _dec_flat(msg: str, field: str, kind: _Kind, v: Any) -> Flat:
+    return _dec_array(msg, field, kind, v, flat=True)
 
 
 #: one decoder per field kind (looked up once per message type, at registration)
 _DECODERS = {"int": _dec_int, "id": _dec_int, "opt_id": _dec_int, "float": _dec_float,
              "str": _dec_str, "bool": _dec_bool, "bytes": _dec_bytes, "choice": _dec_choice,
              "tables": _dec_tables, "array": _dec_array}
+_FLAT_DECODERS = {**_DECODERS, "array": _dec_flat}
 
 
 def _encode_field(kind: _Kind, v: Any) -> Any:
     if kind.name == "array":
+        if type(v) is tuple and kind.dtype == "<f8" and len(kind.shape) == 1:
+            # a few floats (one agent's command): packed as they are, no numpy
+            return {"shape": [len(v)], "data": struct.pack(f"<{len(v)}d", *v)}
         a = np.ascontiguousarray(v, dtype=kind.dtype)
         return {"shape": list(a.shape), "data": a.tobytes()}
     if kind.name == "float":
@@ -242,6 +270,7 @@ class _Message:
     TYPE: ClassVar[str]
     FIELDS: ClassVar[dict[str, _Kind]]
     DECODE: ClassVar[tuple]
+    DECODE_FLAT: ClassVar[tuple]  # the same, arrays as Flat
     KEYS: ClassVar[frozenset]  # the keys of its wire map
 
     def check(self) -> None:
@@ -270,6 +299,8 @@ def _message(type_name: str, **fields: _Kind):
         cls = dataclass(frozen=True, eq=False)(cls)
         cls.TYPE, cls.FIELDS = type_name, fields
         cls.DECODE = tuple((name, _DECODERS[kind.name], kind) for name, kind in fields.items())
+        cls.DECODE_FLAT = tuple((name, _FLAT_DECODERS[kind.name], kind)
+                                for name, kind in fields.items())
         cls.KEYS = frozenset(fields) | {"v", "type"}
         names = [f.name for f in dataclasses.fields(cls)]
         assert names == list(fields), (type_name, names)
@@ -568,9 +599,11 @@ def encode(msg: _Message) -> bytes:
     return msgpack.packb(msg.to_wire(), use_bin_type=True)
 
 
-def decode(data: bytes, expect: type | tuple[type, ...] | None = None) -> Any:
+def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
+           flat: bool = False) -> Any:
     """A message from msgpack bytes, validated (see the module docstring); ``expect`` the
-    type(s) this key may carry. Raises DecodeError."""
+    type(s) this key may carry; ``flat``: its arrays as :class:`Flat` lists of Python
+    numbers, not numpy arrays (an agent's hot path). Raises DecodeError."""
     if not isinstance(data, bytes | bytearray | memoryview):
         raise DecodeError(f"message: payload of type {type(data).__name__}")
     if len(data) > MAX_BYTES:
@@ -595,7 +628,7 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None) -> Any:
         extra = sorted(set(raw) - cls.KEYS)[0]
         raise DecodeError(f"{cls.TYPE}: {extra}: unknown field")
     values = {}
-    for name, dec, kind in cls.DECODE:
+    for name, dec, kind in cls.DECODE_FLAT if flat else cls.DECODE:
         if name not in raw:
             raise DecodeError(f"{cls.TYPE}: {name}: missing")
         values[name] = dec(cls.TYPE, name, kind, raw[name])

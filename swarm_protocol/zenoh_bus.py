@@ -34,6 +34,11 @@ def _config(mode: str, listen: list[str] | None = None,
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("scouting/gossip/enabled", "false" if mode == "client" else "true")
+    # no shared memory: zenoh's default puts every message over 3 KB (a formation's tables,
+    # a telemetry frame) in a 16 MB pool that each receiving process maps and faults in;
+    # 60 agents doing that at the first formation took the machine's two cores for a second
+    # (kernel time), and the processes may be on different hosts anyway
+    c.insert_json5("transport/shared_memory/enabled", "false")
     if listen is not None:
         c.insert_json5("listen/endpoints", json.dumps(listen))
     if connect is not None:

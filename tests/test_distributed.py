@@ -285,3 +285,30 @@ def test_a_zenoh_channel_wakes_its_own_thread_and_nothing_else():
             assert [p for _, p in spy.drain()] == [b"sense 0", b"sense 1", b"sense 2"]
     finally:
         router.close()
+
+
+def test_a_large_message_travels_without_shared_memory():
+    """zenoh's default would put a message over 3 KB (a formation's tables, a telemetry
+    frame) in a 16 MB shared-memory pool that every receiver maps and faults in (60 agents
+    doing so at once stalled a realtime start for a second); the bus turns that off, so
+    neither side maps a zenoh segment and the bytes arrive whole."""
+    from swarm_protocol.bus import Inbox
+    from swarm_protocol.zenoh_bus import ZenohBus, open_router
+
+    def zenoh_segments():
+        with open("/proc/self/maps") as f:
+            return [line for line in f if ".zenoh" in line]
+
+    endpoint = free_endpoint()
+    router = open_router(endpoint)
+    try:
+        with ZenohBus(endpoint) as world, ZenohBus(endpoint) as agent:
+            inbox = Inbox()
+            agent.subscribe("swarm/v1/t/agent/0/formation", inbox)
+            time.sleep(0.5)  # the subscription reaches the router
+            big = bytes(range(256)) * 64  # 16 KB
+            world.put("swarm/v1/t/agent/0/formation", big)
+            assert inbox.get(10.0) == ("swarm/v1/t/agent/0/formation", big)
+            assert zenoh_segments() == []
+    finally:
+        router.close()

@@ -25,6 +25,7 @@ from swarm_protocol.messages import (
     SCHEMA_VERSION,
     Command,
     DecodeError,
+    Flat,
     Sense,
     decode,
     encode,
@@ -49,9 +50,41 @@ def _decode_or_reject(data, expect=None):
     except DecodeError as exc:
         assert str(exc)  # a reason, one line
         assert "\n" not in str(exc)
+        with pytest.raises(DecodeError) as flat:  # decoded flat: the same verdict and reason
+            decode(data, expect, flat=True)
+        assert str(flat.value) == str(exc)
         return None
     assert decode(encode(msg)) == msg  # whatever is accepted is a valid message
+    _assert_flat_equals(decode(data, expect, flat=True), msg)
     return msg
+
+
+def _assert_flat_equals(flat, msg):
+    """A flat decode holds the same fields, its arrays as Flat lists of the same values."""
+    assert type(flat) is type(msg)
+    for name in msg.FIELDS:
+        got, want = getattr(flat, name), getattr(msg, name)
+        if isinstance(want, np.ndarray):
+            assert type(got) is Flat and got.shape == want.shape
+            values = want.reshape(-1).tolist()  # Python floats or ints, as tolist gives
+            assert list(got) == values and list(map(type, got)) == list(map(type, values))
+        else:
+            assert got == want
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_every_example_decodes_flat_to_the_same_values(name):
+    wire = encode(EXAMPLES[name])
+    _assert_flat_equals(decode(wire, flat=True), decode(wire))
+
+
+def test_a_tuple_of_floats_encodes_as_the_same_array():
+    """The agent's command: its u a tuple of floats (packed without numpy)."""
+    u = (0.5, -0.25, 1e-300)
+    a = Command(tick=1, id=2, u=np.array(u), mode="law", formation=0)
+    b = Command(tick=1, id=2, u=u, mode="law", formation=0)
+    assert encode(a) == encode(b)
+    assert decode(encode(b)) == a
 
 
 @settings(max_examples=300)

@@ -33,6 +33,7 @@ from agent.core.steering import (
     Walls,
     Zero,
     dcm,
+    force_at,
     make_steering,
 )
 from swarm_protocol.validate import ParameterError
@@ -248,3 +249,25 @@ def test_every_registered_kind_builds_from_thesis_parameters():
     for kind, params in examples.items():
         term = make_steering(kind, **params)
         assert term.force(0.0, x).shape == (7, 3)
+
+
+@given(st.one_of(terms, st.builds(Hopf, mu=finite, alpha=positive),
+                 st.lists(terms, min_size=1, max_size=3).map(Steering)), times, positions)
+def test_force_at_one_position_is_its_row_of_force_bit_for_bit(term, t, x):
+    """An agent process evaluates its own row on floats (force_at); it must be the batch
+    simulator's row exactly (the distributed run equals `swarm sim`)."""
+    rows = term.force(t, x).tolist()
+    for p, row in zip(x.tolist(), rows, strict=True):
+        got = force_at(term, t, p)
+        assert all(type(v) is float for v in got)
+        assert list(got) == row, (term, p)
+
+
+def test_force_at_on_the_axis_and_at_the_centre_is_its_row():
+    for term in (PitchforkRing(mu=1.0, r=2.0), BoundedSphere(Ch=1.0, r=2.0, mu=1.0, Ce=1.0),
+                 CuspRing(mu1=-1.0, mu2=0.5, r=1.0), Hopf(mu=2.0)):
+        for p in ((0.0, 0.0, 0.0), (0.0, 0.0, -1.5), (-0.0, 0.0, 1.0)):
+            row = term.force(0.0, np.array([p])).tolist()[0]
+            assert [math.copysign(1.0, v) for v in force_at(term, 0.0, p)] == \
+                [math.copysign(1.0, v) for v in row]
+            assert list(force_at(term, 0.0, p)) == row

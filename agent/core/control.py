@@ -23,20 +23,22 @@ Laws:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.core.pairwise import PairParams, pair_force_agent, pair_force_swarm
-from agent.core.steering import SteeringTerm
+from agent.core.pairwise import PairParams, pair_force_flat, pair_force_swarm
+from agent.core.steering import SteeringTerm, force_at
 from swarm_protocol.validate import check_finite, check_nonnegative, check_positive_or_inf
 
 Array = NDArray[np.float64]
+Vec = Sequence[float]  # one row on Python floats (an agent process's hot path)
 
 __all__ = ["FirstOrder", "Law", "OrbitTracking", "SecondOrder", "SpeedHeading", "agent_command",
-           "pco_velocity", "swarm_command"]
+           "agent_command_flat", "pco_velocity", "swarm_command"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,11 @@ class SecondOrder:
 
     def command(self, t: float, pos: Array, vel: Array, f_pair: Array) -> Array:
         return self.steering.force(t, pos) + f_pair - self.sigma * vel
+
+    def command_at(self, t: float, p: Vec, v: Vec, f: Vec) -> tuple[float, ...]:
+        sx, sy, sz = force_at(self.steering, t, p)
+        c = self.sigma
+        return sx + f[0] - c * v[0], sy + f[1] - c * v[1], sz + f[2] - c * v[2]
 
 
 @dataclass(frozen=True)
@@ -82,6 +89,12 @@ class FirstOrder:
                                               where=speed > 0.0))
             v = v * scale[:, None]
         return v
+
+    def command_at(self, t: float, p: Vec, v: Vec, f: Vec) -> tuple[float, ...]:
+        if math.isfinite(self.v_max):  # the cap's einsum: its row, for the same bits
+            return _command_row(self, t, p, v, f)
+        sx, sy, sz = force_at(self.steering, t, p)
+        return sx + f[0], sy + f[1], sz + f[2]
 
 
 @dataclass(frozen=True)
@@ -117,6 +130,11 @@ class SpeedHeading:
         V = np.minimum(np.hypot(v[:, 0], v[:, 1]), self.V_max)  # Eq. 5.20
         psi = np.arctan2(v[:, 1], v[:, 0])  # Eq. 5.21, in the right quadrant
         return np.column_stack([V, psi])
+
+    def command_at(self, t: float, p: Vec, v: Vec, f: Vec) -> tuple[float, ...]:
+        sx, sy, _ = force_at(self.steering, t, (p[0] - self.u_c * t, p[1], p[2]))
+        vx, vy = sx + f[0] + self.u_c, sy + f[1]
+        return float(min(np.hypot(vx, vy), self.V_max)), float(np.arctan2(vy, vx))
 
 
 def pco_velocity(pos: Array, rho_c: float, omega: float) -> Array:
@@ -155,6 +173,17 @@ class OrbitTracking:
         v_d = pco_velocity(pos, self.rho_c, self.omega)
         return self.steering.force(t, pos) + f_pair - self.lambda_v * (vel - v_d)
 
+    def command_at(self, t: float, p: Vec, v: Vec, f: Vec) -> tuple[float, ...]:
+        return _command_row(self, t, p, v, f)
+
+
+def _command_row(law: Law, t: float, p: Vec, v: Vec, f: Vec) -> tuple[float, ...]:
+    """``law.command`` on one row, back as floats (the laws without a float form)."""
+    def row(a):
+        return np.array([a], dtype=np.float64)
+
+    return tuple(law.command(t, row(p), row(v), row(f))[0].tolist())
+
 
 Law = SecondOrder | FirstOrder | SpeedHeading | OrbitTracking
 
@@ -190,10 +219,33 @@ def agent_command(
     """One agent's command from its state (3,) and its sensed neighbours: ids (K,)
     ascending, positions and velocities (K, 3) in that order.
 
-    Returns (n_input,). Equal to the agent's row of :func:`swarm_command`.
+    Returns (n_input,). Equal to the agent's row of :func:`swarm_command`; the work is
+    :func:`agent_command_flat`'s.
     """
-    own_pos = np.asarray(own_pos, dtype=np.float64).reshape(1, 3)
-    own_vel = np.asarray(own_vel, dtype=np.float64).reshape(1, 3)
-    f_pair = pair_force_agent(own_id, own_pos[0], own_vel[0], nbr_ids, nbr_pos, nbr_vel,
-                              law.pair)
-    return law.command(t, own_pos, own_vel, f_pair.reshape(1, 3))[0]
+    def flat(a):
+        return np.asarray(a, dtype=np.float64).reshape(-1).tolist()
+
+    return np.array(agent_command_flat(
+        law, t, own_id, flat(own_pos), flat(own_vel),
+        np.asarray(nbr_ids, dtype=np.int64).reshape(-1).tolist(), flat(nbr_pos),
+        None if nbr_vel is None else flat(nbr_vel)))
+
+
+def agent_command_flat(
+    law: Law,
+    t: float,
+    own_id: int,
+    own_pos: Vec,
+    own_vel: Vec,
+    nbr_ids: Sequence[int],
+    nbr_pos: Vec,
+    nbr_vel: Vec | None,
+) -> tuple[float, ...]:
+    """:func:`agent_command` on Python numbers, as an agent process decodes its sense
+    message (``swarm_protocol.messages.decode(..., flat=True)``): own state 3 numbers,
+    the neighbours' (K, 3) rows flat (3K numbers). Returns n_input floats, the same bits:
+    each law's ``command_at`` and the steering's ``force_at`` do the same operations on
+    one row as ``command`` and ``force`` on all (one agent touches no array on its hot
+    path, where each numpy call costs more than its arithmetic)."""
+    f = pair_force_flat(own_id, own_pos, own_vel, nbr_ids, nbr_pos, nbr_vel, law.pair)
+    return law.command_at(t, own_pos, own_vel, f)

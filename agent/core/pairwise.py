@@ -37,6 +37,7 @@ import bisect
 import functools
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,7 +53,8 @@ from swarm_protocol.validate import (
 Array = NDArray[np.float64]
 IndexArray = NDArray[np.int64]
 
-__all__ = ["PairParams", "pair_energy_swarm", "pair_force_agent", "pair_force_swarm"]
+__all__ = ["PairParams", "pair_energy_swarm", "pair_force_agent", "pair_force_flat",
+           "pair_force_swarm"]
 
 
 @dataclass(frozen=True)
@@ -430,22 +432,42 @@ def pair_force_agent(
     ``own_pos``, ``own_vel`` (3,); ``nbr_ids`` (K,) ascending and ``nbr_pos``, ``nbr_vel``
     (K, 3) in that order (as the world delivers them). The ids fix the summation order
     (neighbours below ``own_id``, then above), so the result equals that agent's row of
-    :func:`pair_force_swarm` exactly, where the swarm's indices are in id order.
+    :func:`pair_force_swarm` exactly, where the swarm's indices are in id order. The work
+    is :func:`pair_force_flat`'s.
     """
-    ids = np.asarray(nbr_ids, dtype=np.int64).reshape(-1).tolist()
-    nbr_pos = np.asarray(nbr_pos, dtype=np.float64).reshape(-1, 3)
-    K = nbr_pos.shape[0]
-    if len(ids) != K:
-        raise ValueError(f"{len(ids)} neighbour ids for {K} neighbour positions")
+    flat = np.asarray(nbr_pos, dtype=np.float64).reshape(-1).tolist()
+    return np.array(pair_force_flat(
+        own_id, np.asarray(own_pos, dtype=np.float64).reshape(3).tolist(),
+        None if own_vel is None else np.asarray(own_vel, dtype=np.float64).reshape(3).tolist(),
+        np.asarray(nbr_ids, dtype=np.int64).reshape(-1).tolist(), flat,
+        None if nbr_vel is None else np.asarray(nbr_vel, dtype=np.float64).reshape(-1).tolist(),
+        params))
+
+
+def pair_force_flat(
+    own_id: int,
+    own_pos: Sequence[float],
+    own_vel: Sequence[float] | None,
+    nbr_ids: Sequence[int],
+    nbr_pos: Sequence[float],
+    nbr_vel: Sequence[float] | None,
+    params: PairParams,
+) -> tuple[float, float, float]:
+    """:func:`pair_force_agent` on Python numbers (an agent process's hot path): own
+    position and velocity 3 numbers; ``nbr_ids`` K ascending; ``nbr_pos``, ``nbr_vel`` the
+    (K, 3) rows flat, 3K numbers (x0, y0, z0, x1, ...). Returns (fx, fy, fz) [N]."""
+    ids = nbr_ids
+    K = len(ids)
+    if len(nbr_pos) != 3 * K or (nbr_vel is not None and len(nbr_vel) != 3 * K):
+        raise ValueError(f"{K} neighbour ids for {len(nbr_pos) / 3:g} neighbour positions")
     if any(b <= a for a, b in itertools.pairwise(ids)):
         raise ValueError("neighbour ids must be strictly ascending")
     # one agent's few neighbours: the kernels run uncompiled (see _Kernel), on Python
     # floats (plain lists: the same IEEE operations, without numpy's per-element cost)
-    t = [[c] for c in np.asarray(own_pos, dtype=np.float64).reshape(3).tolist()]
-    tv = ([[0.0]] * 3 if own_vel is None else
-          [[c] for c in np.asarray(own_vel, dtype=np.float64).reshape(3).tolist()])
-    s = nbr_pos.T.tolist()
-    sv = [[0.0] * K] * 3 if nbr_vel is None else np.reshape(nbr_vel, (-1, 3)).T.tolist()
+    t = [[own_pos[0]], [own_pos[1]], [own_pos[2]]]
+    tv = [[0.0]] * 3 if own_vel is None else [[own_vel[0]], [own_vel[1]], [own_vel[2]]]
+    s = [nbr_pos[0::3], nbr_pos[1::3], nbr_pos[2::3]]
+    sv = [[0.0] * K] * 3 if nbr_vel is None else [nbr_vel[0::3], nbr_vel[1::3], nbr_vel[2::3]]
     d2, d, dot, w = [0.0] * K, [0.0] * K, [0.0] * K, [0.0] * K
     _list_geometry.py(t, tv, s, sv, 1, (0, K), range(K), False, d2, d, dot,
                       params.has_alignment)
@@ -453,10 +475,10 @@ def pair_force_agent(
     # numpy call per term: np.exp, not math.exp, which can differ from it in the last bit;
     # a term that is off has its row read by no one (w stands in for it)
     p = params
-    e = [np.exp([max(x / -L, _EXP_FLOOR) for x in d]).tolist() if on else w
+    e = [np.exp([max(x / -L, _EXP_FLOOR) for x in d]).tolist() if on and K else w
          for on, L in ((True, p.Lr), (p.has_attraction, p.La), (p.has_alignment, p.Lo))]
     _weights.py(d2, d, e, dot, p.kernel_tuple, p.has_attraction, p.has_alignment, w)
-    return np.array(_agent_accumulate.py(t, s, w, bisect.bisect_left(ids, own_id)))
+    return _agent_accumulate.py(t, s, w, bisect.bisect_left(ids, own_id))
 
 
 def pair_energy_swarm(

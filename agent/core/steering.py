@@ -25,7 +25,7 @@ raises :class:`swarm_protocol.validate.ParameterError` naming the parameter.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -65,6 +65,7 @@ __all__ = [
     "Walls",
     "Zero",
     "dcm",
+    "force_at",
     "make_steering",
 ]
 
@@ -78,6 +79,18 @@ class SteeringTerm(Protocol):
     def potential(self, t: float, x: Array) -> Array: ...
 
     def force(self, t: float, x: Array) -> Array: ...
+
+
+def force_at(term: SteeringTerm, t: float, p: Sequence[float]) -> tuple[float, float, float]:
+    """One position's steering force on Python floats: p = (x, y, z) [m] -> (fx, fy, fz),
+    equal bit for bit to that row of ``term.force`` (an agent process evaluates one row per
+    tick, where numpy's per-call cost is most of the work). A term with its own
+    ``force_at`` (the radial family, Hopf, Zero, sums) uses it; any other, its row."""
+    at = getattr(term, "force_at", None)
+    if at is not None:
+        return at(t, p)
+    fx, fy, fz = term.force(t, np.array([p], dtype=np.float64))[0].tolist()
+    return fx, fy, fz
 
 
 # --------------------------------------------------------------------------------------
@@ -168,6 +181,23 @@ class _Radial:
         R, e = _spherical(x)
         return -self.dprofile(R - self.r)[:, None] * e
 
+    def force_at(self, t: float, p: Sequence[float]) -> tuple[float, float, float]:
+        """:meth:`force` at one position on floats: the same operations in the same order
+        (the profile's ufuncs on scalars, which numpy evaluates as it does array elements),
+        so the same bits."""
+        x, y, z = p
+        if self.geometry == "ring":
+            rho = np.hypot(x, y)
+            g = -self.dprofile(rho - self.r)
+            if rho > 0.0:
+                return float(g * (x / rho)), float(g * (y / rho)), float(-self.dplane(z))
+            return float(g * 0.0), float(g * 0.0), float(-self.dplane(z))
+        R = np.hypot(np.hypot(x, y), z)
+        g = -self.dprofile(R - self.r)
+        if R > 0.0:
+            return float(g * (x / R)), float(g * (y / R)), float(g * (z / R))
+        return float(g * 0.0), float(g * 0.0), float(g * 0.0)
+
 
 class _PitchforkProfile:
     """f(s) = -mu/2 s^2 + s^4/4 (Eqs. 3.29, 4.10), shared by the ring and the sphere."""
@@ -180,7 +210,7 @@ class _PitchforkProfile:
         return -0.5 * self.mu * s * s + 0.25 * s**4
 
     def dprofile(self, s):
-        return -self.mu * s + s**3  # Eq. 3.30
+        return -self.mu * s + np.power(s, 3)  # Eq. 3.30 (np.power: scalars as arrays)
 
     def d2profile(self, s):
         return -self.mu + 3.0 * s * s  # Eq. 3.33
@@ -228,7 +258,7 @@ class _CuspProfile:
         return 0.5 * self.mu1 * s * s + self.mu2 * s + 0.25 * s**4
 
     def dprofile(self, s):
-        return self.mu1 * s + self.mu2 + s**3
+        return self.mu1 * s + self.mu2 + np.power(s, 3)
 
     def d2profile(self, s):
         return self.mu1 + 3.0 * s * s
@@ -478,6 +508,9 @@ class Zero:
     def force(self, t, x):
         return np.zeros_like(_as_positions(x))
 
+    def force_at(self, t, p):
+        return 0.0, 0.0, 0.0
+
 
 @dataclass(frozen=True)
 class PitchforkAxes:
@@ -621,6 +654,11 @@ class Hopf:
         f[:, 1] = -X + self.mu * Y - Y * rho2
         f[:, 2] = -self.alpha * x[:, 2]
         return f
+
+    def force_at(self, t, p):
+        X, Y, Z = p
+        rho2 = X * X + Y * Y
+        return (self.mu * X + Y - X * rho2, -X + self.mu * Y - Y * rho2, -self.alpha * Z)
 
 
 # --------------------------------------------------------------------------------------
@@ -814,6 +852,13 @@ class Steering:
     def force(self, t, x):
         x = _as_positions(x)
         return sum((term.force(t, x) for term in self.terms), np.zeros_like(x))
+
+    def force_at(self, t, p):
+        fx = fy = fz = 0.0
+        for term in self.terms:  # in the order force sums them
+            gx, gy, gz = force_at(term, t, p)
+            fx, fy, fz = fx + gx, fy + gy, fz + gz
+        return fx, fy, fz
 
 
 # --------------------------------------------------------------------------------------

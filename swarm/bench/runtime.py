@@ -87,10 +87,17 @@ def _loop(send, recv, n: int, paced_hz: float | None) -> list[float]:
 
 
 def _cpu_s(pid: int) -> float:
-    """CPU time a process has used, user + system, all threads [s] (/proc, 10 ms ticks)."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """CPU time a process's threads have run, all of them [s] (the scheduler's own count,
+    /proc/PID/task/*/schedstat, in ns: the 10 ms ticks of /proc/PID/stat are too coarse for
+    a process that runs 1 ms at a time)."""
+    total = 0
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/schedstat") as f:
+                total += int(f.read().split()[0])
+        except (OSError, ValueError, IndexError):  # a thread that just ended
+            pass
+    return total / 1e9
 
 
 def bench_rtt(n: int = 2000, n_paced: int = 250, n_cpu: int = 400) -> dict[str, Any]:
