@@ -13,8 +13,9 @@ watchdog: when no sense message has come for ``watchdog`` seconds of sim time (l
 the world's clock messages; realtime: by the agent's own wall clock at the run's speed),
 the agent asks its vehicle for failsafe
 (brake, or slow down and hold heading) until data comes back. An application
-heartbeat goes out whenever ``heartbeat`` wall seconds pass without a command (a command
-says as much), so a hung process is seen even though its liveliness token lives on.
+heartbeat goes out when ``heartbeat`` wall seconds (at most 1.5 of them) pass without a
+command (a command says as much), so a hung process is seen even though its liveliness
+token lives on.
 
 Faults: an agent removed for a silent heartbeat (it was hung: SIGSTOP) is told to
 ``rejoin`` and, once it runs again, joins again asking for its id. When the world's
@@ -281,7 +282,10 @@ class Agent:
         self._log(f"joined (pid {os.getpid()}, {w.clock})")
         self._heartbeat(force=True)
         channel = self.channels[self.id]
-        waker = Waker(channel, self.inbox, self.clock)
+        # heartbeat / 2: a heartbeat goes out within 1.5 heartbeat periods of the last
+        # command (the scenario keeps heartbeat_timeout >= 2 of them), and the waker's
+        # thread wakes twice per period, not on every command
+        waker = Waker(channel, self.inbox, self.clock, slack=self.heartbeat / 2)
         try:
             return self._loop(channel, waker)
         finally:

@@ -104,12 +104,19 @@ class Channel(Protocol):
 class Waker:
     """Wakes a main thread that waits in ``channel.recv()`` when ``inbox`` has messages or
     ``deadline`` [s, of ``clock``] has passed: one wake, then none until the main thread
-    calls :meth:`rearm` (which it does when it has looked at both)."""
+    calls :meth:`rearm` (which it does when it has looked at both).
+
+    ``slack`` [s]: a deadline that moved later is looked at again no sooner than ``slack``
+    after the last look. A deadline pushed back on every message (an agent's next
+    heartbeat, while its commands flow) then costs this thread one wake-up per ``slack``,
+    not one per message; the deadline's wake comes up to ``slack`` late (messages in the
+    inbox wake it at once all the same)."""
 
     def __init__(self, channel: Channel, inbox: Inbox,
-                 clock: Callable[[], float] = time.monotonic):
-        self.channel, self.inbox, self.clock = channel, inbox, clock
+                 clock: Callable[[], float] = time.monotonic, slack: float = 0.0):
+        self.channel, self.inbox, self.clock, self.slack = channel, inbox, clock, slack
         self.deadline = math.inf
+        self.looked = -math.inf  # [s] when it last found the deadline moved
         self.armed = threading.Event()
         self.armed.set()
         self._stopped = False
@@ -121,11 +128,13 @@ class Waker:
             self.armed.wait()
             if self._stopped:
                 return
-            has = self.inbox.wait(self.deadline - self.clock())
+            has = self.inbox.wait(max(self.deadline, self.looked + self.slack) - self.clock())
             if self._stopped:
                 return
-            if not has and self.clock() < self.deadline:
-                continue  # the deadline moved
+            now = self.clock()
+            if not has and now < self.deadline:
+                self.looked = now  # the deadline moved later
+                continue
             self.armed.clear()
             self.channel.wake()
 

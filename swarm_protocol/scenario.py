@@ -475,6 +475,9 @@ def _check_values(fail, data: dict[str, Any]) -> None:
                 "router_timeout"):
         if not rt[key] > 0:
             fail(f"runtime.{key}", f"must be > 0, got {rt[key]!r}")
+    if not rt["heartbeat_timeout"] >= 2 * rt["heartbeat"]:  # beats come <= 1.5 periods apart
+        fail("runtime.heartbeat_timeout", f"must be at least twice runtime.heartbeat "
+             f"({rt['heartbeat']:g} s), got {rt['heartbeat_timeout']!r}")
     for i, f in enumerate(data["faults"]):
         kinds = [k for k in FAULT_KINDS if f[k] is not None]
         if len(kinds) != 1:

@@ -232,3 +232,36 @@ def test_a_channel_is_read_by_its_own_thread_and_woken_by_the_waker():
         finally:
             waker.stop()
         assert not waker._thread.is_alive()
+
+
+def test_a_deadline_pushed_back_on_every_message_wakes_the_waker_once_per_slack():
+    """An agent pushes its next heartbeat back with every command: the waker looks again
+    no sooner than ``slack`` after it last found the deadline moved (one wake-up of its
+    thread per slack, not per message), and still wakes the main thread once the pushing
+    stops and the deadline passes. (A slow machine can only make it look less often.)"""
+    import time
+
+    from swarm_protocol.bus import Waker
+
+    class Counting(Inbox):
+        waits = 0
+
+        def wait(self, timeout):
+            Counting.waits += 1
+            return super().wait(timeout)
+
+    with MemoryBus() as a:
+        ch, inbox = a.channel("agent/0/sense"), Counting()
+        waker = Waker(ch, inbox, slack=0.2)
+        try:
+            t_end = time.monotonic() + 0.6
+            while time.monotonic() < t_end:  # a command every 10 ms, the heartbeat 50 ms on
+                waker.set_deadline(time.monotonic() + 0.05)
+                time.sleep(0.01)
+            looks = Counting.waits
+            assert looks <= 1 + 0.6 / 0.2 + 1  # (slack 0: one per 50 ms, about 12)
+            t0 = time.monotonic()
+            assert ch.recv() == ("agent/0/sense", b"")  # the last deadline passes: woken
+            assert time.monotonic() - t0 < 10.0
+        finally:
+            waker.stop()
