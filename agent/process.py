@@ -185,15 +185,7 @@ class Agent:
             raise DecodeError(f"sense: id: {s.id} on agent {self.id}'s key")
         if self.pending:
             self._apply_formations(s.t_now)
-        u = agent_command_flat(self.law, s.t, self.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos,
-                               s.nbr_vel)  # floats in (a flat decode), floats out
-        frame = b""
-        if self.mav is not None:  # a UAV: the setpoint its autopilot takes (MAVLink 2)
-            frame = self.mav.setpoint(s.t, self.mav.system, to_setpoint(u)[0])
-            u = _NO_U
-        self.bus.put(self.keys.cmd(self.id), encode(Command(
-            tick=s.tick, id=self.id, u=u, mode="law", formation=self.formation,
-            mavlink=frame)))
+        self.bus.put(self.keys.cmd(self.id), self._command(s))
         self.commands += 1
         now = self.clock()
         self.next_hb = now + self.heartbeat  # a command says "alive" as well
@@ -291,18 +283,26 @@ class Agent:
         finally:
             waker.stop()
 
-    def _warm_up(self, w: Welcome) -> None:
-        """Decode a sense message as one comes, compute its command and encode it (no put)."""
-        s = decode(encode(Sense(
-            tick=0, t=w.t, t_now=w.t, id=self.id, pos=np.zeros(3), vel=np.zeros(3),
-            nbr_ids=np.array([self.id + 1]), nbr_pos=np.ones((1, 3)), nbr_vel=np.zeros((1, 3)),
-            formation=w.formation)), Sense, flat=True)
+    def _command(self, s: Sense, frame: bool = True) -> bytes:
+        """The encoded command for sense message ``s`` (decoded flat: floats in, floats
+        out); a UAV's as the setpoint its autopilot takes (MAVLink 2), packed if
+        ``frame`` (each frame uses up a sequence number of the link to its autopilot)."""
         u = agent_command_flat(self.law, s.t, self.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos,
                                s.nbr_vel)
-        if self.mav is not None:  # (its frame is not packed: that would use up a sequence
-            to_setpoint(u)  # number of the link to its autopilot)
+        mavlink = b""
+        if self.mav is not None:
+            sp = to_setpoint(u)[0]
+            mavlink = self.mav.setpoint(s.t, self.mav.system, sp) if frame else b""
             u = _NO_U
-        encode(Command(tick=0, id=self.id, u=u, mode="law", formation=self.formation))
+        return encode(Command(tick=s.tick, id=self.id, u=u, mode="law",
+                              formation=self.formation, mavlink=mavlink))
+
+    def _warm_up(self, w: Welcome) -> None:
+        """Decode a sense message as one comes and encode its command (no frame, no put)."""
+        self._command(decode(encode(Sense(
+            tick=0, t=w.t, t_now=w.t, id=self.id, pos=np.zeros(3), vel=np.zeros(3),
+            nbr_ids=np.array([self.id + 1]), nbr_pos=np.ones((1, 3)), nbr_vel=np.zeros((1, 3)),
+            formation=w.formation)), Sense, flat=True), frame=False)
 
     def _loop(self, channel: Channel, waker: Waker) -> int | str:
         sense_key = self.keys.sense(self.id)

@@ -187,6 +187,7 @@ def _dec_tables(msg: str, field: str, kind: _Kind, v: Any) -> dict:
 #: this 2-core VM: five of them take 6 us hot and 133 us after a 50 ms sleep)
 _SMALL = 8 * 64
 _LITTLE = sys.byteorder == "little"  # the wire is little-endian; memoryview is native
+_PAYLOADS = (bytes, bytearray, memoryview)  # what decode takes (a tuple, built once)
 
 
 class Flat(list):
@@ -194,6 +195,12 @@ class Flat(list):
     C order, with the ``shape`` they have (one agent's hot path then touches no numpy)."""
 
     __slots__ = ("shape",)
+
+    @classmethod
+    def of(cls, values: list, shape: list[int]) -> Flat:
+        out = cls(values)
+        out.shape = tuple(shape)
+        return out
 
     def tolist(self) -> list:
         return self
@@ -224,9 +231,7 @@ def _dec_array(msg: str, field: str, kind: _Kind, v: Any, flat: bool = False) ->
         elif n and (min(values) < 0 or max(values) > MAX_ID):
             _fail(msg, field, "an id out of range")
         if flat:
-            out = Flat(values.tolist())
-            out.shape = tuple(shape)
-            return out
+            return Flat.of(values.tolist(), shape)
     a = np.frombuffer(bytearray(data), dtype=kind.dtype).reshape(shape)  # its own memory
     if n > _SMALL or not _LITTLE:
         if kind.dtype == "<f8":
@@ -234,11 +239,7 @@ def _dec_array(msg: str, field: str, kind: _Kind, v: Any, flat: bool = False) ->
                 _fail(msg, field, "NaN or inf in the array")
         elif a.size and (a.min() < 0 or a.max() > MAX_ID):
             _fail(msg, field, "an id out of range")
-    if flat:
-        out = Flat(a.reshape(-1).tolist())
-        out.shape = tuple(shape)
-        return out
-    return a
+    return Flat.of(a.reshape(-1).tolist(), shape) if flat else a
 
 
 def _dec_flat(msg: str, field: str, kind: _Kind, v: Any) -> Flat:
@@ -604,7 +605,7 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
     """A message from msgpack bytes, validated (see the module docstring); ``expect`` the
     type(s) this key may carry; ``flat``: its arrays as :class:`Flat` lists of Python
     numbers, not numpy arrays (an agent's hot path). Raises DecodeError."""
-    if not isinstance(data, bytes | bytearray | memoryview):
+    if not isinstance(data, _PAYLOADS):
         raise DecodeError(f"message: payload of type {type(data).__name__}")
     if len(data) > MAX_BYTES:
         raise DecodeError(f"message: {len(data)} bytes, more than the {MAX_BYTES} allowed")

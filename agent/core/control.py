@@ -30,7 +30,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.core.pairwise import PairParams, pair_force_flat, pair_force_swarm
+from agent.core.pairwise import PairParams, as_floats, as_ids, pair_force_flat, pair_force_swarm
 from agent.core.steering import SteeringTerm, force_at
 from swarm_protocol.validate import check_finite, check_nonnegative, check_positive_or_inf
 
@@ -222,13 +222,9 @@ def agent_command(
     Returns (n_input,). Equal to the agent's row of :func:`swarm_command`; the work is
     :func:`agent_command_flat`'s.
     """
-    def flat(a):
-        return np.asarray(a, dtype=np.float64).reshape(-1).tolist()
-
     return np.array(agent_command_flat(
-        law, t, own_id, flat(own_pos), flat(own_vel),
-        np.asarray(nbr_ids, dtype=np.int64).reshape(-1).tolist(), flat(nbr_pos),
-        None if nbr_vel is None else flat(nbr_vel)))
+        law, t, own_id, as_floats(own_pos, 3), as_floats(own_vel, 3), as_ids(nbr_ids),
+        as_floats(nbr_pos), as_floats(nbr_vel)))
 
 
 def agent_command_flat(

@@ -39,6 +39,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -435,13 +436,20 @@ def pair_force_agent(
     :func:`pair_force_swarm` exactly, where the swarm's indices are in id order. The work
     is :func:`pair_force_flat`'s.
     """
-    flat = np.asarray(nbr_pos, dtype=np.float64).reshape(-1).tolist()
-    return np.array(pair_force_flat(
-        own_id, np.asarray(own_pos, dtype=np.float64).reshape(3).tolist(),
-        None if own_vel is None else np.asarray(own_vel, dtype=np.float64).reshape(3).tolist(),
-        np.asarray(nbr_ids, dtype=np.int64).reshape(-1).tolist(), flat,
-        None if nbr_vel is None else np.asarray(nbr_vel, dtype=np.float64).reshape(-1).tolist(),
-        params))
+    return np.array(pair_force_flat(own_id, as_floats(own_pos, 3), as_floats(own_vel, 3),
+                                    as_ids(nbr_ids), as_floats(nbr_pos), as_floats(nbr_vel),
+                                    params))
+
+
+def as_floats(a: Any, n: int = -1) -> list[float] | None:
+    """An array-like as a flat list of Python floats, C order, of ``n`` values if given (a
+    ValueError otherwise); None stays None."""
+    return None if a is None else np.asarray(a, dtype=np.float64).reshape(n).tolist()
+
+
+def as_ids(a: Any) -> list[int]:
+    """Ids as a flat list of Python ints."""
+    return np.asarray(a, dtype=np.int64).reshape(-1).tolist()
 
 
 def pair_force_flat(
@@ -456,11 +464,10 @@ def pair_force_flat(
     """:func:`pair_force_agent` on Python numbers (an agent process's hot path): own
     position and velocity 3 numbers; ``nbr_ids`` K ascending; ``nbr_pos``, ``nbr_vel`` the
     (K, 3) rows flat, 3K numbers (x0, y0, z0, x1, ...). Returns (fx, fy, fz) [N]."""
-    ids = nbr_ids
-    K = len(ids)
+    K = len(nbr_ids)
     if len(nbr_pos) != 3 * K or (nbr_vel is not None and len(nbr_vel) != 3 * K):
         raise ValueError(f"{K} neighbour ids for {len(nbr_pos) / 3:g} neighbour positions")
-    if any(b <= a for a, b in itertools.pairwise(ids)):
+    if any(b <= a for a, b in itertools.pairwise(nbr_ids)):
         raise ValueError("neighbour ids must be strictly ascending")
     # one agent's few neighbours: the kernels run uncompiled (see _Kernel), on Python
     # floats (plain lists: the same IEEE operations, without numpy's per-element cost)
@@ -478,7 +485,7 @@ def pair_force_flat(
     e = [np.exp([max(x / -L, _EXP_FLOOR) for x in d]).tolist() if on and K else w
          for on, L in ((True, p.Lr), (p.has_attraction, p.La), (p.has_alignment, p.Lo))]
     _weights.py(d2, d, e, dot, p.kernel_tuple, p.has_attraction, p.has_alignment, w)
-    return _agent_accumulate.py(t, s, w, bisect.bisect_left(ids, own_id))
+    return _agent_accumulate.py(t, s, w, bisect.bisect_left(nbr_ids, own_id))
 
 
 def pair_energy_swarm(
