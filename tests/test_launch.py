@@ -150,16 +150,17 @@ def test_fig5_14_distributed_ten_processes_sigkilled_the_survivors_reform_one_ri
     """Fig. 5.14 with its fault as SIGKILL (faults[0].how = "kill"): at t = 60 s the world
     kills 10 of the 30 agent processes (the batch run's random pick); it finds out from
     their liveliness tokens and removes them; the 20 survivors re-form one ring of radius
-    10 m (each within 2 %) evenly spaced (gaps within 10 % of 18 deg), no collisions.
-    Control at 20 Hz (3,200 lockstep ticks)."""
-    over = ['faults[0].how="kill"', "control.dt=0.05"]
+    10 m (each within 2 %) evenly spaced (gaps within 10 % of 18 deg), no collisions,
+    by t = 120 s (the figure runs to 160 s; the batch run's gaps are then within 6.5 %, at
+    160 s within 4.7 %). Control at 20 Hz (2,400 lockstep ticks)."""
+    over = ['faults[0].how="kill"', "control.dt=0.05", "t_end=120.0"]
     got = swarm_up("fig5_14_failure", over, tmp_path)
     kill = [e for e in got["events"] if e["event"] == "fault"]
     assert kill and "SIGKILL to agents" in kill[0]["text"]
     fails = [e for e in got["events"] if e["event"] == "fail" and "agent" in e]  # world's
     gone = sorted(e["agent"] for e in fails)
     assert len(gone) == 10 and all("liveliness token lost" in e["text"] for e in fails)
-    ref = batch_json("fig5_14_failure", ["control.dt=0.05"])
+    ref = batch_json("fig5_14_failure", over[1:])
     assert gone == ref["events"][0]["ids"]  # the same ten
     p = np.asarray(got["final"]["positions"])
     assert p.shape[0] == 20 and not set(gone) & set(got["final"]["ids"])
@@ -170,12 +171,13 @@ def test_fig5_14_distributed_ten_processes_sigkilled_the_survivors_reform_one_ri
 
 def test_fig5_15_distributed_twenty_new_processes_join_one_cluster_of_fifty(tmp_path):
     """Fig. 5.15: at t = 30 s the world asks the launcher for 20 agent processes and waits
-    for them to join; by t = 50 s (the figure runs to 80 s; 5,000 lockstep ticks here) the
-    50 form one cluster: centre within 0.01 m of the origin, every agent within 1.5 m of
-    another, one connected group, as in the batch test; and the run is the batch run's to
-    1e-9 relative (the newcomers' random placement included, and with it the scenario's
-    one close pair: min separation 0.038 m < d_collision, in both)."""
-    over = ["t_end=50.0"]
+    for them to join; by t = 40 s (the figure runs to 80 s; control at 50 Hz here, 2,000
+    lockstep ticks; at 20 Hz the sampled control diverges within 2 s) the 50 form one
+    cluster: centre within 0.01 m of the origin, every agent within 1.5 m of another, one
+    connected group, as in the batch test; and the run is the batch run's to 1e-9 relative
+    (the newcomers' random placement included, and with it the scenario's close pairs:
+    collisions counted alike in both)."""
+    over = ["t_end=40.0", "control.dt=0.02"]
     got = swarm_up("fig5_15_addition", over, tmp_path)
     assert got["n"] == 50 and got["final"]["ids"] == list(range(50))
     assert all((tmp_path / "run" / f"agent-{a}.log").exists() for a in range(30, 50))

@@ -29,7 +29,6 @@ from functools import singledispatch
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
 
 from agent.core.pairwise import PairParams, pair_energy_swarm
 from agent.core.steering import (
@@ -189,6 +188,8 @@ equilibria.register(CuspSphere, equilibria.registry[CuspRing])
 
 def _bounded_roots(term: BoundedRing) -> list[float]:
     """Roots of dU/ds for the bounded potential: 0 and, for mu > 0, +-s* (odd function)."""
+    from scipy import optimize  # here, not at import: it takes 0.2 s and few runs need it
+
     g = term.dprofile
     S = max(term.r, 10.0 * math.sqrt(term.Le)) + 10.0
     grid = np.linspace(0.0, S, 40001)[1:]
@@ -372,6 +373,8 @@ def _sup_abs(g, lo: float, hi: float, n: int = 20001) -> float:
     i = int(np.argmax(v))
     a, b = s[max(i - 1, 0)], s[min(i + 1, n - 1)]
     if b > a:
+        from scipy import optimize  # as in _bounded_roots
+
         res = optimize.minimize_scalar(lambda q: -abs(float(g(np.array([q]))[0])),
                                        bounds=(a, b), method="bounded",
                                        options={"xatol": 1e-12})

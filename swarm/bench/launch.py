@@ -88,7 +88,7 @@ def bench_faults() -> dict[str, Any]:
 
 def bench_launch(quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {"what": "launch"}
-    out["demo"] = bench_demo(n=10 if quick else 30, t_end=10.0 if quick else 30.0)
+    out["demo"] = bench_demo(n=10 if quick else 30, t_end=5.0 if quick else 30.0)
     out["faults"] = bench_faults()
     return out
 

@@ -299,14 +299,14 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
                            n_cpu=60 if quick else 400)
     out["rtt_ratio_vs_zenoh_p50"] = out["rtt"]["rtt_ratio_vs_zenoh_p50"]
     out["cpu_ratio_vs_zenoh_20hz"] = out["rtt"]["cpu_ratio_vs_zenoh_20hz"]
-    out["lockstep"] = bench_lockstep(n=10 if quick else 30, t_end=4.0 if quick else 10.0)
+    out["lockstep"] = bench_lockstep(n=10 if quick else 30, t_end=2.0 if quick else 10.0)
     out["rss_mb_per_agent"] = out["lockstep"]["rss_mb_per_agent"]
     out["pss_mb_per_agent"] = out["lockstep"]["pss_mb_per_agent"]
     rt = bench_realtime(ns=(5,) if quick else (10, 20, 30, 40, 50, 60, 70, 80, 90, 100),
-                        t_end=4.0 if quick else 10.0)
+                        t_end=2.0 if quick else 10.0)
     out["realtime"] = rt
     out["max_agents_realtime"] = rt["max_agents_realtime"]
-    out["latency"] = bench_latency(n=5 if quick else 10, t_end=4.0 if quick else 10.0)
+    out["latency"] = bench_latency(n=5 if quick else 10, t_end=2.0 if quick else 10.0)
     err = out["latency"]["delivery_error_ms"]
     out["latency_error_p50_ms"], out["latency_error_p99_ms"] = err["p50"], err["p99"]
     return out

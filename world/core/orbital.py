@@ -16,7 +16,6 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
 
 from swarm_protocol.constants import D_EARTH, D_SUN, M_EARTH, M_SUN, MU_EARTH, R_EARTH, G
 from swarm_protocol.validate import check_positive
@@ -97,6 +96,8 @@ class SunEarth:
 def sun_earth_l2() -> tuple[float, float]:
     """(X_L2 [m], mu_o^2 [1/s^2]): the L2 point beyond the Earth, by root finding on
     Eq. 6.42 at rest (the thesis: -1.01 D), and Eq. 6.50's mu_o^2 there."""
+    from scipy import optimize  # here: importing it takes 0.2 s, only an L2 run needs it
+
     se = SunEarth
     lo, hi = -se.D_E - 0.05 * se.D, -se.D_E - 1e6  # between far out and just past Earth
     X = optimize.brentq(se.accel_x_axis, lo, hi, xtol=1e-3, rtol=1e-15)

@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from swarm_protocol.validate import ParameterError
 
@@ -108,6 +107,8 @@ def gains(A: Array, B: Array, C: Array, poles) -> tuple[Array, Array]:
     n = A.shape[0]
     if controllability_rank(A, B, C) != n + C.shape[0]:
         raise ParameterError("poles", "Eq. 7.11: the augmented system is not controllable")
+    from scipy import signal  # here: importing scipy.signal takes 0.5 s, a UAV needs it once
+
     Aa, Ba = augmented(A, B, C)
     K = signal.place_poles(Aa, Ba, np.asarray(poles)).gain_matrix
     return K[:, :n], K[:, n:]
