@@ -187,6 +187,10 @@ class CommandSource(Protocol):
         """Whether the segment must end at control tick t (the membership changed)."""
         ...
 
+    def end(self, t: float) -> None:
+        """The segment has been integrated to its end t (not called when interrupted)."""
+        ...
+
 
 class LawSource:
     """Every agent's command from the law and the true state, saturated (the batch run)."""
@@ -206,6 +210,9 @@ class LawSource:
 
     def interrupted(self, t: float) -> bool:
         return False
+
+    def end(self, t: float) -> None:
+        pass
 
 
 def simulate(
@@ -275,6 +282,7 @@ def simulate(
             if progress is not None and stop // 100 != step // 100:
                 progress(t0 + stop * h)
             step = stop
+        src.end(t0 + n_steps * h)
         return SimResult(ts[:k_sample], xs[:k_sample], us[:k_sample], cfg.model, x, u,
                          {"steps": n_steps})
 

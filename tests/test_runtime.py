@@ -96,3 +96,52 @@ def test_an_agent_that_joins_mid_run_gets_the_id_it_asked_for_in_any_order():
             th.join(10.0)
     assert {i: a.id for i, a in agents.items()} == {i: i for i in agents}
     assert result_json(res, world)["final"]["ids"] == [0, 1, 2, 3, 4]
+
+
+def test_a_realtime_segment_ends_at_its_wall_time_and_takes_its_last_commands_then():
+    """simulate tells its command source that the segment is integrated to its end (once,
+    at t_end; not when the source interrupts it), and the world's source, realtime, then
+    pumps the bus until that time on the wall clock: the last tick's commands are taken as
+    they come, not after the stage's metrics (which counted that work into their loop
+    latency: 150-200 ms at the last tick of a 40-agent run, against 20-40 ms elsewhere).
+    Lockstep: nothing to wait for (the tick already waited for its commands)."""
+    from types import SimpleNamespace
+
+    from swarm.sim import LawSource, SimConfig, simulate
+    from tests.test_sim import _setup
+    from world.process import _Source
+
+    _, model, params, law, x0 = _setup(RING)
+    cfg = SimConfig(law, model, params, t_end=1.0, dt=0.01, control_dt=0.05, sample_dt=0.5)
+
+    class Recording(LawSource):
+        def __init__(self, cfg, stop_at=None):
+            super().__init__(cfg)
+            self.ends, self.stop_at = [], stop_at
+
+        def interrupted(self, t):
+            return self.stop_at is not None and t >= self.stop_at - 1e-9
+
+        def end(self, t):
+            self.ends.append(t)
+
+    src = Recording(cfg)
+    simulate(cfg, x0, source=src)
+    assert src.ends == [1.0]
+    src = Recording(cfg, stop_at=0.5)
+    assert simulate(cfg, x0, source=src).stats["interrupted"] and src.ends == []
+
+    now = [100.0]
+    pumped = []
+
+    def pump(timeout=0.0, limit=None):  # the bus is quiet: each wait lasts its timeout
+        pumped.append(timeout)
+        now[0] += timeout
+
+    for clock, want in (("realtime", [2.5, 0.0]), ("lockstep", [])):
+        pumped.clear()
+        now[0] = 100.0
+        w = SimpleNamespace(cfg=SimpleNamespace(clock=clock, speed=2.0), wall0=92.5,
+                            clock=lambda: now[0], pump=pump)
+        _Source(w, cfg, {}).end(20.0)  # wall time of t = 20 s at speed 2: 92.5 + 10
+        assert pumped == want

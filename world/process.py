@@ -1330,6 +1330,18 @@ class _Source:
         w._check_heartbeats()
         return bool(w.failed or w.joins or w._order_due(t))
 
+    def end(self, t: float) -> None:
+        """realtime: the segment ends at its wall time, the last tick's commands taken as
+        they come (not after the stage's metrics or the run's end, which would count
+        that work into their loop latency)."""
+        w = self.w
+        if w.cfg.clock != "realtime" or w.wall0 is None:
+            return
+        target = w.wall0 + t / w.cfg.speed
+        while (left := target - w.clock()) > 0:
+            w.pump(left)
+        w.pump(0.0)
+
 
 def run(cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic
         ) -> tuple[RunResult, World]:
