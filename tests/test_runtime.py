@@ -145,3 +145,36 @@ def test_a_realtime_segment_ends_at_its_wall_time_and_takes_its_last_commands_th
                             clock=lambda: now[0], pump=pump)
         _Source(w, cfg, {}).end(20.0)  # wall time of t = 20 s at speed 2: 92.5 + 10
         assert pumped == want
+
+
+_WARM = """
+import sys
+import numpy as np
+from swarm_protocol.bus import MemoryBus
+from tests.runtime_util import scenario
+from world.core.build import initial_state
+from world.process import World, WorldConfig
+bounded = 'steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}'
+sc = scenario("fig4_14_ring", ["agents.n=3", bounded])
+w = World(WorldConfig(sc, quiet=True), MemoryBus().peer())
+before = "scipy.optimize" in sys.modules
+w._warm_up(initial_state(sc["agents"], w.model, 3, np.random.default_rng(0)))
+print(before, "scipy.optimize" in sys.modules)
+"""
+
+
+def test_the_world_imports_what_a_stage_end_needs_before_its_clock_starts():
+    """A bounded steering's force bound (a stage's metric, computed at the stage's end,
+    mid-run) needs scipy.optimize, which the modules import only where it is used (0.2-0.7 s:
+    a CLI call need not pay it). The world's warm-up, before the clock starts, imports it,
+    so a realtime run does not stall at its first stage's end. In a fresh interpreter:
+    not imported by loading the world, imported by its warm-up."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    out = subprocess.run([sys.executable, "-c", _WARM], capture_output=True, text=True,
+                         cwd=root, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["False", "True"]

@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import importlib
 import json
 import math
 import os
@@ -566,6 +567,10 @@ class World:
         closest_pair(pos)
         self.model.hold(0.0, x, u, self.mparams.vector(), self.sc["integration"]["dt"], 1)
         energy(0.0, pos, vel, self.sc["dynamics"]["m"], self.law.steering, self.law.pair)
+        # a stage's metrics (at its end, mid-run) may need scipy.optimize (a bounded
+        # steering's force bound), which the batch path imports only then: imported here,
+        # or a realtime world would stall 0.2-0.7 s at its first stage's end
+        importlib.import_module("scipy.optimize")
 
     def start(self, x: Array, ids: NDArray[np.int64], plan: list) -> None:
         if self.recorder is not None:
