@@ -87,6 +87,31 @@ def test_a_tuple_of_floats_encodes_as_the_same_array():
     assert decode(encode(b)) == a
 
 
+def test_encode_is_msgpack_packb_in_every_thread_and_after_a_failed_encode():
+    """encode keeps one msgpack Packer per thread (not one per call): its bytes are
+    msgpack.packb's, from four threads encoding at once, and after an encode that failed
+    half-way (a value msgpack cannot pack) the next is whole."""
+    import threading
+
+    want = {n: msgpack.packb(m.to_wire(), use_bin_type=True) for n, m in EXAMPLES.items()}
+    bad = []
+
+    def work():
+        for _ in range(200):
+            bad.extend(n for n, m in EXAMPLES.items() if encode(m) != want[n])
+
+    threads = [threading.Thread(target=work) for _ in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert bad == []
+    broken = Command(tick=1, id=2, u=np.zeros(3), mode=object(), formation=0)
+    with pytest.raises(TypeError):
+        encode(broken)
+    assert encode(EXAMPLES["sense"]) == want["sense"]
+
+
 @settings(max_examples=300)
 @given(st.binary(max_size=2000))
 def test_decoders_survive_random_bytes(data):
