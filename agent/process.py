@@ -87,7 +87,11 @@ class WorldLost(RunFailure):
 
 
 _REJOIN = "rejoin"  # _dispatch: the world took this agent for hung; join again
-TOKEN_CONFIRM = 0.1  # [s wall] the world's token gone this long, router there: world lost
+#: [s wall] the world's token gone this long with the router there: the world is lost.
+#: 0.5: a loaded session was seen to count a SIGKILLed router as there 0.1 s after the
+#: world's token (which the router took with it) had gone; six agents of a CI run then took
+#: a router restart for their world's loss. The watchdog's failsafe comes meanwhile anyway.
+TOKEN_CONFIRM = 0.5
 
 
 @dataclass(frozen=True)

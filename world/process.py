@@ -106,8 +106,10 @@ RTO_MIN, RTO_MAX = 0.005, 1.0  # [s wall] bounds of the adaptive re-send timeout
 RTO_GAIN = 2.0  # the re-send timeout in smoothed round trips
 ACK_QUIET = 0.01  # [s wall] no acknowledgement for this long: the missing ones are lost
 #: [s wall] a liveliness token gone this long, with the router still there, is a dead
-#: process (a router that went away takes every token with it: that is no agent's failure)
-TOKEN_CONFIRM = 0.1
+#: process (a router that went away takes every token with it: that is no agent's failure).
+#: 0.3: a loaded session was seen to count a SIGKILLed router as there 0.1 s after the
+#: tokens it took had gone (a CI run: agents taken for failed during a router restart)
+TOKEN_CONFIRM = 0.3
 LINK_CHECK = 0.1  # [s wall] how often the world asks whether its router is there
 NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
 NET_PATHS = {"sense": (DOWN, UP), "command": (CMD_DOWN, CMD_UP),
