@@ -311,9 +311,8 @@ class Agent:
     def _loop(self, channel: Channel, waker: Waker) -> int | str:
         sense_key = self.keys.sense(self.id)
         while True:
-            # the next heartbeat: the realtime watchdog, a vanished world token and a lost
-            # world's exit are looked at then too (a token is confirmed gone no sooner:
-            # at 0.1 s, a loaded session was seen still to count a killed router as there)
+            # the next heartbeat: the realtime watchdog, a vanished world token (confirmed
+            # gone after TOKEN_CONFIRM) and a lost world's exit are looked at then too
             waker.set_deadline(self.next_hb)
             waker.rearm()
             key, payload = channel.recv()  # a sense message, or the waker's empty one

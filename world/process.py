@@ -1184,18 +1184,22 @@ class _Source:
         self.u_cmd: dict[int, Array] = {}  # the last command that arrived, per agent
         self.pos: Array | None = None  # positions at the last control tick (N, 3) [m]
 
+    def _wall(self, t: float) -> float:
+        """realtime: the wall-clock time [s, of the world's clock] of sim time t."""
+        return self.w.wall0 + t / self.w.cfg.speed
+
     def _pace(self, t: float) -> None:
         """realtime: wait until the wall clock reaches t, delivering packets as they fall
         due (so each arrives at its own time, not at the next tick)."""
         w = self.w
-        target = w.wall0 + t / w.cfg.speed
+        target = self._wall(t)
         while True:
             now = w.clock()
             self._deliver(t_now=(now - w.wall0) * w.cfg.speed)
             if now >= target:
                 return
             nxt = w.down.next_arrival()
-            wake = target if nxt is None else min(target, w.wall0 + nxt / w.cfg.speed)
+            wake = target if nxt is None else min(target, self._wall(nxt))
             # sleep until SPIN before the due time, then poll: a timed wait here wakes up
             # to 1.3 ms late (p99, measured on this VM), the poll within microseconds
             if wake - now > SPIN:
@@ -1220,7 +1224,7 @@ class _Source:
             now = w.clock()
             w.sent_at[(a, tick)] = now
             if realtime and len(w.stats.delivery_error) < _SAMPLES:
-                w.stats.delivery_error.append(now - (w.wall0 + arrival / w.cfg.speed))
+                w.stats.delivery_error.append(now - self._wall(arrival))
         return {a: p[1] for a, p in latest.items()}
 
     def _await(self, expected: dict[int, int]) -> None:
@@ -1344,7 +1348,7 @@ class _Source:
         w = self.w
         if w.cfg.clock != "realtime" or w.wall0 is None:
             return
-        target = w.wall0 + t / w.cfg.speed
+        target = self._wall(t)
         while (left := target - w.clock()) > 0:
             w.pump(left)
         w.pump(0.0)

@@ -257,8 +257,11 @@ BOUNDED_20HZ = ['steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}', "contr
                 "integration.dt=0.01", "runtime.join_timeout=600"]
 
 
-def bench_realtime(ns=(10, 20, 30, 40, 50, 60, 70, 80, 90, 100), t_end: float = 10.0
-                   ) -> dict[str, Any]:
+#: the swarm sizes bench_realtime tries, in order (it stops at the first that fails)
+REALTIME_NS = (10, 20, 30, 40, 50, 60, 70, 80, 90, 100)
+
+
+def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0) -> dict[str, Any]:
     """Realtime at 20 Hz: every command back (none unanswered before the last tick), p99
     loop latency (sense sent -> command back) under one period. Stops at the first N that
     fails."""
@@ -302,7 +305,7 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
     out["lockstep"] = bench_lockstep(n=10 if quick else 30, t_end=2.0 if quick else 10.0)
     out["rss_mb_per_agent"] = out["lockstep"]["rss_mb_per_agent"]
     out["pss_mb_per_agent"] = out["lockstep"]["pss_mb_per_agent"]
-    rt = bench_realtime(ns=(5,) if quick else (10, 20, 30, 40, 50, 60, 70, 80, 90, 100),
+    rt = bench_realtime(ns=(5,) if quick else REALTIME_NS,
                         t_end=2.0 if quick else 10.0)
     out["realtime"] = rt
     out["max_agents_realtime"] = rt["max_agents_realtime"]
