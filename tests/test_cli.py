@@ -232,7 +232,8 @@ def test_plot_for_orbits_and_uavs(tmp_path, scenario, extra):
 
 
 @pytest.mark.parametrize(("what", "figures"), [
-    ("runtime", ("rtt_ratio_vs_zenoh_p50", "cpu_ratio_vs_zenoh_20hz", "max_agents_realtime",
+    ("runtime", ("rtt_ratio_vs_zenoh_p50", "rtt_ratio_vs_zenoh_p50_one_core",
+                 "cpu_ratio_vs_zenoh_20hz", "max_agents_realtime",
                  "rss_mb_per_agent")),
     ("gs", ("ratio_bridge_vs_pymavlink_parse",)),
     ("telemetry", ("what",)),

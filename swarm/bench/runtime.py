@@ -7,6 +7,9 @@
   machine hits all three alike); p50 and p99 [ms]; ``rtt_ratio_vs_zenoh_p50``.
   ``cpu_ratio_vs_zenoh_20hz``: the CPU time one message costs the agent process against
   the pong process, paced at an agent's 20 Hz (what bounds ``max_agents_realtime``).
+  ``rtt_one_core``: the same with every process on one core (the round trip is then the
+  CPU work on its path, without the hypervisor's wake-up of an idle virtual CPU),
+  ``rtt_ratio_vs_zenoh_p50_one_core``.
 * ``lockstep``: control ticks per second of a 30-agent lockstep run (Fig. 4.14's ring) and
   ``rss_mb_per_agent``: each agent process's resident and proportional set size (PSS counts
   shared pages, such as the interpreter's and numba's, once per sharer) [MB].
@@ -201,6 +204,27 @@ def bench_rtt(n: int = 2000, n_paced: int = 250, n_cpu: int = 400) -> dict[str, 
     return out
 
 
+def bench_rtt_one_core(cpu: int = 0, **sizes: int) -> dict[str, Any]:
+    """:func:`bench_rtt` with every process of it (this benchmark's own, with the router in
+    it, the agent, the pong, the echo) on one core, ``cpu``: the round trip is then the
+    sum of the CPU work on its path, and the ratio is that of the work (measured on this
+    2-core VM: a raw zenoh round trip takes 0.16 ms on one core and 0.2-1.5 ms spread over
+    both, by how long the hypervisor takes to wake the other, idle, virtual CPU at each
+    hand-over). Run in a fresh interpreter: zenoh's runtime threads take the affinity of
+    the thread that starts them, once per process."""
+    import json
+
+    code = (f"import json, os, sys; os.sched_setaffinity(0, {{{cpu:d}}}); "
+            "from swarm.bench.runtime import bench_rtt; "
+            "print(json.dumps(bench_rtt(**json.loads(sys.argv[1]))))")
+    proc = subprocess.run([sys.executable, "-c", code, json.dumps(sizes)], text=True,
+                          stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, timeout=900,
+                          check=True)
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out["cpu"] = cpu
+    return out
+
+
 def _memory(pid: int) -> tuple[float, float]:
     """(RSS, PSS) of a process [MB]."""
     rss = pss = 0.0
@@ -302,6 +326,9 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
                            n_cpu=60 if quick else 400)
     out["rtt_ratio_vs_zenoh_p50"] = out["rtt"]["rtt_ratio_vs_zenoh_p50"]
     out["cpu_ratio_vs_zenoh_20hz"] = out["rtt"]["cpu_ratio_vs_zenoh_20hz"]
+    out["rtt_one_core"] = bench_rtt_one_core(
+        n=300 if quick else 2000, n_paced=50 if quick else 250, n_cpu=60 if quick else 400)
+    out["rtt_ratio_vs_zenoh_p50_one_core"] = out["rtt_one_core"]["rtt_ratio_vs_zenoh_p50"]
     out["lockstep"] = bench_lockstep(n=10 if quick else 30, t_end=2.0 if quick else 10.0)
     out["rss_mb_per_agent"] = out["lockstep"]["rss_mb_per_agent"]
     out["pss_mb_per_agent"] = out["lockstep"]["pss_mb_per_agent"]
@@ -319,13 +346,15 @@ def table(result: dict) -> str:
     r = result["rtt"]
     rows = ["| transport | back to back p50 / p99 [ms] | paced 50 Hz p50 / p99 [ms] |",
             "|---|---:|---:|"]
-    for k in ("ours", "zenoh", "tcp"):
-        b, p = r[k]["back_to_back"], r[k]["paced_50hz"]
-        rows.append(f"| {k} | {b['p50_ms']:.3f} / {b['p99_ms']:.3f} | "
-                    f"{p['p50_ms']:.3f} / {p['p99_ms']:.3f} |")
+    for where, rr in (("", r), (", one core", result["rtt_one_core"])):
+        for k in ("ours", "zenoh", "tcp"):
+            b, p = rr[k]["back_to_back"], rr[k]["paced_50hz"]
+            rows.append(f"| {k}{where} | {b['p50_ms']:.3f} / {b['p99_ms']:.3f} | "
+                        f"{p['p50_ms']:.3f} / {p['p99_ms']:.3f} |")
     ls = result["lockstep"]
     rows.append("")
-    rows.append(f"rtt_ratio_vs_zenoh_p50 {result['rtt_ratio_vs_zenoh_p50']:.2f}; lockstep "
+    rows.append(f"rtt_ratio_vs_zenoh_p50 {result['rtt_ratio_vs_zenoh_p50']:.2f} (one core "
+                f"{result['rtt_ratio_vs_zenoh_p50_one_core']:.2f}); lockstep "
                 f"{ls['ticks_per_s']:.0f} ticks/s at N = {ls['n']}; rss "
                 f"{ls['rss_mb_per_agent']:.0f} MB (pss {ls['pss_mb_per_agent']:.0f} MB) per "
                 f"agent; max_agents_realtime {result['max_agents_realtime']}; cpu per message "
