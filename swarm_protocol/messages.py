@@ -21,6 +21,7 @@ import math
 import struct
 import sys
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -56,6 +57,7 @@ __all__ = [
     "Welcome",
     "decode",
     "encode",
+    "fast_decoder",
 ]
 
 SCHEMA_VERSION = 2  # 2: Welcome.world_lost/world_timeout, Control "rejoin", Restart
@@ -254,6 +256,101 @@ _DECODERS = {"int": _dec_int, "id": _dec_int, "opt_id": _dec_int, "float": _dec_
 _FLAT_DECODERS = {**_DECODERS, "array": _dec_flat}
 
 
+_FAST_KINDS = frozenset({"int", "id", "opt_id", "float", "str", "bool", "bytes", "choice",
+                         "array"})
+_UNBUILT = object()
+
+
+def fast_decoder(cls: type, flat: bool = False) -> Callable[[dict], Any] | None:
+    """Message type ``cls``'s one-pass decoder (:func:`_fast_decoder`), made at the first
+    call (each process compiles those of the types it decodes, about 0.5 ms each, not all
+    of them at import: 15 ms, in each of a hundred agent processes)."""
+    attr = "FAST_FLAT" if flat else "FAST"
+    fast = getattr(cls, attr)
+    if fast is _UNBUILT:
+        fast = _fast_decoder(cls, flat)
+        setattr(cls, attr, fast)
+    return fast
+
+
+def _fast_decoder(cls: type, flat: bool) -> Callable[[dict], Any] | None:
+    """One function that decodes a message of type ``cls`` from its unpacked map in one
+    pass, for the well-formed case only: it returns None at the first field that is not
+    plainly right (missing, another type, out of range, NaN or inf, a large array), and
+    :func:`decode` then takes the field-by-field path, which accepts or refuses it and says
+    why. What it accepts it decodes to the same values (a test compares the two on
+    generated messages and on mangled ones). A sense message is decoded in one function
+    instead of sixteen calls: on one core, where a round trip is the sum of its work, the
+    decode's share of it went from about 45 to 27 us over msgpack's own, and an agent's
+    CPU per message at 20 Hz from 633-641 to 599 us (measured, session 9). None for a
+    type with a field it does not cover (a table)."""
+    fields = cls.FIELDS
+    if any(kind.name not in _FAST_KINDS for kind in fields.values()):
+        return None
+    env: dict[str, Any] = {"cls": cls, "isfinite": math.isfinite, "memoryview": memoryview,
+                           "Flat": Flat, "np": np, "bytearray": bytearray,
+                           "object_new": object.__new__}
+    names = list(fields)
+    lines = ["def fast(raw):", "    try:",
+             *(f"        v{i} = raw[{name!r}]" for i, name in enumerate(names)),
+             "    except KeyError:", "        return None"]
+    for i, kind in enumerate(fields.values()):
+        v = f"v{i}"
+        k = kind.name
+        if k in _INT_RANGE:
+            lo, hi = _INT_RANGE[k]
+            lines.append(f"    if type({v}) is not int or not {lo} <= {v} <= {hi}: return None")
+        elif k == "float":
+            lines.append(f"    if type({v}) is not float or not isfinite({v}): return None")
+        elif k == "str":
+            lines.append(f"    if type({v}) is not str or len({v}) > {MAX_STR}: return None")
+        elif k == "bool":
+            lines.append(f"    if type({v}) is not bool: return None")
+        elif k == "bytes":
+            lines.append(f"    if type({v}) is not bytes or len({v}) > {MAX_FRAMES}: "
+                         "return None")
+        elif k == "choice":
+            env[f"c{i}"] = frozenset(kind.choices)
+            lines.append(f"    if type({v}) is not str or {v} not in c{i}: return None")
+        else:  # a small array, little-endian host: checked on Python numbers, as _dec_array
+            if not _LITTLE:
+                return None
+            dims = len(kind.shape)
+            lines += [f"    if type({v}) is not dict or len({v}) != 2: return None",
+                      f"    s{i} = {v}.get('shape'); d{i} = {v}.get('data')",
+                      f"    if type(s{i}) is not list or len(s{i}) != {dims} or "
+                      f"type(d{i}) is not bytes: return None"]
+            size = ["8"]
+            for j, want in enumerate(kind.shape):
+                dim = f"s{i}[{j}]"
+                lines.append(f"    if type({dim}) is not int or not 0 <= {dim} <= {MAX_ID}"
+                             + (f" or {dim} != {want}" if want is not None else "")
+                             + ": return None")
+                size.append(dim)
+            lines.append(f"    if len(d{i}) != {' * '.join(size)} or len(d{i}) > {_SMALL}: "
+                         "return None")
+            if kind.dtype == "<f8":
+                lines += [f"    x{i} = memoryview(d{i}).cast('d').tolist()",
+                          # a sum is finite only if every term is (one that overflows
+                          # goes the long way, which accepts it)
+                          f"    if not isfinite(sum(x{i})): return None"]
+            else:
+                lines += [f"    x{i} = memoryview(d{i}).cast('q').tolist()",
+                          f"    if x{i} and (min(x{i}) < 0 or max(x{i}) > {MAX_ID}): "
+                          "return None"]
+            if flat:
+                lines += [f"    {v} = Flat(x{i})", f"    {v}.shape = tuple(s{i})"]
+            else:
+                lines.append(f"    {v} = np.frombuffer(bytearray(d{i}), "
+                             f"dtype={kind.dtype!r}).reshape(s{i})")
+    lines += ["    msg = object_new(cls)",
+              "    msg.__dict__.update(" + ", ".join(f"{name}=v{i}" for i, name in
+                                                    enumerate(names)) + ")",
+              "    return msg"]
+    exec("\n".join(lines), env)  # the source is made here, from FIELDS only
+    return env["fast"]
+
+
 def _encode_field(kind: _Kind, v: Any) -> Any:
     if kind.name == "array":
         if type(v) is tuple and kind.dtype == "<f8" and len(kind.shape) == 1:
@@ -273,6 +370,8 @@ class _Message:
     FIELDS: ClassVar[dict[str, _Kind]]
     DECODE: ClassVar[tuple]
     DECODE_FLAT: ClassVar[tuple]  # the same, arrays as Flat
+    FAST: ClassVar[Any]  # the one-pass decoder (fast_decoder), built at its first use
+    FAST_FLAT: ClassVar[Any]
     KEYS: ClassVar[frozenset]  # the keys of its wire map
 
     def check(self) -> None:
@@ -304,6 +403,7 @@ def _message(type_name: str, **fields: _Kind):
         cls.DECODE_FLAT = tuple((name, _FLAT_DECODERS[kind.name], kind)
                                 for name, kind in fields.items())
         cls.KEYS = frozenset(fields) | {"v", "type"}
+        cls.FAST = cls.FAST_FLAT = _UNBUILT  # built at its first use (fast_decoder)
         names = [f.name for f in dataclasses.fields(cls)]
         assert names == list(fields), (type_name, names)
         MESSAGES[type_name] = cls
@@ -637,6 +737,19 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
     if not raw.keys() <= cls.KEYS:
         extra = sorted(set(raw) - cls.KEYS)[0]
         raise DecodeError(f"{cls.TYPE}: {extra}: unknown field")
+    fast = cls.FAST_FLAT if flat else cls.FAST
+    if fast is _UNBUILT:
+        fast = fast_decoder(cls, flat)
+    msg = fast(raw) if fast is not None else None
+    if msg is None:  # not plainly well-formed: field by field, each refusal says why
+        msg = _decode_fields(cls, raw, flat)
+    msg.check()
+    return msg
+
+
+def _decode_fields(cls: type, raw: dict, flat: bool) -> Any:
+    """A message of type ``cls`` from its unpacked map, field by field (DecodeError at the
+    first field that is wrong, naming it); cross-field rules not yet checked."""
     values = {}
     for name, dec, kind in cls.DECODE_FLAT if flat else cls.DECODE:
         if name not in raw:
@@ -646,7 +759,6 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
     # them again, one object.__setattr__ each (a sense message is decoded N times a tick)
     msg = object.__new__(cls)
     msg.__dict__.update(values)
-    msg.check()
     return msg
 
 

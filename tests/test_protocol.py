@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from swarm_protocol import messages
 from swarm_protocol.bus import Inbox, MemoryBus, key_matches
 from swarm_protocol.keys import Keys, id_from_key
 from swarm_protocol.messages import (
@@ -29,6 +30,7 @@ from swarm_protocol.messages import (
     Sense,
     decode,
     encode,
+    fast_decoder,
 )
 
 
@@ -138,6 +140,91 @@ def test_decoders_survive_mutated_examples(name, data):
     else:
         del wire[field]
     _decode_or_reject(msgpack.packb(wire, use_bin_type=True))
+
+
+@st.composite
+def arrays(draw, kind):
+    """An array as the wire carries one for field kind ``kind``, mostly well-formed: its
+    dimensions (a fixed one now and then off by one, a free one 0-4, now and then -1) and
+    as many values (finite, huge, NaN, inf; ids from -2 up), mostly of its dtype, now and
+    then 8 bytes too many."""
+    shape = [draw(st.sampled_from([0, 1, 2, 3, 4, 2, -1])) if want is None else
+             draw(st.sampled_from([want] * 5 + [want + 1])) for want in kind.shape]
+    if draw(st.integers(0, 9)) == 0:
+        shape = shape[:-1] or [1, 1]
+    n = math.prod(max(d, 0) for d in shape)
+    dtype = kind.dtype if draw(st.integers(0, 9)) else draw(st.sampled_from(["<f8", "<i8"]))
+    values = draw(st.lists(
+        st.floats(allow_nan=True) | st.sampled_from([1e308, -1e308, math.inf, math.nan])
+        if dtype == "<f8"
+        else st.integers(-2, 2**31) | st.sampled_from([-1, 2**31 - 1, 2**31]),
+        min_size=n, max_size=n))
+    pad = draw(st.sampled_from([b""] * 9 + [b"\x00" * 8]))
+    return {"shape": shape, "data": np.array(values, dtype=dtype).tobytes() + pad}
+
+
+def _has_arrays(cls):
+    return any(k.name == "array" for k in cls.FIELDS.values())
+
+
+#: the types the one-pass decoder covers, those with arrays three times over
+_FAST_NAMES = sorted(n for n, m in EXAMPLES.items() if fast_decoder(type(m))
+                     for _ in range(3 if _has_arrays(type(m)) else 1))
+
+
+@settings(max_examples=600)
+@given(st.sampled_from(_FAST_NAMES), st.data())
+def test_the_one_pass_decoder_agrees_with_the_field_by_field_one(name, data):
+    """decode's one-pass path (messages._fast_decoder) either declines a map or decodes it
+    to what the field-by-field path gives, value, type and dtype, both ways (numpy arrays
+    and flat); on examples with up to two fields replaced by arbitrary data or an
+    arbitrary array of the field's kind (NaN, inf, sums that overflow, negative or huge
+    ids, wrong sizes), or dropped."""
+    cls = type(EXAMPLES[name])
+    wire = EXAMPLES[name].to_wire()
+    for _ in range(data.draw(st.sampled_from([1, 1, 1, 2]))):
+        array_fields = sorted(f for f, k in cls.FIELDS.items() if k.name == "array")
+        field = data.draw(st.sampled_from(array_fields if array_fields and
+                                          data.draw(st.integers(0, 3)) else
+                                          sorted(cls.FIELDS)))
+        kind = cls.FIELDS[field]
+        how = data.draw(st.integers(0, 4))
+        if how == 0:
+            wire.pop(field, None)
+        elif kind.name == "array" and how > 1:
+            wire[field] = data.draw(arrays(kind))
+        else:
+            wire[field] = data.draw(plain)
+    raw = msgpack.unpackb(msgpack.packb(wire, use_bin_type=True), raw=False)
+    for flat in (False, True):
+        fast = fast_decoder(cls, flat)
+        got = fast(raw)
+        if got is None:
+            continue
+        want = messages._decode_fields(cls, raw, flat)
+        for f in cls.FIELDS:
+            a, b = getattr(got, f), getattr(want, f)
+            assert type(a) is type(b), f
+            if isinstance(b, np.ndarray):
+                assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+            elif isinstance(b, Flat):
+                assert a.shape == b.shape and list(a) == list(b)
+                assert list(map(type, a)) == list(map(type, b))
+            else:
+                assert a == b
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_every_example_takes_the_one_pass_decoder_where_its_type_has_one(name):
+    """The one-pass path is not declined for a well-formed message (else it only costs);
+    the types it does not cover are those with a table."""
+    cls = type(EXAMPLES[name])
+    raw = msgpack.unpackb(encode(EXAMPLES[name]), raw=False)
+    has_tables = any(k.name == "tables" for k in cls.FIELDS.values())
+    assert (fast_decoder(cls) is None) == has_tables
+    if not has_tables:
+        assert fast_decoder(cls)(raw) == EXAMPLES[name]
+        _assert_flat_equals(fast_decoder(cls, flat=True)(raw), EXAMPLES[name])
 
 
 def _wire(name, **changes):

@@ -157,9 +157,12 @@ from world.process import World, WorldConfig
 bounded = 'steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}'
 sc = scenario("fig4_14_ring", ["agents.n=3", bounded])
 w = World(WorldConfig(sc, quiet=True), MemoryBus().peer())
-before = "scipy.optimize" in sys.modules
+from swarm_protocol import messages
+def built():
+    return messages.Command.FAST is not messages._UNBUILT
+before = "scipy.optimize" in sys.modules, built()
 w._warm_up(initial_state(sc["agents"], w.model, 3, np.random.default_rng(0)))
-print(before, "scipy.optimize" in sys.modules)
+print(*before, "scipy.optimize" in sys.modules, built())
 """
 
 
@@ -167,8 +170,9 @@ def test_the_world_imports_what_a_stage_end_needs_before_its_clock_starts():
     """A bounded steering's force bound (a stage's metric, computed at the stage's end,
     mid-run) needs scipy.optimize, which the modules import only where it is used (0.2-0.7 s:
     a CLI call need not pay it). The world's warm-up, before the clock starts, imports it,
-    so a realtime run does not stall at its first stage's end. In a fresh interpreter:
-    not imported by loading the world, imported by its warm-up."""
+    so a realtime run does not stall at its first stage's end; and it compiles the
+    command's one-pass decoder (messages.fast_decoder), not the first tick. In a fresh
+    interpreter: neither done by loading the world, both by its warm-up."""
     import subprocess
     import sys
     from pathlib import Path
@@ -177,4 +181,4 @@ def test_the_world_imports_what_a_stage_end_needs_before_its_clock_starts():
     out = subprocess.run([sys.executable, "-c", _WARM], capture_output=True, text=True,
                          cwd=root, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.split() == ["False", "True"]
+    assert out.stdout.split() == ["False", "False", "True", "True"]

@@ -81,6 +81,7 @@ from swarm_protocol.messages import (
     Welcome,
     decode,
     encode,
+    fast_decoder,
 )
 from swarm_protocol.record import RecordWriter
 from swarm_protocol.scenario import FAULT_NET, Scenario, ScenarioError
@@ -573,6 +574,7 @@ class World:
         # steering's force bound), which the batch path imports only then: imported here,
         # or a realtime world would stall 0.2-0.7 s at its first stage's end
         importlib.import_module("scipy.optimize")
+        fast_decoder(Command)  # compiled now, not at the first tick's commands
 
     def start(self, x: Array, ids: NDArray[np.int64], plan: list) -> None:
         if self.recorder is not None:
