@@ -326,8 +326,8 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
                            n_cpu=60 if quick else 400)
     out["rtt_ratio_vs_zenoh_p50"] = out["rtt"]["rtt_ratio_vs_zenoh_p50"]
     out["cpu_ratio_vs_zenoh_20hz"] = out["rtt"]["cpu_ratio_vs_zenoh_20hz"]
-    out["rtt_one_core"] = bench_rtt_one_core(
-        n=300 if quick else 2000, n_paced=50 if quick else 250, n_cpu=60 if quick else 400)
+    out["rtt_one_core"] = bench_rtt_one_core(  # quick: that it runs (the suite's time)
+        n=100 if quick else 2000, n_paced=10 if quick else 250, n_cpu=10 if quick else 400)
     out["rtt_ratio_vs_zenoh_p50_one_core"] = out["rtt_one_core"]["rtt_ratio_vs_zenoh_p50"]
     out["lockstep"] = bench_lockstep(n=10 if quick else 30, t_end=2.0 if quick else 10.0)
     out["rss_mb_per_agent"] = out["lockstep"]["rss_mb_per_agent"]
