@@ -256,8 +256,7 @@ _DECODERS = {"int": _dec_int, "id": _dec_int, "opt_id": _dec_int, "float": _dec_
 _FLAT_DECODERS = {**_DECODERS, "array": _dec_flat}
 
 
-_FAST_KINDS = frozenset({"int", "id", "opt_id", "float", "str", "bool", "bytes", "choice",
-                         "array"})
+_FAST_KINDS = frozenset(_DECODERS) - {"tables"}  # the kinds _fast_decoder covers
 _UNBUILT = object()
 
 
@@ -737,9 +736,7 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
     if not raw.keys() <= cls.KEYS:
         extra = sorted(set(raw) - cls.KEYS)[0]
         raise DecodeError(f"{cls.TYPE}: {extra}: unknown field")
-    fast = cls.FAST_FLAT if flat else cls.FAST
-    if fast is _UNBUILT:
-        fast = fast_decoder(cls, flat)
+    fast = fast_decoder(cls, flat)
     msg = fast(raw) if fast is not None else None
     if msg is None:  # not plainly well-formed: field by field, each refusal says why
         msg = _decode_fields(cls, raw, flat)

@@ -182,8 +182,8 @@ def test_the_one_pass_decoder_agrees_with_the_field_by_field_one(name, data):
     ids, wrong sizes), or dropped."""
     cls = type(EXAMPLES[name])
     wire = EXAMPLES[name].to_wire()
+    array_fields = sorted(f for f, k in cls.FIELDS.items() if k.name == "array")
     for _ in range(data.draw(st.sampled_from([1, 1, 1, 2]))):
-        array_fields = sorted(f for f, k in cls.FIELDS.items() if k.name == "array")
         field = data.draw(st.sampled_from(array_fields if array_fields and
                                           data.draw(st.integers(0, 3)) else
                                           sorted(cls.FIELDS)))

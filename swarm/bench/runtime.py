@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import socket
@@ -212,8 +213,6 @@ def bench_rtt_one_core(cpu: int = 0, **sizes: int) -> dict[str, Any]:
     both, by how long the hypervisor takes to wake the other, idle, virtual CPU at each
     hand-over). Run in a fresh interpreter: zenoh's runtime threads take the affinity of
     the thread that starts them, once per process."""
-    import json
-
     code = (f"import json, os, sys; os.sched_setaffinity(0, {{{cpu:d}}}); "
             "from swarm.bench.runtime import bench_rtt; "
             "print(json.dumps(bench_rtt(**json.loads(sys.argv[1]))))")
