@@ -66,6 +66,7 @@ from swarm_protocol.messages import (
     Welcome,
     decode,
     encode,
+    peek_tick,
 )
 from swarm_protocol.setpoint import to_setpoint
 from swarm_protocol.validate import RunFailure
@@ -96,13 +97,15 @@ TOKEN_CONFIRM = 0.5
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """``requested_id`` -1: the world chooses. ``join_timeout`` [s wall]."""
+    """``requested_id`` -1: the world chooses. ``join_timeout`` [s wall]. ``floor``: the
+    runtime benchmark's baseline, not an agent (:meth:`Agent._on_sense_floor`)."""
 
     connect: str = DEFAULT_ENDPOINT
     swarm: str = "default"
     requested_id: int = -1
     join_timeout: float = 60.0
     quiet: bool = False
+    floor: bool = False
 
 
 class Agent:
@@ -190,16 +193,31 @@ class Agent:
         if self.pending:
             self._apply_formations(s.t_now)
         self.bus.put(self.keys.cmd(self.id), self._command(s))
-        self.commands += 1
-        now = self.clock()
-        self.next_hb = now + self.heartbeat  # a command says "alive" as well
+        self._answered(s.tick)
         if s.t_now > self.t_sensed:
             self.t_sensed = s.t_now
-        self.sensed_wall, self.last_tick = now, s.tick
         if self.state != "ok":
             self.state = "ok"
             self._log(f"data again at t = {s.t_now:g} s: failsafe off")
             self._heartbeat(force=True)
+
+    def _answered(self, tick: int) -> None:
+        self.commands += 1
+        now = self.clock()
+        self.next_hb = now + self.heartbeat  # a command says "alive" as well
+        self.sensed_wall, self.last_tick = now, tick
+
+    def _on_sense_floor(self, payload: bytes) -> None:
+        """``--floor``, a benchmark's baseline (``swarm bench runtime``): a zero command for
+        the sense message's tick, read with :func:`peek_tick` (nothing decoded or checked,
+        no law, no watchdog): what the bus and a process per agent cost by themselves."""
+        tick = peek_tick(payload)
+        if tick is None:
+            self._bad(DecodeError("sense: tick: missing or not an integer"))
+            return
+        self.bus.put(self.keys.cmd(self.id), encode(Command(
+            tick=tick, id=self.id, u=self.zero_u, mode="law", formation=self.formation)))
+        self._answered(tick)
 
     def _on_tick(self, tick: Tick) -> None:
         if self.realtime:  # the start: the wall-clock watchdog runs from here
@@ -207,6 +225,8 @@ class Agent:
                 self.sensed_wall = self.clock()
             return
         self.t_seen = max(self.t_seen, tick.t)
+        if self.cfg.floor:  # it reads no sense message's time
+            return
         if self.t_seen - self.t_sensed > self.watchdog + 1e-9:
             self._failsafe(tick.tick)
 
@@ -217,7 +237,7 @@ class Agent:
                       f"{self.t_seen:g} s: failsafe")
             self._heartbeat(force=True)
         self.bus.put(self.keys.cmd(self.id), encode(Command(
-            tick=tick, id=self.id, u=np.zeros(self.n_input), mode="failsafe",
+            tick=tick, id=self.id, u=self.zero_u, mode="failsafe",
             formation=self.formation)))
         self.next_hb = self.clock() + self.heartbeat
 
@@ -240,6 +260,10 @@ class Agent:
     def _session(self, w: Welcome) -> int | str:
         """One membership, from a welcome to the end of the run, a leave or a rejoin."""
         self.id, self.model, self.n_input = w.id, w.model, w.n_input
+        if self.cfg.floor and self.model == "uav":
+            raise AgentError("--floor: a benchmark's baseline for swarms without MAVLink "
+                             "(a UAV's command is a MAVLink frame)")
+        self.zero_u = np.zeros(self.n_input)
         self.law = build_law(self.model, w.tables)
         # a UAV's companion computer talks MAVLink 2 to its autopilot (DESIGN.md section 7)
         self.mav = Endpoint(sysid(self.id), COMPANION) if self.model == "uav" else None
@@ -322,7 +346,9 @@ class Agent:
                     if code is not None:
                         return code
             if payload:
-                if key == sense_key:
+                if key == sense_key and self.cfg.floor:
+                    self._on_sense_floor(payload)
+                elif key == sense_key:
                     try:
                         self._on_sense(decode(payload, Sense, flat=True))
                     except DecodeError as exc:
@@ -424,7 +450,8 @@ def main(args: argparse.Namespace) -> int:
     from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
 
     signal.signal(signal.SIGTERM, _exit)
-    cfg = AgentConfig(args.connect, args.swarm, args.id, args.join_timeout, args.quiet)
+    cfg = AgentConfig(args.connect, args.swarm, args.id, args.join_timeout, args.quiet,
+                      args.floor)
     with ZenohBus(cfg.connect, auth=auth_from_args(args)) as bus:
         return run(cfg, bus)
 

@@ -265,6 +265,9 @@ def _agent_parser(sub) -> None:
     p.add_argument("--join-timeout", type=float, default=60.0,
                    help="give up when no world answers within this [s]")
     p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
+    p.add_argument("--floor", action="store_true",
+                   help="a benchmark's baseline, not an agent: answer each sense message with "
+                   "a zero command, reading only its tick (no decoding, no law)")
     p.set_defaults(func=_agent_main)
 
 

@@ -99,6 +99,7 @@ class Launch:
     tls: bool = False
     mtls: bool = False
     credentials: Path | None = None  # the user's credentials folder (else made for the run)
+    agent_args: tuple[str, ...] = ()  # more arguments of every `swarm agent` (a benchmark's)
 
 
 RECORD = "flight.rec"  # the world's flight record in the run folder (`swarm replay`)
@@ -254,7 +255,7 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
 
             def start_agent(a: int) -> None:
                 procs.start(f"agent-{a}", agent + _cmd("agent", *common, "--id", str(a),
-                                                       *auth(agent_user(a))))
+                                                       *auth(agent_user(a)), *cfg.agent_args))
 
             for i in range(n):
                 start_agent(i)

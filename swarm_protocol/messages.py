@@ -16,7 +16,6 @@ type and the field; a process counts it, logs it once per sender, and drops the 
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 import struct
 import sys
@@ -28,6 +27,8 @@ from typing import Any, ClassVar
 import msgpack
 import numpy as np
 from numpy.typing import NDArray
+
+from swarm_protocol.validate import strictly_ascending
 
 __all__ = [
     "EXAMPLES",
@@ -58,6 +59,7 @@ __all__ = [
     "decode",
     "encode",
     "fast_decoder",
+    "peek_tick",
 ]
 
 SCHEMA_VERSION = 2  # 2: Welcome.world_lost/world_timeout, Control "rejoin", Restart
@@ -187,7 +189,10 @@ def _dec_tables(msg: str, field: str, kind: _Kind, v: Any) -> dict:
 #: arrays of at most this many bytes are checked value by value in Python, not by numpy:
 #: an agent decodes a few small arrays per tick, 50 ms apart, with the machine's caches
 #: cold by then, and there every distinct numpy function costs about 25 us (measured on
-#: this 2-core VM: five of them take 6 us hot and 133 us after a 50 ms sleep)
+#: this 2-core VM: five of them take 6 us hot and 133 us after a 50 ms sleep). Decoded
+#: flat (into Python numbers: an agent's sense message), an array of any size is: with 59
+#: neighbours (an all-to-all swarm of 60), numpy's checks made an agent's decode take 336
+#: us of CPU per message in a realtime run, most of its time (measured, session 10).
 _SMALL = 8 * 64
 _LITTLE = sys.byteorder == "little"  # the wire is little-endian; memoryview is native
 _PAYLOADS = (bytes, bytearray, memoryview)  # what decode takes (a tuple, built once)
@@ -226,7 +231,7 @@ def _dec_array(msg: str, field: str, kind: _Kind, v: Any, flat: bool = False) ->
     if type(data) is not bytes or len(data) != n:
         _fail(msg, field, f"{len(data) if isinstance(data, bytes) else type(data).__name__} "
               f"bytes of data for shape {tuple(shape)}")
-    if n <= _SMALL and _LITTLE:  # a few values: looked at in Python (see _SMALL)
+    if (flat or n <= _SMALL) and _LITTLE:  # looked at in Python (see _SMALL)
         values = memoryview(data).cast("d" if kind.dtype == "<f8" else "q")
         if kind.dtype == "<f8":
             if not all(map(math.isfinite, values)):
@@ -326,8 +331,9 @@ def _fast_decoder(cls: type, flat: bool) -> Callable[[dict], Any] | None:
                              + (f" or {dim} != {want}" if want is not None else "")
                              + ": return None")
                 size.append(dim)
-            lines.append(f"    if len(d{i}) != {' * '.join(size)} or len(d{i}) > {_SMALL}: "
-                         "return None")
+            # decoded flat, an array of any size becomes Python numbers (see _SMALL)
+            big = "" if flat else f" or len(d{i}) > {_SMALL}"
+            lines.append(f"    if len(d{i}) != {' * '.join(size)}{big}: return None")
             if kind.dtype == "<f8":
                 lines += [f"    x{i} = memoryview(d{i}).cast('d').tolist()",
                           # a sum is finite only if every term is (one that overflows
@@ -583,7 +589,7 @@ class Sense(_Message):
         if self.nbr_pos.shape[0] != k or self.nbr_vel.shape[0] != k:
             raise DecodeError(f"sense: nbr_pos: {self.nbr_pos.shape[0]} rows for {k} ids")
         ids = self.nbr_ids.tolist()
-        if any(b <= a for a, b in itertools.pairwise(ids)):
+        if not strictly_ascending(ids):
             raise DecodeError("sense: nbr_ids: not strictly ascending")
         if self.id in ids:
             raise DecodeError("sense: nbr_ids: contains the agent itself")
@@ -742,6 +748,19 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
         msg = _decode_fields(cls, raw, flat)
     msg.check()
     return msg
+
+
+def peek_tick(data: bytes) -> int | None:
+    """The ``tick`` field of a message, read without validating anything else (None if
+    it has none that is an integer): what ``swarm agent --floor``, the runtime benchmark's
+    baseline, reads of a sense message. Never a substitute for :func:`decode`."""
+    try:
+        raw = msgpack.unpackb(data, raw=False, max_bin_len=MAX_BYTES, max_str_len=MAX_STR,
+                              max_array_len=100_000, max_map_len=1_000)
+    except Exception:  # msgpack raises several types for bad input
+        return None
+    tick = raw.get("tick") if isinstance(raw, dict) else None
+    return tick if type(tick) is int else None
 
 
 def _decode_fields(cls: type, raw: dict, flat: bool) -> Any:

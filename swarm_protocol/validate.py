@@ -9,7 +9,8 @@ file and line in front.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+import operator
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 __all__ = [
@@ -21,6 +22,7 @@ __all__ = [
     "check_nonnegative",
     "check_positive",
     "check_positive_or_inf",
+    "strictly_ascending",
 ]
 
 
@@ -100,3 +102,9 @@ def check_kwargs(owner: str, given: Mapping[str, Any], allowed: Iterable[str]) -
         if name not in allowed:
             known = ", ".join(sorted(allowed)) or "none"
             raise ParameterError(name, f"not a parameter of {owner}; known: {known}")
+
+
+def strictly_ascending(values: Sequence[Any]) -> bool:
+    """Whether each value is less than the next (neighbour ids, checked per message on an
+    agent's hot path: the comparison loop runs in C, not in a generator)."""
+    return all(map(operator.lt, values, values[1:]))

@@ -30,12 +30,14 @@ def batch_json(name, overrides=()):
     return run_scenario(scenario(name, overrides)).to_json()
 
 
-def in_memory(name, overrides=(), clock="lockstep"):
-    """(result JSON, world) of a distributed run over MemoryBus, agents as threads."""
+def in_memory(name, overrides=(), clock="lockstep", floor=False):
+    """(result JSON, world) of a distributed run over MemoryBus, agents as threads
+    (``floor``: `swarm agent --floor`'s, the benchmark baseline)."""
     sc = scenario(name, overrides)
     hub = MemoryBus()
     threads = [threading.Thread(target=run_agent, daemon=True,
-                                args=(AgentConfig(requested_id=i, quiet=True), hub.peer()))
+                                args=(AgentConfig(requested_id=i, quiet=True, floor=floor),
+                                      hub.peer()))
                for i in range(sc["agents"]["n"])]
     for th in threads:
         th.start()

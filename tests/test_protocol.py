@@ -227,6 +227,59 @@ def test_every_example_takes_the_one_pass_decoder_where_its_type_has_one(name):
         _assert_flat_equals(fast_decoder(cls, flat=True)(raw), EXAMPLES[name])
 
 
+def _sense(k, **changes):
+    """A sense message with k neighbours (ids 1..k), fields replaced by ``changes``."""
+    rng = np.random.default_rng(k)
+    fields = dict(tick=3, t=0.1, t_now=0.1, id=0, pos=rng.normal(size=3),
+                  vel=rng.normal(size=3), nbr_ids=np.arange(1, k + 1),
+                  nbr_pos=rng.normal(size=(k, 3)), nbr_vel=rng.normal(size=(k, 3)),
+                  formation=1)
+    return Sense(**{**fields, **changes})
+
+
+@pytest.mark.parametrize("k", [1, 21, 22, 59, 500])
+def test_a_sense_message_of_any_size_decodes_flat_in_one_pass(k):
+    """An agent decodes its sense message flat, into Python numbers: in one pass at every
+    size (a large neighbour list once went through numpy's checks, its costliest path in a
+    realtime run), to the values of the numpy decode."""
+    msg = _sense(k)
+    raw = msgpack.unpackb(encode(msg), raw=False)
+    fast = fast_decoder(Sense, flat=True)(raw)
+    assert fast is not None
+    _assert_flat_equals(fast, msg)
+    _assert_flat_equals(decode(encode(msg), Sense, flat=True), decode(encode(msg), Sense))
+
+
+@pytest.mark.parametrize("k", [2, 59])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_neighbour_is_refused_at_every_size_both_ways(k, bad):
+    pos = np.ones((k, 3))
+    pos[k - 1, 1] = bad
+    wire = encode(_sense(k, nbr_pos=pos))
+    for flat in (False, True):
+        with pytest.raises(DecodeError, match="sense: nbr_pos: NaN or inf"):
+            decode(wire, Sense, flat=flat)
+
+
+def test_peek_tick_reads_the_tick_and_nothing_else():
+    """`swarm agent --floor`'s only read of a sense message: its tick (any other message's
+    too); None, never an exception, for anything without an integer tick."""
+    assert messages.peek_tick(encode(_sense(3, tick=77))) == 77
+    assert messages.peek_tick(encode(EXAMPLES["tick"])) == EXAMPLES["tick"].tick
+    for junk in (b"", b"\xc1", msgpack.packb([1]), msgpack.packb({"tick": True}),
+                 msgpack.packb({"tick": 1.5}), msgpack.packb({"t": 1}), b"\x00" * 64):
+        assert messages.peek_tick(junk) is None
+
+
+@given(st.lists(st.integers(-5, 5), max_size=8))
+def test_strictly_ascending_is_each_less_than_the_next(values):
+    from swarm_protocol.validate import strictly_ascending
+
+    want = values == sorted(set(values))  # sorted, each once
+    assert strictly_ascending(values) is want
+    assert strictly_ascending(tuple(values)) is want
+
+
 def _wire(name, **changes):
     w = EXAMPLES[name].to_wire()
     w.update(changes)

@@ -3,6 +3,7 @@ code as the real processes, with MemoryBus for zenoh (STYLE.md 6). The real thin
 OS processes and a zenoh router, is tests/test_distributed.py."""
 
 import numpy as np
+import pytest
 
 from swarm_protocol.bus import MemoryBus
 from swarm_protocol.keys import Keys
@@ -31,6 +32,31 @@ def test_lockstep_over_the_memory_bus_equals_the_batch_run_bit_for_bit():
     assert got["final"]["positions"] == ref["final"]["positions"]
     assert got["final"]["velocities"] == ref["final"]["velocities"]
     assert world.stats.late == 0 and world.stats.cmd_received == 12 * 100
+
+
+def test_floor_agents_answer_every_tick_with_a_zero_command_and_no_law():
+    """`swarm agent --floor` (the runtime benchmark's baseline): every sense message
+    answered for its tick, nothing late or refused, and the commands are zero (no law):
+    with sigma's damping in the law, the agents coast at their initial velocities."""
+    over = ["agents.n=4", "t_end=1.0"]
+    got, world = in_memory(RING, over, floor=True)
+    assert world.stats.late == 0 and world.stats.cmd_received == 4 * 50
+    assert not world.stats.bad
+    half, _ = in_memory(RING, ["agents.n=4", "t_end=0.5"], floor=True)
+    v = np.array(got["final"]["velocities"])
+    assert np.allclose(v, half["final"]["velocities"], rtol=0, atol=1e-12)
+    law = batch_json(RING, over)["final"]["velocities"]
+    assert not np.allclose(law, v, atol=1e-3)  # where the law acts, they do not coast
+
+
+def test_a_floor_agent_refuses_a_uav_swarm_in_one_line():
+    from agent.process import Agent, AgentConfig, AgentError
+
+    agent = Agent(AgentConfig(quiet=True, floor=True), MemoryBus())
+    w = EXAMPLES["welcome"]
+    uav = type(w)(**{**{f: getattr(w, f) for f in w.FIELDS}, "model": "uav"})
+    with pytest.raises(AgentError, match="--floor: .*UAV"):
+        agent._session(uav)
 
 
 def test_total_downlink_loss_puts_that_agent_in_failsafe_and_the_vehicle_brakes():

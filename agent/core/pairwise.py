@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import bisect
 import functools
-import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -49,6 +48,7 @@ from swarm_protocol.validate import (
     check_nonnegative,
     check_positive,
     check_positive_or_inf,
+    strictly_ascending,
 )
 
 Array = NDArray[np.float64]
@@ -467,7 +467,7 @@ def pair_force_flat(
     K = len(nbr_ids)
     if len(nbr_pos) != 3 * K or (nbr_vel is not None and len(nbr_vel) != 3 * K):
         raise ValueError(f"{K} neighbour ids for {len(nbr_pos) / 3:g} neighbour positions")
-    if any(b <= a for a, b in itertools.pairwise(nbr_ids)):
+    if not strictly_ascending(nbr_ids):
         raise ValueError("neighbour ids must be strictly ascending")
     # one agent's few neighbours: the kernels run uncompiled (see _Kernel), on Python
     # floats (plain lists: the same IEEE operations, without numpy's per-element cost)

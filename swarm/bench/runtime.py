@@ -15,7 +15,10 @@
   shared pages, such as the interpreter's and numba's, once per sharer) [MB].
 * ``realtime``: for a rising number of agents at a 20 Hz control rate, whether the
   realtime mode keeps every command (none late, none lost) with p99 loop latency under one
-  period; ``max_agents_realtime`` the largest that does.
+  period; ``max_agents_realtime`` the largest that does. ``max_agents_realtime_floor``: the
+  same with ``swarm agent --floor`` processes, which answer each sense message with a zero
+  command and do nothing else (no decoding, no law): the baseline of the bus, the world
+  and one process per agent on this machine, tried from the size the agents reached.
 """
 
 from __future__ import annotations
@@ -236,9 +239,9 @@ def _memory(pid: int) -> tuple[float, float]:
     return rss, pss
 
 
-def _up(n: int, overrides: list[str], clock: str, run_dir: Path, measure=None):
+def _up(n: int, overrides: list[str], clock: str, run_dir: Path, measure=None, **options):
     return up_scenario("fig4_14_ring", [f"agents.n={n}", *overrides], run_dir,
-                       on_start=measure, clock=clock)
+                       on_start=measure, clock=clock, **options)
 
 
 def bench_lockstep(n: int = 30, t_end: float = 10.0) -> dict[str, Any]:
@@ -284,16 +287,19 @@ BOUNDED_20HZ = ['steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}', "contr
 REALTIME_NS = (10, 20, 30, 40, 50, 60, 70, 80, 90, 100)
 
 
-def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0) -> dict[str, Any]:
+def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0, floor: bool = False) -> dict[str, Any]:
     """Realtime at 20 Hz: every command back (none unanswered before the last tick), p99
     loop latency (sense sent -> command back) under one period. Stops at the first N that
-    fails."""
+    fails. ``floor``: with ``swarm agent --floor`` processes instead of agents (each
+    answers a zero command, decoding nothing, no law), the baseline: what the bus, the
+    world and a process per agent sustain with no agent work."""
     period_ms = 50.0
-    out: dict[str, Any] = {"control_hz": 20.0, "runs": {}}
+    out: dict[str, Any] = {"control_hz": 20.0, "floor": floor, "runs": {}}
     best = 0
     for n in ns:
         with tempfile.TemporaryDirectory() as d:
-            res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ], "realtime", Path(d))
+            res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ], "realtime", Path(d),
+                      agent_args=("--floor",) if floor else ())
         rt = res["runtime"]
         loop = rt["loop_ms"] or {"p99": math.inf}
         ok = rt["commands_unanswered"] == 0 and loop["p99"] < period_ms
@@ -335,6 +341,12 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
                         t_end=2.0 if quick else 10.0)
     out["realtime"] = rt
     out["max_agents_realtime"] = rt["max_agents_realtime"]
+    # the baseline from the size ours reached (below it the floor passes: less work)
+    best = rt["max_agents_realtime"]
+    fl = bench_realtime(ns=(5,) if quick else [n for n in REALTIME_NS if n >= best] or
+                        REALTIME_NS[-1:], t_end=2.0 if quick else 10.0, floor=True)
+    out["realtime_floor"] = fl
+    out["max_agents_realtime_floor"] = fl["max_agents_realtime"]
     out["latency"] = bench_latency(n=5 if quick else 10, t_end=2.0 if quick else 10.0)
     err = out["latency"]["delivery_error_ms"]
     out["latency_error_p50_ms"], out["latency_error_p99_ms"] = err["p50"], err["p99"]
@@ -356,7 +368,8 @@ def table(result: dict) -> str:
                 f"{result['rtt_ratio_vs_zenoh_p50_one_core']:.2f}); lockstep "
                 f"{ls['ticks_per_s']:.0f} ticks/s at N = {ls['n']}; rss "
                 f"{ls['rss_mb_per_agent']:.0f} MB (pss {ls['pss_mb_per_agent']:.0f} MB) per "
-                f"agent; max_agents_realtime {result['max_agents_realtime']}; cpu per message "
+                f"agent; max_agents_realtime {result['max_agents_realtime']} (floor "
+                f"{result['max_agents_realtime_floor']}); cpu per message "
                 f"at 20 Hz {r['cpu_us_per_message_20hz']['ours']:.0f} us (zenoh pong "
                 f"{r['cpu_us_per_message_20hz']['zenoh']:.0f} us)")
     return "\n".join(rows)
