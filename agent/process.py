@@ -220,9 +220,8 @@ class Agent:
         self._answered(tick)
 
     def _on_tick(self, tick: Tick) -> None:
-        if self.realtime:  # the start: the wall-clock watchdog runs from here
-            if self.sensed_wall is None:
-                self.sensed_wall = self.clock()
+        if self.realtime:  # the start: the wall-clock watchdog runs from here (also
+            self.sensed_wall = self.clock()  # after the world's rehearsal message)
             return
         self.t_seen = max(self.t_seen, tick.t)
         if self.cfg.floor:  # it reads no sense message's time

@@ -49,6 +49,22 @@ def test_floor_agents_answer_every_tick_with_a_zero_command_and_no_law():
     assert not np.allclose(law, v, atol=1e-3)  # where the law acts, they do not coast
 
 
+def test_a_realtime_world_rehearses_every_agent_before_its_clock_starts():
+    """realtime: each agent answers one sense message of the rehearsal tick before tick 0
+    (its routes set up before the clock runs); those answers are dropped, not counted:
+    the run's commands are its ticks' (each answered once, none late). Lockstep does no
+    rehearsal (its exactness needs none)."""
+    from world.process import REHEARSAL_TICK
+
+    got, world = in_memory(RING, ["agents.n=4", "t_end=0.5"], clock="realtime")
+    assert world.rehearsed == {0, 1, 2, 3} and REHEARSAL_TICK < 0
+    rt = got["runtime"]
+    assert rt["commands_received"] + rt["commands_unanswered"] <= rt["sense_sent"]
+    assert rt["commands_received"] >= 4 * 20 and rt["bad_messages"] == 0
+    _, lockstep = in_memory(RING, ["agents.n=2", "t_end=0.1"])
+    assert lockstep.rehearsed == set()
+
+
 def test_a_floor_agent_refuses_a_uav_swarm_in_one_line():
     from agent.process import Agent, AgentConfig, AgentError
 

@@ -102,6 +102,11 @@ Array = NDArray[np.float64]
 _SAMPLES = 200_000  # latency samples kept per run
 SPIN = 2e-3  # [s] realtime: how long before a packet falls due the world stops sleeping
 CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
+#: realtime: before its clock starts the world sends each agent one sense message of this
+#: tick and waits up to REHEARSAL_WAIT [s wall] for its command, which it drops
+#: (World._rehearse)
+REHEARSAL_TICK = -1
+REHEARSAL_WAIT = 2.0
 STATUS_DT = 0.5  # [s wall] the status for ground stations goes out this often
 RTO_MIN, RTO_MAX = 0.005, 1.0  # [s wall] bounds of the adaptive re-send timeout
 RTO_GAIN = 2.0  # the re-send timeout in smoothed round trips
@@ -273,6 +278,7 @@ class World:
         self.wall0: float | None = None
         self.next_telemetry = 0.0
         self.next_clock = 0.0
+        self.rehearsed: set[int] = set()  # agents that answered the rehearsal (realtime)
         self.next_status = 0.0
         self.last_round = 0.0  # [s wall] sim time standing: the last round of copies
         self.last_ack = 0.0  # [s wall] the last acknowledgement delivered
@@ -418,6 +424,9 @@ class World:
             if msg.state != agent.state:
                 agent.state = msg.state
                 self._event("state", msg.id, f"agent {msg.id} is {msg.state}")
+            return
+        if msg.tick == REHEARSAL_TICK and msg.mode == "law":
+            self.rehearsed.add(msg.id)
             return
         self.stats.cmd_received += 1
         if msg.mode == "law":
@@ -588,8 +597,34 @@ class World:
         self._admit(ids.tolist(), self.rt["join_timeout"], "start")
         for a in ids.tolist():
             self._event("join", a, f"agent {a} joined (pid {self.agents[a].pid})")
+        if self.cfg.clock == "realtime" and self.autopilots is None:  # (a UAV's command
+            self._rehearse(x, ids)  # is a frame of its autopilot's link: none wasted)
         self.wall0 = self.clock()
         self.paused = self.cfg.paused
+
+    def sense_message(self, tick: int, t: float, t_now: float, ids: NDArray[np.int64],
+                      i: int, pos: Array, vel: Array, js: NDArray[np.int64]) -> bytes:
+        """Agent ids[i]'s encoded sense message: its state and its neighbours' (rows js)."""
+        return encode(Sense(tick=tick, t=t, t_now=t_now, id=int(ids[i]), pos=pos[i],
+                            vel=vel[i], nbr_ids=ids[js], nbr_pos=pos[js], nbr_vel=vel[js],
+                            formation=self.formation))
+
+    def _rehearse(self, x: Array, ids: NDArray[np.int64]) -> None:
+        """realtime, before the clock starts: one sense message of REHEARSAL_TICK to each
+        agent (the state at the start, out of band: no impairment), and a wait until each
+        has answered (its command is dropped) or REHEARSAL_WAIT has passed. The first
+        message on each agent's keys costs the router a route and, with access control,
+        a policy check; 80 agents doing that at once made the run's first tick 250-310 ms
+        late (measured, floor agents): now it is done before tick 0 falls due."""
+        pos = self.model.positions(x)
+        vel = self.model.velocity(x, np.zeros((x.shape[0], self.law.n_input)))
+        nb = neighbours_within(pos, self.law.pair.Zr)
+        for i, a in enumerate(ids.tolist()):
+            self.bus.put(self.keys.sense(a), self.sense_message(
+                REHEARSAL_TICK, self.t, self.t, ids, i, pos, vel, nb.of(i)))
+        end = self.clock() + REHEARSAL_WAIT
+        while len(self.rehearsed) < ids.size and self.clock() < end:
+            self.pump(0.05)
 
     def begin_stage(self, stage, law) -> None:
         """A new stage at stage.t0: the schedule's (a new formation, sent now) or a
@@ -1303,9 +1338,8 @@ class _Source:
             # it will be delivered: its arrival (realtime) or the first tick after (lockstep)
             t_now = (arrival if w.cfg.clock == "realtime"
                      else w.period * math.ceil(arrival / w.period - 1e-9))
-            w.down.push(arrival, (arrival, w.tick, a, encode(Sense(
-                tick=w.tick, t=t, t_now=max(t_now, t), id=a, pos=pos[i], vel=vel[i],
-                nbr_ids=ids[js], nbr_pos=pos[js], nbr_vel=vel[js], formation=w.formation))))
+            w.down.push(arrival, (arrival, w.tick, a, w.sense_message(
+                w.tick, t, max(t_now, t), ids, i, pos, vel, js)))
         expected.update(self._deliver(t))
         if len(w.sent_at) > 4 * len(ids) + 1000:  # commands that never came (lost, failed)
             keep = {k: v for k, v in w.sent_at.items() if k[1] >= w.tick - 50}
