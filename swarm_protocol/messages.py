@@ -280,14 +280,14 @@ def fast_decoder(cls: type, flat: bool = False) -> Callable[[dict], Any] | None:
 def _fast_decoder(cls: type, flat: bool) -> Callable[[dict], Any] | None:
     """One function that decodes a message of type ``cls`` from its unpacked map in one
     pass, for the well-formed case only: it returns None at the first field that is not
-    plainly right (missing, another type, out of range, NaN or inf, a large array), and
-    :func:`decode` then takes the field-by-field path, which accepts or refuses it and says
-    why. What it accepts it decodes to the same values (a test compares the two on
-    generated messages and on mangled ones). A sense message is decoded in one function
-    instead of sixteen calls: on one core, where a round trip is the sum of its work, the
-    decode's share of it went from about 45 to 27 us over msgpack's own, and an agent's
-    CPU per message at 20 Hz from 633-641 to 599 us (measured, session 9). None for a
-    type with a field it does not cover (a table)."""
+    plainly right (missing, another type, out of range, NaN or inf, a large array to
+    decode into numpy), and :func:`decode` then takes the field-by-field path, which
+    accepts or refuses it and says why. What it accepts it decodes to the same values (a
+    test compares the two on generated messages and on mangled ones). A sense message is
+    decoded in one function instead of sixteen calls: on one core, where a round trip is
+    the sum of its work, the decode's share of it went from about 45 to 27 us over
+    msgpack's own, and an agent's CPU per message at 20 Hz from 633-641 to 599 us
+    (measured, session 9). None for a type with a field it does not cover (a table)."""
     fields = cls.FIELDS
     if any(kind.name not in _FAST_KINDS for kind in fields.values()):
         return None
@@ -316,7 +316,7 @@ def _fast_decoder(cls: type, flat: bool) -> Callable[[dict], Any] | None:
         elif k == "choice":
             env[f"c{i}"] = frozenset(kind.choices)
             lines.append(f"    if type({v}) is not str or {v} not in c{i}: return None")
-        else:  # a small array, little-endian host: checked on Python numbers, as _dec_array
+        else:  # an array (small unless flat), little-endian host: as _dec_array checks it
             if not _LITTLE:
                 return None
             dims = len(kind.shape)
@@ -723,12 +723,7 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
         raise DecodeError(f"message: payload of type {type(data).__name__}")
     if len(data) > MAX_BYTES:
         raise DecodeError(f"message: {len(data)} bytes, more than the {MAX_BYTES} allowed")
-    try:
-        raw = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True,
-                              max_bin_len=MAX_BYTES, max_str_len=MAX_STR,
-                              max_array_len=100_000, max_map_len=1_000)
-    except Exception as exc:  # msgpack raises several types for bad input
-        raise DecodeError(f"message: not msgpack ({type(exc).__name__})") from None
+    raw = _unpack(data)
     if not isinstance(raw, dict):
         raise DecodeError(f"message: expected a map, got {type(raw).__name__}")
     if raw.get("v") != SCHEMA_VERSION:
@@ -750,14 +745,23 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
     return msg
 
 
+def _unpack(data: bytes | bytearray | memoryview) -> Any:
+    """msgpack's unpacking within the decoders' limits; DecodeError if it is not msgpack."""
+    try:
+        return msgpack.unpackb(bytes(data), raw=False, strict_map_key=True,
+                               max_bin_len=MAX_BYTES, max_str_len=MAX_STR,
+                               max_array_len=100_000, max_map_len=1_000)
+    except Exception as exc:  # msgpack raises several types for bad input
+        raise DecodeError(f"message: not msgpack ({type(exc).__name__})") from None
+
+
 def peek_tick(data: bytes) -> int | None:
     """The ``tick`` field of a message, read without validating anything else (None if
     it has none that is an integer): what ``swarm agent --floor``, the runtime benchmark's
     baseline, reads of a sense message. Never a substitute for :func:`decode`."""
     try:
-        raw = msgpack.unpackb(data, raw=False, max_bin_len=MAX_BYTES, max_str_len=MAX_STR,
-                              max_array_len=100_000, max_map_len=1_000)
-    except Exception:  # msgpack raises several types for bad input
+        raw = _unpack(data)
+    except DecodeError:
         return None
     tick = raw.get("tick") if isinstance(raw, dict) else None
     return tick if type(tick) is int else None

@@ -572,10 +572,8 @@ class World:
     def _warm_up(self, x: Array) -> None:
         """Load the compiled kernels a tick uses now, while the agents start, not on the
         first tick (that would be a late first tick in realtime)."""
-        pos = self.model.positions(x)
         u = np.zeros((x.shape[0], self.law.n_input))
-        vel = self.model.velocity(x, u)
-        neighbours_within(pos, self.law.pair.Zr)
+        pos, vel, _ = self.sensed(x, u)
         closest_pair(pos)
         self.model.hold(0.0, x, u, self.mparams.vector(), self.sc["integration"]["dt"], 1)
         energy(0.0, pos, vel, self.sc["dynamics"]["m"], self.law.steering, self.law.pair)
@@ -602,6 +600,12 @@ class World:
         self.wall0 = self.clock()
         self.paused = self.cfg.paused
 
+    def sensed(self, x: Array, u: Array) -> tuple[Array, Array, Any]:
+        """What the agents sense of state x under inputs u: positions and velocities (N, 3)
+        and the neighbour lists within Z_r (O(N) search)."""
+        pos = self.model.positions(x)
+        return pos, self.model.velocity(x, u), neighbours_within(pos, self.law.pair.Zr)
+
     def sense_message(self, tick: int, t: float, t_now: float, ids: NDArray[np.int64],
                       i: int, pos: Array, vel: Array, js: NDArray[np.int64]) -> bytes:
         """Agent ids[i]'s encoded sense message: its state and its neighbours' (rows js)."""
@@ -616,9 +620,7 @@ class World:
         message on each agent's keys costs the router a route and, with access control,
         a policy check; 80 agents doing that at once made the run's first tick 250-310 ms
         late (measured, floor agents): now it is done before tick 0 falls due."""
-        pos = self.model.positions(x)
-        vel = self.model.velocity(x, np.zeros((x.shape[0], self.law.n_input)))
-        nb = neighbours_within(pos, self.law.pair.Zr)
+        pos, vel, nb = self.sensed(x, np.zeros((x.shape[0], self.law.n_input)))
         for i, a in enumerate(ids.tolist()):
             self.bus.put(self.keys.sense(a), self.sense_message(
                 REHEARSAL_TICK, self.t, self.t, ids, i, pos, vel, nb.of(i)))
@@ -1324,9 +1326,7 @@ class _Source:
             w.bus.put(w.keys.tick, encode(Tick(tick=w.tick, t=t)))  # realtime: once, the
             w.next_clock = t + CLOCK_DT if w.cfg.clock == "lockstep" else math.inf  # start
         ids = self.live["ids"]
-        pos = w.model.positions(x)
-        vel = w.model.velocity(x, u)
-        nb = neighbours_within(pos, w.law.pair.Zr)
+        pos, vel, nb = w.sensed(x, u)
         for i, a in enumerate(ids.tolist()):
             js = nb.of(i)
             w.stats.sense_sent += 1
