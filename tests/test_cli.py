@@ -234,7 +234,8 @@ def test_plot_for_orbits_and_uavs(tmp_path, scenario, extra):
 @pytest.mark.parametrize(("what", "figures"), [
     ("runtime", ("rtt_ratio_vs_zenoh_p50", "rtt_ratio_vs_zenoh_p50_one_core",
                  "cpu_ratio_vs_zenoh_20hz", "max_agents_realtime",
-                 "max_agents_realtime_floor", "rss_mb_per_agent")),
+                 "max_agents_realtime_floor", "max_agents_realtime_raw_zenoh",
+                 "rss_mb_per_agent")),
     ("gs", ("ratio_bridge_vs_pymavlink_parse",)),
     ("telemetry", ("what",)),
     ("launch", ("demo", "faults")),
@@ -254,5 +255,7 @@ def test_every_benchmark_runs_and_names_its_figures(what, figures):
         floor = out["realtime_floor"]
         assert floor["floor"] and floor["runs"]["5"]["commands_received"] > 0
         assert floor["runs"]["5"]["commands_unanswered"] == 0
+        raw = out["realtime_raw_zenoh"]["runs"]["5"]  # and raw zenoh's pongs echoed
+        assert raw["echoes"] == 5 * 40 and raw["missing"] == 0
     if what == "launch":
         assert out["demo"]["commands_lost"] == 0 and out["faults"]["router_run_agents_lost"] == 0

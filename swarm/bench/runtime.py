@@ -19,6 +19,11 @@
   same with ``swarm agent --floor`` processes, which answer each sense message with a zero
   command and do nothing else (no decoding, no law): the baseline of the bus, the world
   and one process per agent on this machine, tried from the size the agents reached.
+  ``max_agents_realtime_raw_zenoh``: the same criterion for raw zenoh-python alone, the
+  platform's own limit: a pinger (this process) puts one message the size of a sense
+  message to each of N pong processes every 50 ms, through a ``swarm router``, and each
+  echoes a message the size of a command (no codec, no world, no agent loop); tried from
+  the size the floor reached, past 100 (``RAW_NS``).
 """
 
 from __future__ import annotations
@@ -53,6 +58,25 @@ with zenoh.open(c) as s:
     print("ready", flush=True)
     for sample in sub:
         pub.put(sample.payload.to_bytes())
+"""
+
+#: the raw fan-out's pong: one per agent, its own keys; says hello on its pong key once its
+#: subscription is declared (the router then routes its pings)
+_ZENOH_FAN_PONG = """
+import json, sys, zenoh
+endpoint, i, size = sys.argv[1], sys.argv[2], int(sys.argv[3])
+c = zenoh.Config()
+c.insert_json5("mode", '"client"')
+c.insert_json5("scouting/multicast/enabled", "false")
+c.insert_json5("transport/shared_memory/enabled", "false")
+c.insert_json5("connect/endpoints", json.dumps([endpoint]))
+pad = bytes(size - 8)
+with zenoh.open(c) as s:
+    pub = s.declare_publisher(f"bench/fan/{i}/pong")
+    sub = s.declare_subscriber(f"bench/fan/{i}/ping", zenoh.handlers.FifoChannel(1024))
+    pub.put(b"hello")
+    for sample in sub:
+        pub.put(sample.payload.to_bytes()[:8] + pad)
 """
 
 _TCP_PONG = """
@@ -314,6 +338,114 @@ def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0, floor: bool = False) -> 
     return out
 
 
+#: the sizes the raw zenoh fan-out tries (from the floor's), past the target
+RAW_NS = (*REALTIME_NS, 125, 150, 200)
+
+
+class _Stamped(Inbox):
+    """An inbox that notes when each item came [s, perf_counter], on the bus's thread."""
+
+    def put(self, item: Any) -> None:
+        super().put((time.perf_counter(), item))
+
+
+def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str, Any]:
+    """One raw zenoh fan-out run at 20 Hz (see the module docstring): the loop latency of
+    each echo (ping put -> echo here) [ms], the echoes missing, CPU by role [cores]."""
+    from swarm_protocol.zenoh_bus import ZenohBus
+
+    period = 0.05
+    endpoint = free_endpoint()
+    ids = np.arange(n)
+    others = ids != 0
+    rng = np.random.default_rng(0)
+    pos, vel = rng.uniform(-10, 10, (n, 3)), rng.normal(size=(n, 3))
+    # the payloads of the run's messages: a sense message with n - 1 neighbours, a command
+    sense = encode(Sense(tick=1, t=0.05, t_now=0.05, id=0, pos=pos[0], vel=vel[0],
+                         nbr_ids=ids[others], nbr_pos=pos[others], nbr_vel=vel[others],
+                         formation=0))
+    cmd_size = len(encode(Command(tick=1, id=0, u=np.zeros(3), mode="law", formation=0)))
+    router = subprocess.Popen([python, "-m", "swarm", "router", "--listen", endpoint],
+                              stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    pongs: list[subprocess.Popen] = []
+    try:
+        router.stderr.readline()  # listening
+        with ZenohBus(endpoint) as bus:
+            got = _Stamped(capacity=1 << 22)
+            bus.subscribe("bench/fan/*/pong", got)
+            for i in range(n):
+                bus.declare(f"bench/fan/{i}/ping")
+                pongs.append(subprocess.Popen(
+                    [python, "-c", _ZENOH_FAN_PONG, endpoint, str(i), str(cmd_size)],
+                    stdin=subprocess.DEVNULL))
+            hello: set[str] = set()
+            deadline = time.monotonic() + 120.0
+            while len(hello) < n and time.monotonic() < deadline:
+                item = got.get(1.0)
+                if item is not None:
+                    hello.add(item[1][0])
+            if len(hello) < n:
+                raise RuntimeError(f"raw fan-out: {len(hello)} of {n} pongs came up")
+
+            def tick(k: int) -> float:
+                t0 = time.perf_counter()
+                head = k.to_bytes(4, "little")
+                for i in range(n):
+                    bus.put(f"bench/fan/{i}/ping", head + i.to_bytes(4, "little") + sense)
+                return t0
+
+            tick(0)  # a rehearsal, as the realtime world's (routes settle), not counted
+            time.sleep(1.0)
+            got.drain()
+            ticks = round(t_end / period)
+            sent: dict[int, float] = {}
+            roles = {"pongs": [p.pid for p in pongs], "pinger": [os.getpid()],
+                     "router": [router.pid]}
+            c0 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
+            w0 = nxt = time.perf_counter()
+            for k in range(1, ticks + 1):
+                nxt += period
+                time.sleep(max(0.0, nxt - time.perf_counter()))
+                sent[k] = tick(k)
+            wall = time.perf_counter() - w0
+            c1 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
+            time.sleep(1.0)  # the last echoes
+            echoes = got.drain()
+    finally:
+        for p in (*pongs, router):
+            p.terminate()
+        for p in (*pongs, router):
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    lat = [1e3 * (t - sent[k]) for t, (_, payload) in echoes
+           if (k := int.from_bytes(payload[:4], "little")) in sent]
+    return {"loop_ms": {"p50": float(np.percentile(lat, 50)),
+                        "p99": float(np.percentile(lat, 99)), "max": max(lat)} if lat else None,
+            "echoes": len(lat), "missing": ticks * n - len(lat),
+            "cores": {r: (c1[r] - c0[r]) / wall for r in roles},
+            "pong_cpu_us_per_message": 1e6 * (c1["pongs"] - c0["pongs"]) / (ticks * n)}
+
+
+def bench_realtime_raw(ns=RAW_NS, t_end: float = 10.0) -> dict[str, Any]:
+    """Raw zenoh-python's fan-out at 20 Hz, the platform's limit by
+    :func:`bench_realtime`'s criterion (every echo back, p99 under one period); stops at
+    the first N that fails."""
+    out: dict[str, Any] = {"control_hz": 20.0, "runs": {}}
+    best = 0
+    for n in ns:
+        run = _fan_out_run(n, t_end)
+        run["ok"] = bool(run["missing"] == 0 and run["loop_ms"] is not None
+                         and run["loop_ms"]["p99"] < 50.0)
+        out["runs"][str(n)] = run
+        if not run["ok"]:
+            break
+        best = n
+    out["max_agents_realtime"] = best
+    return out
+
+
 def bench_latency(n: int = 10, latency: float = 0.05, t_end: float = 10.0) -> dict[str, Any]:
     """Realtime with latency on every downlink: how late each packet left the world
     against its scheduled arrival (measured minus configured delay)."""
@@ -347,6 +479,11 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
                         REALTIME_NS[-1:], t_end=2.0 if quick else 10.0, floor=True)
     out["realtime_floor"] = fl
     out["max_agents_realtime_floor"] = fl["max_agents_realtime"]
+    best = max(best, fl["max_agents_realtime"])
+    raw = bench_realtime_raw(ns=(5,) if quick else [n for n in RAW_NS if n >= best] or
+                             RAW_NS[-1:], t_end=2.0 if quick else 10.0)
+    out["realtime_raw_zenoh"] = raw
+    out["max_agents_realtime_raw_zenoh"] = raw["max_agents_realtime"]
     out["latency"] = bench_latency(n=5 if quick else 10, t_end=2.0 if quick else 10.0)
     err = out["latency"]["delivery_error_ms"]
     out["latency_error_p50_ms"], out["latency_error_p99_ms"] = err["p50"], err["p99"]
@@ -369,7 +506,8 @@ def table(result: dict) -> str:
                 f"{ls['ticks_per_s']:.0f} ticks/s at N = {ls['n']}; rss "
                 f"{ls['rss_mb_per_agent']:.0f} MB (pss {ls['pss_mb_per_agent']:.0f} MB) per "
                 f"agent; max_agents_realtime {result['max_agents_realtime']} (floor "
-                f"{result['max_agents_realtime_floor']}); cpu per message "
+                f"{result['max_agents_realtime_floor']}, raw zenoh "
+                f"{result['max_agents_realtime_raw_zenoh']}); cpu per message "
                 f"at 20 Hz {r['cpu_us_per_message_20hz']['ours']:.0f} us (zenoh pong "
                 f"{r['cpu_us_per_message_20hz']['zenoh']:.0f} us)")
     return "\n".join(rows)
