@@ -30,18 +30,20 @@ def batch_json(name, overrides=()):
     return run_scenario(scenario(name, overrides)).to_json()
 
 
-def in_memory(name, overrides=(), clock="lockstep", floor=False):
+def in_memory(name, overrides=(), clock="lockstep", floor=False, hub=None, **world_options):
     """(result JSON, world) of a distributed run over MemoryBus, agents as threads
-    (``floor``: `swarm agent --floor`'s, the benchmark baseline)."""
+    (``floor``: `swarm agent --floor`'s, the benchmark baseline; ``hub``: the bus, for a
+    test that listens too); ``world_options`` are WorldConfig's."""
     sc = scenario(name, overrides)
-    hub = MemoryBus()
+    hub = MemoryBus() if hub is None else hub
     threads = [threading.Thread(target=run_agent, daemon=True,
                                 args=(AgentConfig(requested_id=i, quiet=True, floor=floor),
                                       hub.peer()))
                for i in range(sc["agents"]["n"])]
     for th in threads:
         th.start()
-    res, world = run_world(WorldConfig(sc, clock=clock, quiet=True), hub.peer())
+    res, world = run_world(WorldConfig(sc, clock=clock, quiet=True, **world_options),
+                           hub.peer())
     for th in threads:
         th.join(10.0)
     return result_json(res, world), world

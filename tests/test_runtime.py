@@ -52,17 +52,41 @@ def test_floor_agents_answer_every_tick_with_a_zero_command_and_no_law():
 def test_a_realtime_world_rehearses_every_agent_before_its_clock_starts():
     """realtime: each agent answers one sense message of the rehearsal tick before tick 0
     (its routes set up before the clock runs); those answers are dropped, not counted:
-    the run's commands are its ticks' (each answered once, none late). Lockstep does no
-    rehearsal (its exactness needs none)."""
+    the run's commands are its ticks' (each answered once, none late). The clock's key is
+    rehearsed too (a tick of REHEARSAL_TICK before the start tick: its first message costs
+    the router a route to every agent, and tick 0's sense messages would wait behind it).
+    Lockstep does no rehearsal (its exactness needs none)."""
+    from swarm_protocol.bus import Inbox
+    from swarm_protocol.messages import Tick, decode
     from world.process import REHEARSAL_TICK
 
-    got, world = in_memory(RING, ["agents.n=4", "t_end=0.5"], clock="realtime")
+    hub, clock = MemoryBus(), Inbox()
+    hub.subscribe(Keys("default").tick, clock)
+    got, world = in_memory(RING, ["agents.n=4", "t_end=0.5"], clock="realtime", hub=hub)
     assert world.rehearsed == {0, 1, 2, 3} and REHEARSAL_TICK < 0
+    assert [decode(p, Tick).tick for _, p in clock.drain()] == [REHEARSAL_TICK, 0]
     rt = got["runtime"]
     assert rt["commands_received"] + rt["commands_unanswered"] <= rt["sense_sent"]
     assert rt["commands_received"] >= 4 * 20 and rt["bad_messages"] == 0
     _, lockstep = in_memory(RING, ["agents.n=2", "t_end=0.1"])
     assert lockstep.rehearsed == set()
+
+
+def test_a_world_of_its_own_freezes_what_lives_as_long_as_the_run():
+    """``freeze_gc`` (`swarm world` sets it): the objects there when the clock starts are
+    frozen out of the garbage collector's sight, so no full collection walks them mid-run
+    (a 100-agent realtime world paused 35-88 ms for one); a world sharing its process (as
+    here, over the memory bus) leaves the collector alone unless told."""
+    import gc
+
+    gc.unfreeze()
+    try:
+        in_memory(RING, ["agents.n=2", "t_end=0.1"], clock="realtime")
+        assert gc.get_freeze_count() == 0
+        in_memory(RING, ["agents.n=2", "t_end=0.1"], clock="realtime", freeze_gc=True)
+        assert gc.get_freeze_count() > 10_000  # this process's modules, at least
+    finally:
+        gc.unfreeze()
 
 
 def test_a_floor_agent_refuses_a_uav_swarm_in_one_line():

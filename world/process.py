@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import gc
 import importlib
 import json
 import math
@@ -148,6 +149,12 @@ class WorldConfig:
     #: on its own keys; ids below id_limit have credentials (None: no limit)
     expected_only: bool = False
     id_limit: int | None = None
+    #: a process of its own (``swarm world``): what exists when the clock starts (the
+    #: modules, the kernels, the agents' records) lives as long as the run, so it is frozen
+    #: out of the garbage collector's sight (gc.freeze), and no full collection stops the
+    #: clocked loop to walk it: a 100-agent realtime world paused for one in each
+    #: 20 s run (35-88 ms, four runs, measured), none in two with the freeze
+    freeze_gc: bool = False
 
     @property
     def runtime(self) -> dict[str, Any]:
@@ -520,6 +527,10 @@ class World:
         self.agents[agent_id] = _Agent(j.nonce, j.pid, j.host, self.clock(),
                                        formation=self.formation)
         self.by_nonce[j.nonce] = agent_id
+        # its links made now, off the clock: each seeds a generator (made at first use,
+        # 100 of them took 8 ms of a 100-agent realtime run's first tick, profiled)
+        for direction in (DOWN, UP, CMD_DOWN, CMD_UP):
+            self.net.link(direction, agent_id)
         if self.autopilots is not None:
             self.autopilots.add(agent_id)
             self.bus.declare(self.keys.mavlink(sysid(agent_id), "up"))
@@ -597,6 +608,9 @@ class World:
             self._event("join", a, f"agent {a} joined (pid {self.agents[a].pid})")
         if self.cfg.clock == "realtime" and self.autopilots is None:  # (a UAV's command
             self._rehearse(x, ids)  # is a frame of its autopilot's link: none wasted)
+        if self.cfg.freeze_gc:
+            gc.collect()  # 40-80 ms at 100 agents: before the clock starts
+            gc.freeze()
         self.wall0 = self.clock()
         self.paused = self.cfg.paused
 
@@ -619,7 +633,14 @@ class World:
         has answered (its command is dropped) or REHEARSAL_WAIT has passed. The first
         message on each agent's keys costs the router a route and, with access control,
         a policy check; 80 agents doing that at once made the run's first tick 250-310 ms
-        late (measured, floor agents): now it is done before tick 0 falls due."""
+        late (measured, floor agents): now it is done before tick 0 falls due. The clock's
+        key first, with a tick of REHEARSAL_TICK: its first message costs the router a
+        route to every agent, and what the world puts next waits behind it on the one
+        link (with the start tick the first, a 100-agent run's tick-0 sense messages
+        reached their agents 120-260 ms late, its first second's loop p50 60-200 ms;
+        with it here, 34 ms at tick 0, measured). An agent takes any tick for the start
+        of its wall-clock watchdog: it is re-armed at the real one."""
+        self.bus.put(self.keys.tick, encode(Tick(tick=REHEARSAL_TICK, t=self.t)))
         pos, vel, nb = self.sensed(x, np.zeros((x.shape[0], self.law.n_input)))
         for i, a in enumerate(ids.tolist()):
             self.bus.put(self.keys.sense(a), self.sense_message(
@@ -1440,7 +1461,7 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
                       mavlink_key=key_file(getattr(args, "mavlink_key", None)),
                       record=getattr(args, "record", None), sinks=sinks_from_args(args),
                       expected_only=auth is not None and auth.credential is not None,
-                      id_limit=getattr(args, "id_limit", None))
+                      id_limit=getattr(args, "id_limit", None), freeze_gc=True)
     if clock == "realtime":
         # the pacing loop competes for the GIL with zenoh's callback threads: hand it over
         # within 0.5 ms instead of 5 ms, so a packet leaves when it falls due

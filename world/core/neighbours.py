@@ -155,9 +155,9 @@ def neighbours_within(pos: NDArray[np.float64], Zr: float) -> Neighbours:
     n = pos.shape[0]
     if n == 0:
         return Neighbours(np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    if not math.isfinite(Zr):
-        idx = np.arange(n, dtype=np.int64)
-        indices = np.concatenate([np.delete(idx, i) for i in range(n)]) if n > 1 else idx[:0]
+    if not math.isfinite(Zr):  # row i: every j != i, ascending (one call, not N: a
+        # realtime world asks this every tick; 100 np.delete calls took 0.3 ms hot)
+        indices = np.nonzero(~np.eye(n, dtype=bool))[1].astype(np.int64, copy=False)
         return Neighbours(np.arange(n + 1, dtype=np.int64) * (n - 1), indices)
     # cubes a hair larger than Z_r, so that rounding in floor((x - lo) / side) can never put
     # two agents within Z_r more than one cube apart
