@@ -111,6 +111,12 @@ def _fail(msg: str, field: str, reason: str):
     raise DecodeError(f"{msg}: {field}: {reason}")
 
 
+def _name(key: Any) -> str:
+    """A map key as an error message names it: as it is if it is a printable string, else
+    its repr (a key with a newline in it, or bytes, still makes a one-line error)."""
+    return key if isinstance(key, str) and key.isprintable() else repr(key)
+
+
 def _check_plain(msg: str, field: str, v: Any, depth: int = 0) -> Any:
     if depth > MAX_DEPTH:
         _fail(msg, field, f"nested deeper than {MAX_DEPTH}")
@@ -129,7 +135,7 @@ def _check_plain(msg: str, field: str, v: Any, depth: int = 0) -> Any:
         for k, x in v.items():
             if not isinstance(k, str):
                 _fail(msg, field, f"a key of type {type(k).__name__}")
-            out[k] = _check_plain(msg, f"{field}.{k}", x, depth + 1)
+            out[k] = _check_plain(msg, f"{field}.{_name(k)}", x, depth + 1)
         return out
     _fail(msg, field, f"{type(v).__name__} is not plain data")
 
@@ -735,8 +741,8 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
     if expect is not None and not issubclass(cls, expect):
         raise DecodeError(f"{cls.TYPE}: not a message this key carries")
     if not raw.keys() <= cls.KEYS:
-        extra = sorted(set(raw) - cls.KEYS)[0]
-        raise DecodeError(f"{cls.TYPE}: {extra}: unknown field")
+        extra = min(set(raw) - cls.KEYS, key=repr)  # keys may be str and bytes
+        raise DecodeError(f"{cls.TYPE}: {_name(extra)}: unknown field")
     fast = fast_decoder(cls, flat)
     msg = fast(raw) if fast is not None else None
     if msg is None:  # not plainly well-formed: field by field, each refusal says why

@@ -314,6 +314,23 @@ def test_bad_messages_are_refused_naming_the_field(payload, reason):
         decode(payload)
 
 
+def test_a_key_that_is_not_printable_is_named_in_one_line():
+    """A map key with a newline in it (or bytes) is named by its repr: the refusal stays
+    one line (hypothesis found `status: context.` and `: bytes is not plain data` on two)."""
+    cases = [
+        (_wire("status", context={"\n": b""}),
+         "status: context.'\\n': bytes is not plain data"),
+        (msgpack.packb({**EXAMPLES["tick"].to_wire(), "a\nb": 1, b"k": 2}, use_bin_type=True),
+         "tick: 'a\\nb': unknown field"),
+        (msgpack.packb({**EXAMPLES["tick"].to_wire(), b"k": 2}, use_bin_type=True),
+         "tick: b'k': unknown field"),
+    ]
+    for payload, reason in cases:
+        with pytest.raises(DecodeError) as exc:
+            decode(payload)
+        assert str(exc.value) == reason and "\n" not in str(exc.value)
+
+
 def test_a_key_carries_only_its_types():
     with pytest.raises(DecodeError, match="not a message this key carries"):
         decode(encode(EXAMPLES["tick"]), (Command, Sense))
