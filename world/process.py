@@ -637,9 +637,10 @@ class World:
         key first, with a tick of REHEARSAL_TICK: its first message costs the router a
         route to every agent, and what the world puts next waits behind it on the one
         link (with the start tick the first, a 100-agent run's tick-0 sense messages
-        reached their agents 120-260 ms late, its first second's loop p50 60-200 ms;
-        with it here, 34 ms at tick 0, measured). An agent takes any tick for the start
-        of its wall-clock watchdog: it is re-armed at the real one."""
+        reached their agents 120-260 ms late, its first second's loop p50 over 56 ms
+        in six runs of seven; with it here, 34 ms at tick 0 in two, measured). An agent
+        takes any tick for the start of its wall-clock watchdog: it is re-armed at the real
+        one."""
         self.bus.put(self.keys.tick, encode(Tick(tick=REHEARSAL_TICK, t=self.t)))
         pos, vel, nb = self.sensed(x, np.zeros((x.shape[0], self.law.n_input)))
         for i, a in enumerate(ids.tolist()):

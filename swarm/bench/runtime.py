@@ -29,7 +29,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import socket
 import subprocess
@@ -46,12 +45,17 @@ from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import EXAMPLES, Command, Join, Sense, Welcome, decode, encode
 
-_ZENOH_PONG = """
+#: a raw pong's client session on the router at argv[1] (raw zenoh-python, as a user of it
+#: would configure it: client mode, no multicast scouting)
+_PONG_SESSION = """
 import json, sys, zenoh
 c = zenoh.Config()
 c.insert_json5("mode", '"client"')
 c.insert_json5("scouting/multicast/enabled", "false")
 c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+"""
+
+_ZENOH_PONG = _PONG_SESSION + """
 with zenoh.open(c) as s:
     pub = s.declare_publisher("bench/pong")
     sub = s.declare_subscriber("bench/ping", zenoh.handlers.FifoChannel(1024))
@@ -61,15 +65,10 @@ with zenoh.open(c) as s:
 """
 
 #: the raw fan-out's pong: one per agent, its own keys; says hello on its pong key once its
-#: subscription is declared (the router then routes its pings)
-_ZENOH_FAN_PONG = """
-import json, sys, zenoh
-endpoint, i, size = sys.argv[1], sys.argv[2], int(sys.argv[3])
-c = zenoh.Config()
-c.insert_json5("mode", '"client"')
-c.insert_json5("scouting/multicast/enabled", "false")
+#: subscription is declared (the router then routes its pings); shared memory off, as ours
+_ZENOH_FAN_PONG = _PONG_SESSION + """
+i, size = sys.argv[2], int(sys.argv[3])
 c.insert_json5("transport/shared_memory/enabled", "false")
-c.insert_json5("connect/endpoints", json.dumps([endpoint]))
 pad = bytes(size - 8)
 with zenoh.open(c) as s:
     pub = s.declare_publisher(f"bench/fan/{i}/pong")
@@ -115,6 +114,17 @@ def _loop(send, recv, n: int, paced_hz: float | None) -> list[float]:
         recv()
         out.append(1e3 * (time.perf_counter() - t0))
     return out
+
+
+def _stop(procs, timeout: float = 5.0) -> None:
+    """Terminate processes, then kill those still there after ``timeout`` [s] each."""
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
 
 
 def _cpu_s(pid: int) -> float:
@@ -215,13 +225,7 @@ def bench_rtt(n: int = 2000, n_paced: int = 250, n_cpu: int = 400) -> dict[str, 
                     _loop(*pairs[k], n_cpu, 20.0)
                     out["cpu_us_per_message_20hz"][k] = 1e6 * (_cpu_s(proc.pid) - c0) / n_cpu
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        _stop(procs)
         router.close()
     out["rtt_ratio_vs_zenoh_p50"] = (out["ours"]["back_to_back"]["p50_ms"]
                                      / out["zenoh"]["back_to_back"]["p50_ms"])
@@ -311,31 +315,50 @@ BOUNDED_20HZ = ['steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}', "contr
 REALTIME_NS = (10, 20, 30, 40, 50, 60, 70, 80, 90, 100)
 
 
+PERIOD_MS = 50.0  # the realtime sweeps' control period (20 Hz) [ms]
+
+
+def _passes(missing: int, loop_ms: dict | None) -> bool:
+    """The realtime criterion: nothing missing, p99 loop latency under one period."""
+    return bool(missing == 0 and loop_ms is not None and loop_ms["p99"] < PERIOD_MS)
+
+
+def _sweep(ns, run) -> dict[str, Any]:
+    """``run(n)`` (a dict with ``ok``) for each size in turn, stopping at the first that
+    fails; the runs and ``max_agents_realtime``, the largest that passed."""
+    out: dict[str, Any] = {"control_hz": 1e3 / PERIOD_MS, "runs": {}}
+    best = 0
+    for n in ns:
+        out["runs"][str(n)] = r = run(n)
+        if not r["ok"]:
+            break
+        best = n
+    out["max_agents_realtime"] = best
+    return out
+
+
+def _from(ns, best: int) -> list[int]:
+    """The sizes of ``ns`` from ``best`` on (the last if none): a baseline tried from the
+    size the one before it reached."""
+    return [n for n in ns if n >= best] or list(ns[-1:])
+
+
 def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0, floor: bool = False) -> dict[str, Any]:
     """Realtime at 20 Hz: every command back (none unanswered before the last tick), p99
     loop latency (sense sent -> command back) under one period. Stops at the first N that
     fails. ``floor``: with ``swarm agent --floor`` processes instead of agents (each
     answers a zero command, decoding nothing, no law), the baseline: what the bus, the
     world and a process per agent sustain with no agent work."""
-    period_ms = 50.0
-    out: dict[str, Any] = {"control_hz": 20.0, "floor": floor, "runs": {}}
-    best = 0
-    for n in ns:
+    def run(n: int) -> dict[str, Any]:
         with tempfile.TemporaryDirectory() as d:
             res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ], "realtime", Path(d),
                       agent_args=("--floor",) if floor else ())
         rt = res["runtime"]
-        loop = rt["loop_ms"] or {"p99": math.inf}
-        ok = rt["commands_unanswered"] == 0 and loop["p99"] < period_ms
-        out["runs"][str(n)] = {"commands_received": rt["commands_received"],
-                               "sense_sent": rt["sense_sent"],
-                               "commands_unanswered": rt["commands_unanswered"],
-                               "loop_ms": rt["loop_ms"], "ok": bool(ok)}
-        if not ok:
-            break
-        best = n
-    out["max_agents_realtime"] = best
-    return out
+        return {"commands_received": rt["commands_received"], "sense_sent": rt["sense_sent"],
+                "commands_unanswered": rt["commands_unanswered"], "loop_ms": rt["loop_ms"],
+                "ok": _passes(rt["commands_unanswered"], rt["loop_ms"])}
+
+    return {"floor": floor, **_sweep(ns, run)}
 
 
 #: the sizes the raw zenoh fan-out tries (from the floor's), past the target
@@ -354,7 +377,7 @@ def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str
     each echo (ping put -> echo here) [ms], the echoes missing, CPU by role [cores]."""
     from swarm_protocol.zenoh_bus import ZenohBus
 
-    period = 0.05
+    period = PERIOD_MS / 1e3
     endpoint = free_endpoint()
     ids = np.arange(n)
     others = ids != 0
@@ -412,13 +435,7 @@ def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str
             time.sleep(1.0)  # the last echoes
             echoes = got.drain()
     finally:
-        for p in (*pongs, router):
-            p.terminate()
-        for p in (*pongs, router):
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        _stop((*pongs, router), 10.0)
     lat = [1e3 * (t - sent[k]) for t, (_, payload) in echoes
            if (k := int.from_bytes(payload[:4], "little")) in sent]
     return {"loop_ms": {"p50": float(np.percentile(lat, 50)),
@@ -432,18 +449,11 @@ def bench_realtime_raw(ns=RAW_NS, t_end: float = 10.0) -> dict[str, Any]:
     """Raw zenoh-python's fan-out at 20 Hz, the platform's limit by
     :func:`bench_realtime`'s criterion (every echo back, p99 under one period); stops at
     the first N that fails."""
-    out: dict[str, Any] = {"control_hz": 20.0, "runs": {}}
-    best = 0
-    for n in ns:
-        run = _fan_out_run(n, t_end)
-        run["ok"] = bool(run["missing"] == 0 and run["loop_ms"] is not None
-                         and run["loop_ms"]["p99"] < 50.0)
-        out["runs"][str(n)] = run
-        if not run["ok"]:
-            break
-        best = n
-    out["max_agents_realtime"] = best
-    return out
+    def run(n: int) -> dict[str, Any]:
+        r = _fan_out_run(n, t_end)
+        return {**r, "ok": _passes(r["missing"], r["loop_ms"])}
+
+    return _sweep(ns, run)
 
 
 def bench_latency(n: int = 10, latency: float = 0.05, t_end: float = 10.0) -> dict[str, Any]:
@@ -475,13 +485,13 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
     out["max_agents_realtime"] = rt["max_agents_realtime"]
     # the baseline from the size ours reached (below it the floor passes: less work)
     best = rt["max_agents_realtime"]
-    fl = bench_realtime(ns=(5,) if quick else [n for n in REALTIME_NS if n >= best] or
-                        REALTIME_NS[-1:], t_end=2.0 if quick else 10.0, floor=True)
+    fl = bench_realtime(ns=(5,) if quick else _from(REALTIME_NS, best),
+                        t_end=2.0 if quick else 10.0, floor=True)
     out["realtime_floor"] = fl
     out["max_agents_realtime_floor"] = fl["max_agents_realtime"]
     best = max(best, fl["max_agents_realtime"])
-    raw = bench_realtime_raw(ns=(5,) if quick else [n for n in RAW_NS if n >= best] or
-                             RAW_NS[-1:], t_end=2.0 if quick else 10.0)
+    raw = bench_realtime_raw(ns=(5,) if quick else _from(RAW_NS, best),
+                             t_end=2.0 if quick else 10.0)
     out["realtime_raw_zenoh"] = raw
     out["max_agents_realtime_raw_zenoh"] = raw["max_agents_realtime"]
     out["latency"] = bench_latency(n=5 if quick else 10, t_end=2.0 if quick else 10.0)
