@@ -257,5 +257,10 @@ def test_every_benchmark_runs_and_names_its_figures(what, figures):
         assert floor["runs"]["5"]["commands_unanswered"] == 0
         raw = out["realtime_raw_zenoh"]["runs"]["5"]  # and raw zenoh's pongs echoed
         assert raw["echoes"] == 5 * 40 and raw["missing"] == 0
+        # the steady state's CPU: every agent process ran, the machine's idle share is one
+        for st in (out["realtime"]["runs"]["5"]["steady"], floor["runs"]["5"]["steady"]):
+            assert st["cores"]["agents"] > 0 and st["agent_cpu_us_per_tick"] > 0
+            assert st["cores"]["world"] > 0 and 0 <= st["idle_pct"] <= 100
+        assert 0 <= raw["idle_pct"] <= 100
     if what == "launch":
         assert out["demo"]["commands_lost"] == 0 and out["faults"]["router_run_agents_lost"] == 0

@@ -23,7 +23,9 @@
   platform's own limit: a pinger (this process) puts one message the size of a sense
   message to each of N pong processes every 50 ms, through a ``swarm router``, and each
   echoes a message the size of a command (no codec, no world, no agent loop); tried from
-  the size the floor reached, past 100 (``RAW_NS``).
+  the size the floor reached, past 100 (``RAW_NS``). Each run also says where the CPU
+  went: by role [cores], per agent and control tick [us] and the machine's idle share
+  [%], for ours and the floor in the steady state (all joined, past the start).
 """
 
 from __future__ import annotations
@@ -343,20 +345,83 @@ def _from(ns, best: int) -> list[int]:
     return [n for n in ns if n >= best] or list(ns[-1:])
 
 
+def _machine_idle() -> tuple[int, int]:
+    """(idle + iowait, all) of this machine's CPU time so far [jiffies] (/proc/stat)."""
+    with open("/proc/stat") as f:
+        ticks = [int(x) for x in f.readline().split()[1:]]
+    return ticks[3] + ticks[4], sum(ticks)
+
+
+def _cpu_window(roles: dict[str, list[int]], seconds: float) -> dict[str, Any]:
+    """CPU by role over the next ``seconds`` of wall time [cores], and the share of the
+    machine's CPU time that went idle meanwhile [%] (0: both cores saturated)."""
+    i0, a0 = _machine_idle()
+    c0 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
+    w0 = time.perf_counter()
+    time.sleep(seconds)
+    c1 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
+    wall = time.perf_counter() - w0
+    i1, a1 = _machine_idle()
+    return {"cores": {r: (c1[r] - c0[r]) / wall for r in roles},
+            "idle_pct": 100.0 * (i1 - i0) / (a1 - a0) if a1 > a0 else None}
+
+
+def _steady_cpu(procs: Any, run_dir: Path, n: int, t_end: float, out: dict) -> None:
+    """A realtime run's steady state, into ``out``: once the world has logged all ``n``
+    joins (its clock starts then), past the start's transient (``0.2 t_end``), CPU by role
+    over ``0.5 t_end`` of wall time and each agent's CPU per control tick (one sense
+    message in, one command out) [us]. The joins (n processes loading numpy and the law)
+    would otherwise count as the run's load."""
+    log = run_dir / "world.log"
+    deadline = time.monotonic() + 600.0
+    while time.monotonic() < deadline:
+        try:
+            if log.read_text(errors="replace").count(" joined (") >= n:
+                break
+        except OSError:
+            pass
+        time.sleep(0.1)
+    else:
+        return
+    time.sleep(0.2 * t_end)
+    pids = {name: p.pid for name, p in list(procs.procs.items())}
+    roles = {"agents": [pid for name, pid in pids.items() if name.startswith("agent-")],
+             "world": [pids["world"]], "router": [pids["router"]]}
+    try:
+        w = _cpu_window(roles, 0.5 * t_end)
+    except OSError:  # a process ended within the window: no steady state to report
+        return
+    out["steady"] = {**w, "agent_cpu_us_per_tick":
+                     1e6 * w["cores"]["agents"] * PERIOD_MS / 1e3 / max(1, len(roles["agents"]))}
+
+
 def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0, floor: bool = False) -> dict[str, Any]:
     """Realtime at 20 Hz: every command back (none unanswered before the last tick), p99
     loop latency (sense sent -> command back) under one period. Stops at the first N that
     fails. ``floor``: with ``swarm agent --floor`` processes instead of agents (each
     answers a zero command, decoding nothing, no law), the baseline: what the bus, the
-    world and a process per agent sustain with no agent work."""
+    world and a process per agent sustain with no agent work. Each run's steady state:
+    :func:`_steady_cpu`."""
+    import threading
+
     def run(n: int) -> dict[str, Any]:
+        steady: dict[str, Any] = {}
         with tempfile.TemporaryDirectory() as d:
-            res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ], "realtime", Path(d),
+            threads: list[threading.Thread] = []
+
+            def measure(procs: Any) -> None:
+                threads.append(threading.Thread(
+                    target=_steady_cpu, args=(procs, Path(d), n, t_end, steady), daemon=True))
+                threads[-1].start()
+
+            res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ], "realtime", Path(d), measure,
                       agent_args=("--floor",) if floor else ())
+            for t in threads:
+                t.join(10.0)
         rt = res["runtime"]
         return {"commands_received": rt["commands_received"], "sense_sent": rt["sense_sent"],
                 "commands_unanswered": rt["commands_unanswered"], "loop_ms": rt["loop_ms"],
-                "ok": _passes(rt["commands_unanswered"], rt["loop_ms"])}
+                "ok": _passes(rt["commands_unanswered"], rt["loop_ms"]), **steady}
 
     return {"floor": floor, **_sweep(ns, run)}
 
@@ -425,6 +490,7 @@ def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str
             roles = {"pongs": [p.pid for p in pongs], "pinger": [os.getpid()],
                      "router": [router.pid]}
             c0 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
+            i0, a0 = _machine_idle()
             w0 = nxt = time.perf_counter()
             for k in range(1, ticks + 1):
                 nxt += period
@@ -432,6 +498,7 @@ def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str
                 sent[k] = tick(k)
             wall = time.perf_counter() - w0
             c1 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
+            i1, a1 = _machine_idle()
             time.sleep(1.0)  # the last echoes
             echoes = got.drain()
     finally:
@@ -442,6 +509,7 @@ def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str
                         "p99": float(np.percentile(lat, 99)), "max": max(lat)} if lat else None,
             "echoes": len(lat), "missing": ticks * n - len(lat),
             "cores": {r: (c1[r] - c0[r]) / wall for r in roles},
+            "idle_pct": 100.0 * (i1 - i0) / (a1 - a0) if a1 > a0 else None,
             "pong_cpu_us_per_message": 1e6 * (c1["pongs"] - c0["pongs"]) / (ticks * n)}
 
 
@@ -520,4 +588,18 @@ def table(result: dict) -> str:
                 f"{result['max_agents_realtime_raw_zenoh']}); cpu per message "
                 f"at 20 Hz {r['cpu_us_per_message_20hz']['ours']:.0f} us (zenoh pong "
                 f"{r['cpu_us_per_message_20hz']['zenoh']:.0f} us)")
+    rows += ["", "| realtime at 20 Hz | N | loop p50 / p99 [ms] | CPU per agent and tick "
+             "[us] | cores: agents, world, router | idle [%] |", "|---|---:|---:|---:|---:|---:|"]
+    for name, key, who in (("agents", "realtime", ("agents", "world", "router")),
+                           ("floor", "realtime_floor", ("agents", "world", "router")),
+                           ("raw zenoh", "realtime_raw_zenoh", ("pongs", "pinger", "router"))):
+        for n, run in result[key]["runs"].items():
+            lat, st = run.get("loop_ms"), run.get("steady", run)
+            per = st.get("agent_cpu_us_per_tick", run.get("pong_cpu_us_per_message"))
+            cores = st.get("cores")
+            rows.append(
+                f"| {name} | {n} | " + (f"{lat['p50']:.1f} / {lat['p99']:.1f}" if lat else "-")
+                + " | " + (f"{per:.0f}" if per is not None else "-") + " | "
+                + (" / ".join(f"{cores[w]:.2f}" for w in who) if cores else "-") + " | "
+                + (f"{st['idle_pct']:.0f}" if st.get("idle_pct") is not None else "-") + " |")
     return "\n".join(rows)
