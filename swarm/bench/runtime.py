@@ -352,18 +352,27 @@ def _machine_idle() -> tuple[int, int]:
     return ticks[3] + ticks[4], sum(ticks)
 
 
-def _cpu_window(roles: dict[str, list[int]], seconds: float) -> dict[str, Any]:
-    """CPU by role over the next ``seconds`` of wall time [cores], and the share of the
-    machine's CPU time that went idle meanwhile [%] (0: both cores saturated)."""
-    i0, a0 = _machine_idle()
-    c0 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
-    w0 = time.perf_counter()
-    time.sleep(seconds)
-    c1 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
-    wall = time.perf_counter() - w0
-    i1, a1 = _machine_idle()
-    return {"cores": {r: (c1[r] - c0[r]) / wall for r in roles},
-            "idle_pct": 100.0 * (i1 - i0) / (a1 - a0) if a1 > a0 else None}
+class _CpuMeter:
+    """CPU by role (role -> pids) from its making to :meth:`read`: ``cores`` [cores],
+    ``cpu_s`` [s] by role, and the share of the machine's CPU time that went idle
+    meanwhile, ``idle_pct`` [%] (0: both cores saturated)."""
+
+    def __init__(self, roles: dict[str, list[int]]):
+        self.roles = roles
+        self.idle0, self.all0 = _machine_idle()
+        self.cpu0 = self._cpu()
+        self.wall0 = time.perf_counter()
+
+    def _cpu(self) -> dict[str, float]:
+        return {r: sum(map(_cpu_s, pids)) for r, pids in self.roles.items()}
+
+    def read(self) -> dict[str, Any]:
+        wall = time.perf_counter() - self.wall0
+        cpu = {r: c - self.cpu0[r] for r, c in self._cpu().items()}
+        idle, all_ = _machine_idle()
+        idle, all_ = idle - self.idle0, all_ - self.all0
+        return {"cores": {r: c / wall for r, c in cpu.items()}, "cpu_s": cpu,
+                "idle_pct": 100.0 * idle / all_ if all_ > 0 else None}
 
 
 def _steady_cpu(procs: Any, run_dir: Path, n: int, t_end: float, out: dict) -> None:
@@ -388,9 +397,12 @@ def _steady_cpu(procs: Any, run_dir: Path, n: int, t_end: float, out: dict) -> N
     roles = {"agents": [pid for name, pid in pids.items() if name.startswith("agent-")],
              "world": [pids["world"]], "router": [pids["router"]]}
     try:
-        w = _cpu_window(roles, 0.5 * t_end)
+        meter = _CpuMeter(roles)
+        time.sleep(0.5 * t_end)
+        w = meter.read()
     except OSError:  # a process ended within the window: no steady state to report
         return
+    del w["cpu_s"]
     out["steady"] = {**w, "agent_cpu_us_per_tick":
                      1e6 * w["cores"]["agents"] * PERIOD_MS / 1e3 / max(1, len(roles["agents"]))}
 
@@ -489,16 +501,13 @@ def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str
             sent: dict[int, float] = {}
             roles = {"pongs": [p.pid for p in pongs], "pinger": [os.getpid()],
                      "router": [router.pid]}
-            c0 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
-            i0, a0 = _machine_idle()
-            w0 = nxt = time.perf_counter()
+            meter = _CpuMeter(roles)
+            nxt = time.perf_counter()
             for k in range(1, ticks + 1):
                 nxt += period
                 time.sleep(max(0.0, nxt - time.perf_counter()))
                 sent[k] = tick(k)
-            wall = time.perf_counter() - w0
-            c1 = {r: sum(map(_cpu_s, pids)) for r, pids in roles.items()}
-            i1, a1 = _machine_idle()
+            cpu = meter.read()
             time.sleep(1.0)  # the last echoes
             echoes = got.drain()
     finally:
@@ -508,9 +517,8 @@ def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str
     return {"loop_ms": {"p50": float(np.percentile(lat, 50)),
                         "p99": float(np.percentile(lat, 99)), "max": max(lat)} if lat else None,
             "echoes": len(lat), "missing": ticks * n - len(lat),
-            "cores": {r: (c1[r] - c0[r]) / wall for r in roles},
-            "idle_pct": 100.0 * (i1 - i0) / (a1 - a0) if a1 > a0 else None,
-            "pong_cpu_us_per_message": 1e6 * (c1["pongs"] - c0["pongs"]) / (ticks * n)}
+            "cores": cpu["cores"], "idle_pct": cpu["idle_pct"],
+            "pong_cpu_us_per_message": 1e6 * cpu["cpu_s"]["pongs"] / (ticks * n)}
 
 
 def bench_realtime_raw(ns=RAW_NS, t_end: float = 10.0) -> dict[str, Any]:
