@@ -402,8 +402,7 @@ def _steady_cpu(procs: Any, run_dir: Path, n: int, t_end: float, out: dict) -> N
         w = meter.read()
     except OSError:  # a process ended within the window: no steady state to report
         return
-    del w["cpu_s"]
-    out["steady"] = {**w, "agent_cpu_us_per_tick":
+    out["steady"] = {"cores": w["cores"], "idle_pct": w["idle_pct"], "agent_cpu_us_per_tick":
                      1e6 * w["cores"]["agents"] * PERIOD_MS / 1e3 / max(1, len(roles["agents"]))}
 
 
@@ -419,17 +418,18 @@ def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0, floor: bool = False) -> 
     def run(n: int) -> dict[str, Any]:
         steady: dict[str, Any] = {}
         with tempfile.TemporaryDirectory() as d:
-            threads: list[threading.Thread] = []
+            thread: threading.Thread | None = None
 
-            def measure(procs: Any) -> None:
-                threads.append(threading.Thread(
-                    target=_steady_cpu, args=(procs, Path(d), n, t_end, steady), daemon=True))
-                threads[-1].start()
+            def measure(procs: Any) -> None:  # the launcher calls it once, at the start
+                nonlocal thread
+                thread = threading.Thread(target=_steady_cpu, daemon=True,
+                                          args=(procs, Path(d), n, t_end, steady))
+                thread.start()
 
             res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ], "realtime", Path(d), measure,
                       agent_args=("--floor",) if floor else ())
-            for t in threads:
-                t.join(10.0)
+            if thread is not None:
+                thread.join(10.0)
         rt = res["runtime"]
         return {"commands_received": rt["commands_received"], "sense_sent": rt["sense_sent"],
                 "commands_unanswered": rt["commands_unanswered"], "loop_ms": rt["loop_ms"],
