@@ -2,7 +2,7 @@
 # and web viewer come with rerun-sdk).
 FROM python:3.11-slim
 WORKDIR /app
-COPY pyproject.toml README.md ./
+COPY pyproject.toml setup.py README.md ./
 COPY agent ./agent
 COPY world ./world
 COPY ground_station ./ground_station
@@ -10,6 +10,11 @@ COPY swarm ./swarm
 COPY swarm_protocol ./swarm_protocol
 COPY scenarios ./scenarios
 COPY missions ./missions
-RUN pip install --no-cache-dir . && mkdir -p /runs
+# gcc for _agent_hot (setup.py: the agents' compiled per-message path; without it they take
+# the Python path), removed once the project is installed
+RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev \
+    && pip install --no-cache-dir . \
+    && apt-get purge -y --auto-remove gcc libc6-dev && rm -rf /var/lib/apt/lists/* \
+    && python -c "import _agent_hot" && mkdir -p /runs
 ENV PYTHONUNBUFFERED=1
 CMD ["swarm", "--help"]

@@ -24,6 +24,10 @@ as the run's ``runtime.world_lost`` says, exits (code 3) after ``world_timeout``
 seconds without a world, or waits in failsafe and joins the next world that appears.
 A router that restarts is reconnected to by the session itself.
 
+Each sense message takes the compiled path where it can (:mod:`agent.hot`: its decode and
+the pair force in C, the steering and the law in Python, the same bits; a message it
+declines, and every message while a formation is pending, the Python path).
+
 The loop: sense messages come on a channel the main thread reads itself (one thread
 wake-up per message, :class:`swarm_protocol.bus.Channel`); everything else (the world's
 clock and end, formations, control, the world's liveliness) into the inbox, and a
@@ -47,8 +51,9 @@ from typing import Any
 
 import numpy as np
 
+from agent import hot
 from agent.core.build import build_law
-from agent.core.control import agent_command_flat
+from agent.core.control import Law, agent_command_flat
 from swarm_protocol.bus import Bus, Channel, Inbox, Waker
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
 from swarm_protocol.mavlink import COMPANION, Endpoint, sysid
@@ -179,7 +184,7 @@ class Agent:
     def _apply_formations(self, t: float) -> None:
         for f in sorted(self.pending.values(), key=lambda f: f.apply_at):
             if f.apply_at <= t + 1e-9:
-                self.law = build_law(self.model, f.tables)
+                self._set_law(build_law(self.model, f.tables))
                 self.formation, self.applied_at = f.seq, f.apply_at
                 self.applications[f.seq] = self.applications.get(f.seq, 0) + 1
                 del self.pending[f.seq]
@@ -192,13 +197,30 @@ class Agent:
             raise DecodeError(f"sense: id: {s.id} on agent {self.id}'s key")
         if self.pending:
             self._apply_formations(s.t_now)
-        self.bus.put(self.keys.cmd(self.id), self._command(s))
-        self._answered(s.tick)
-        if s.t_now > self.t_sensed:
-            self.t_sensed = s.t_now
+        self.bus.put(self.cmd_key, self._command(s))
+        self._sensed(s.tick, s.t_now)
+
+    def _on_sense_hot(self, payload: bytes) -> bool:
+        """:meth:`_on_sense` through :mod:`agent.hot` (the codec and the pair force
+        compiled, the steering and the law the Python ones); False when ``_hot`` declines
+        the message (not plainly well-formed: the decoder then says what it is)."""
+        got = hot.sense(payload, self.id, self.hot)
+        if got is None:
+            return False
+        tick, t, t_now, _, pos, vel, f = got
+        u = self.law.command_at(t, pos, vel, f)
+        self.bus.put(self.cmd_key, hot.command(tick, self.id, u, self.formation))
+        self._sensed(tick, t_now)
+        return True
+
+    def _sensed(self, tick: int, t_now: float) -> None:
+        """What a sense message answered says: alive, the data's time, failsafe off."""
+        self._answered(tick)
+        if t_now > self.t_sensed:
+            self.t_sensed = t_now
         if self.state != "ok":
             self.state = "ok"
-            self._log(f"data again at t = {s.t_now:g} s: failsafe off")
+            self._log(f"data again at t = {t_now:g} s: failsafe off")
             self._heartbeat(force=True)
 
     def _answered(self, tick: int) -> None:
@@ -215,7 +237,7 @@ class Agent:
         if tick is None:
             self._bad(DecodeError("sense: tick: missing or not an integer"))
             return
-        self.bus.put(self.keys.cmd(self.id), encode(Command(
+        self.bus.put(self.cmd_key, encode(Command(
             tick=tick, id=self.id, u=self.zero_u, mode="law", formation=self.formation)))
         self._answered(tick)
 
@@ -235,7 +257,7 @@ class Agent:
             self._log(f"no data for {self.t_seen - self.t_sensed:g} s at t = "
                       f"{self.t_seen:g} s: failsafe")
             self._heartbeat(force=True)
-        self.bus.put(self.keys.cmd(self.id), encode(Command(
+        self.bus.put(self.cmd_key, encode(Command(
             tick=tick, id=self.id, u=self.zero_u, mode="failsafe",
             formation=self.formation)))
         self.next_hb = self.clock() + self.heartbeat
@@ -263,9 +285,10 @@ class Agent:
             raise AgentError("--floor: a benchmark's baseline for swarms without MAVLink "
                              "(a UAV's command is a MAVLink frame)")
         self.zero_u = np.zeros(self.n_input)
-        self.law = build_law(self.model, w.tables)
         # a UAV's companion computer talks MAVLink 2 to its autopilot (DESIGN.md section 7)
         self.mav = Endpoint(sysid(self.id), COMPANION) if self.model == "uav" else None
+        self.cmd_key = self.keys.cmd(self.id)
+        self._set_law(build_law(self.model, w.tables))
         self.formation, self.applied_at = w.formation, w.t
         self.pending.clear()
         self.state = "ok"
@@ -298,6 +321,8 @@ class Agent:
         # law pages their code in: 60 agents doing that at once held up the first ticks by
         # 0.2 s): the first heartbeat says "ready"
         self._warm_up(w)
+        if self.hot is None and self.mav is None:  # said once: this agent runs slower
+            self._log(f"the Python path for every message: {hot.why_not()}")
         self._log(f"joined (pid {os.getpid()}, {w.clock})")
         self._heartbeat(force=True)
         channel = self.channels[self.id]
@@ -309,6 +334,13 @@ class Agent:
             return self._loop(channel, waker)
         finally:
             waker.stop()
+
+    def _set_law(self, law: Law) -> None:
+        """The law in force, and the compiled path's constants for it (None: the Python
+        path; a UAV's command is a MAVLink frame, which only the Python path makes)."""
+        self.law = law
+        self.hot = (hot.pair_constants(law.pair) if self.mav is None and hot.enabled()
+                    else None)
 
     def _command(self, s: Sense, frame: bool = True) -> bytes:
         """The encoded command for sense message ``s`` (decoded flat: floats in, floats
@@ -325,29 +357,34 @@ class Agent:
                               formation=self.formation, mavlink=mavlink))
 
     def _warm_up(self, w: Welcome) -> None:
-        """Decode a sense message as one comes and encode its command (no frame, no put)."""
-        self._command(decode(encode(Sense(
+        """Decode a sense message as one comes and encode its command (no frame, no put),
+        on both paths."""
+        payload = encode(Sense(
             tick=0, t=w.t, t_now=w.t, id=self.id, pos=np.zeros(3), vel=np.zeros(3),
             nbr_ids=np.array([self.id + 1]), nbr_pos=np.ones((1, 3)), nbr_vel=np.zeros((1, 3)),
-            formation=w.formation)), Sense, flat=True), frame=False)
+            formation=w.formation))
+        self._command(decode(payload, Sense, flat=True), frame=False)
+        if self.hot is not None:
+            tick, t, _, _, pos, vel, f = hot.sense(payload, self.id, self.hot)
+            hot.command(tick, self.id, self.law.command_at(t, pos, vel, f), self.formation)
 
     def _loop(self, channel: Channel, waker: Waker) -> int | str:
-        sense_key = self.keys.sense(self.id)
         while True:
             # the next heartbeat: the realtime watchdog, a vanished world token (confirmed
             # gone after TOKEN_CONFIRM) and a lost world's exit are looked at then too
             waker.set_deadline(self.next_hb)
             waker.rearm()
-            key, payload = channel.recv()  # a sense message, or the waker's empty one
+            payload = channel.recv()  # a sense message, or the waker's empty one
             if len(self.inbox):  # first what came before it on the other keys, in order
                 for item in self.inbox.drain():
                     code = self._dispatch(item)
                     if code is not None:
                         return code
             if payload:
-                if key == sense_key and self.cfg.floor:
+                if self.cfg.floor:
                     self._on_sense_floor(payload)
-                elif key == sense_key:
+                elif (self.hot is None or self.pending
+                      or not self._on_sense_hot(payload)):
                     try:
                         self._on_sense(decode(payload, Sense, flat=True))
                     except DecodeError as exc:

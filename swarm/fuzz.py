@@ -9,7 +9,9 @@ drawn from a seeded generator, so a run is repeatable and a crash has its input.
 returns per target: inputs, accepted, rejected (by the first words of the reason), the
 crashes (with their inputs) and the slowest input [ms].
 
-Targets: every bus message type (``swarm_protocol.messages.decode``), scenario files
+Targets: every bus message type (``swarm_protocol.messages.decode``), an agent's compiled
+sense decoder (``agent.hot.sense``: what it accepts must be what ``decode`` accepts, with the
+same values; what it declines counts as refused), scenario files
 (``parse_scenario``), mission files (``parse_mission``), console lines
 (``ground_station.core.commands.parse``), flight records (``parse_record``), and MAVLink 2
 as the processes take it: the ground station's and bridge's parser (``Endpoint.parse``,
@@ -148,6 +150,7 @@ def targets() -> list[Target]:
 
     out = [Target(f"message:{name}", decode, [encode(EXAMPLES[name])], (DecodeError,))
            for name in sorted(MESSAGES)]
+    out.append(Target("agent:sense", _hot_sense, [encode(EXAMPLES["sense"])], (DecodeError,)))
     scen = [p.read_text() for p in sorted(Path(scenarios.folder()).glob("*.toml"))[:12]]
     out.append(Target("scenario", lambda text: parse_scenario(text, "fuzz.toml"), scen,
                       (ScenarioError, ParameterError)))
@@ -194,8 +197,31 @@ def _no_raise(fn: Callable[[Any], Any], x: Any) -> Any:
     return fn(x)
 
 
-TARGETS = ("message:*", "scenario", "mission", "console", "flight_record", "mavlink:parse",
-           "mavlink:guidance", "mavlink:to_vehicle")
+def _hot_sense(payload: bytes) -> Any:
+    """The compiled sense decoder and pair force as the example's agent runs them (every
+    pair term on; the Python path where it is not built): a message it accepts is checked
+    against ``decode`` and the Python pair force (a difference is a crash); one it declines
+    goes to ``decode``, as in the agent."""
+    from agent import hot
+    from agent.core.pairwise import PairParams
+    from swarm_protocol.messages import EXAMPLES, DecodeError, Sense, decode
+
+    params = PairParams(Cr=1.0, Lr=0.5, Zr=3.0, Ca=0.2, Co=0.3)
+    own = EXAMPLES["sense"].id
+    got = hot.sense(payload, own, hot.pair_constants(params)) if hot.enabled() else None
+    if got is None:
+        return decode(payload, Sense, flat=True)
+    try:
+        reason = hot.mismatch(payload, params)
+    except DecodeError as exc:
+        reason = f"accepted what decode refuses ({exc})"
+    if reason is not None:
+        raise AssertionError(f"agent.hot.sense: {reason}")
+    return got
+
+
+TARGETS = ("message:*", "agent:sense", "scenario", "mission", "console", "flight_record",
+           "mavlink:parse", "mavlink:guidance", "mavlink:to_vehicle")
 
 
 def run(n: int, seed: int = 0, only: list[Target] | None = None) -> dict[str, Outcome]:

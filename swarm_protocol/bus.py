@@ -90,14 +90,15 @@ class Channel(Protocol):
     """One key's messages, read by the process's main thread itself (latest ``capacity``
     kept: when full the oldest goes)."""
 
-    def recv(self) -> tuple[str, bytes]:
-        """The next (key, payload), waiting as long as it takes; an empty payload is a
-        :meth:`wake` (no message on the bus is empty)."""
+    def recv(self) -> bytes:
+        """The next payload, waiting as long as it takes; an empty one is a :meth:`wake`
+        (no message on the bus is empty). Its key is the channel's (not read: the
+        zenoh sample's key, made a str, cost an agent 20-24 us a message, measured)."""
         ...
 
     def wake(self) -> None:
-        """Make :meth:`recv` return (key, b"") (another thread of this process calls it;
-        nothing goes on the bus)."""
+        """Make :meth:`recv` return b"" (another thread of this process calls it; nothing
+        goes on the bus)."""
         ...
 
 
@@ -196,8 +197,8 @@ class _MemoryChannel:
     def __init__(self, key: str, capacity: int):
         self.key, self.inbox = key, Inbox(capacity)
 
-    def recv(self) -> tuple[str, bytes]:
-        return self.inbox.get(None)
+    def recv(self) -> bytes:
+        return self.inbox.get(None)[1]
 
     def wake(self) -> None:
         self.inbox.put((self.key, b""))

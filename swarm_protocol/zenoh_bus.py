@@ -127,9 +127,8 @@ class _ZenohChannel:
     def __init__(self, sub: zenoh.Subscriber, wake: zenoh.Publisher):
         self._sub, self._wake = sub, wake
 
-    def recv(self) -> tuple[str, bytes]:
-        sample = self._sub.recv()
-        return str(sample.key_expr), sample.payload.to_bytes()
+    def recv(self) -> bytes:
+        return self._sub.recv().payload.to_bytes()
 
     def wake(self) -> None:
         self._wake.put(b"")

@@ -278,9 +278,9 @@ def test_a_zenoh_channel_wakes_its_own_thread_and_nothing_else():
             time.sleep(0.5)  # the subscriptions reach the router
             for i in range(3):
                 world.put("swarm/v1/t/agent/0/sense", b"sense %d" % i)
-            assert [ch.recv()[1] for _ in range(3)] == [b"sense 0", b"sense 1", b"sense 2"]
+            assert [ch.recv() for _ in range(3)] == [b"sense 0", b"sense 1", b"sense 2"]
             ch.wake()
-            assert ch.recv() == ("swarm/v1/t/agent/0/sense", b"")
+            assert ch.recv() == b""
             time.sleep(0.3)
             assert [p for _, p in spy.drain()] == [b"sense 0", b"sense 1", b"sense 2"]
     finally:

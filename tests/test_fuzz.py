@@ -16,7 +16,7 @@ def test_every_decoder_is_a_target():
 
     names = set(TARGETS)
     assert {f"message:{m}" for m in MESSAGES} <= names
-    assert {"scenario", "mission", "console", "flight_record", "mavlink:parse",
+    assert {"agent:sense", "scenario", "mission", "console", "flight_record", "mavlink:parse",
             "mavlink:guidance", "mavlink:to_vehicle"} <= names
 
 

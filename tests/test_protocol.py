@@ -395,9 +395,9 @@ def test_a_channel_is_read_by_its_own_thread_and_woken_by_the_waker():
         waker = Waker(ch, inbox)
         try:
             a.put("agent/0/sense", b"s1")
-            assert ch.recv() == ("agent/0/sense", b"s1")  # a message: no wake needed
+            assert ch.recv() == b"s1"  # a message: no wake needed
             a.put("agent/0/ctl", b"c1")
-            assert ch.recv() == ("agent/0/sense", b"")  # the inbox has one: woken
+            assert ch.recv() == b""  # the inbox has one: woken
             assert inbox.drain() == [("agent/0/ctl", b"c1")]
             a.put("agent/0/ctl", b"c2")  # not rearmed: no second wake
             time.sleep(0.2)
@@ -409,7 +409,7 @@ def test_a_channel_is_read_by_its_own_thread_and_woken_by_the_waker():
             assert len(ch.inbox) == 0  # nothing in the inbox, the deadline far
             t0 = time.monotonic()
             waker.set_deadline(t0 + 0.2)  # brought forward: it is no longer waiting 30 s
-            assert ch.recv() == ("agent/0/sense", b"")
+            assert ch.recv() == b""
             assert 0.2 <= time.monotonic() - t0 < 10.0
         finally:
             waker.stop()
@@ -443,7 +443,7 @@ def test_a_deadline_pushed_back_on_every_message_wakes_the_waker_once_per_slack(
             looks = Counting.waits
             assert looks <= 1 + 0.6 / 0.2 + 1  # (slack 0: one per 50 ms, about 12)
             t0 = time.monotonic()
-            assert ch.recv() == ("agent/0/sense", b"")  # the last deadline passes: woken
+            assert ch.recv() == b""  # the last deadline passes: woken
             assert time.monotonic() - t0 < 10.0
         finally:
             waker.stop()

@@ -1,0 +1,516 @@
+/* _agent_hot: an agent process's per-message path, compiled (see agent/hot.py).
+ *
+ * sense(payload, own_id, pair) decodes a `sense` message (swarm_protocol.messages, schema 2)
+ * for the well-formed case only and computes the pair force of agent.core.pairwise's flat
+ * kernel (pair_force_flat: the same IEEE double operations in the same order; compiled
+ * with -ffp-contract=off, no fast-math). Anything that is not plainly right (another
+ * encoding, a field missing, twice or unknown, out of range, NaN, ids not ascending, the
+ * agent's own id among them or not on the message, trailing bytes) returns None: the
+ * Python decoder then accepts it or refuses it and says why. It reads the payload through
+ * bounds-checked cursors only, and creates no Python object before it has accepted it.
+ *
+ * command(tick, id, u, formation) encodes a `command` (mode "law", no MAVLink frame) to
+ * the bytes swarm_protocol.messages.encode gives (msgpack-python's smallest encodings).
+ *
+ * Both are checked against the Python code they stand for: tests/test_hot.py on generated
+ * and mangled messages, and agent/hot.py on generated cases each time it enables them.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#define SCHEMA_VERSION 2
+#define MAX_ID 2147483647LL
+#define INT_LIMIT 9007199254740992LL /* 2**53: the "int" kind's range is [-2**53, 2**53] */
+#define EXP_FLOOR (-700.0)          /* agent.core.pairwise._EXP_FLOOR */
+#define MAX_BYTES (8 * 1024 * 1024) /* swarm_protocol.messages.MAX_BYTES */
+
+#if !defined(__BYTE_ORDER__) || __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+#define HOT_LITTLE_ENDIAN 0 /* the wire's arrays are little-endian: sense() always declines */
+#else
+#define HOT_LITTLE_ENDIAN 1
+#endif
+
+typedef struct {
+    const unsigned char *p, *end;
+} Cursor;
+
+static int take(Cursor *c, Py_ssize_t n, const unsigned char **out)
+{
+    if (n < 0 || c->end - c->p < n)
+        return 0;
+    *out = c->p;
+    c->p += n;
+    return 1;
+}
+
+static int big_endian(Cursor *c, int n, uint64_t *out)
+{
+    const unsigned char *b;
+    uint64_t v = 0;
+    if (!take(c, n, &b))
+        return 0;
+    for (int i = 0; i < n; i++)
+        v = (v << 8) | b[i];
+    *out = v;
+    return 1;
+}
+
+/* an integer in any msgpack encoding, within [lo, hi] */
+static int read_int(Cursor *c, int64_t lo, int64_t hi, int64_t *out)
+{
+    const unsigned char *b;
+    uint64_t u;
+    int64_t v;
+    if (!take(c, 1, &b))
+        return 0;
+    unsigned t = b[0];
+    if (t <= 0x7f)
+        v = (int64_t)t;
+    else if (t >= 0xe0)
+        v = (int64_t)(int8_t)t;
+    else if (t >= 0xcc && t <= 0xcf) { /* uint 8/16/32/64 */
+        if (!big_endian(c, 1 << (t - 0xcc), &u) || u > (uint64_t)INT64_MAX)
+            return 0;
+        v = (int64_t)u;
+    }
+    else if (t >= 0xd0 && t <= 0xd3) { /* int 8/16/32/64 */
+        int n = 1 << (t - 0xd0);
+        if (!big_endian(c, n, &u))
+            return 0;
+        if (n == 1)
+            v = (int8_t)u;
+        else if (n == 2)
+            v = (int16_t)u;
+        else if (n == 4)
+            v = (int32_t)u;
+        else
+            v = (int64_t)u;
+    }
+    else
+        return 0;
+    if (v < lo || v > hi)
+        return 0;
+    *out = v;
+    return 1;
+}
+
+/* a str (is_str) or a bin: where its bytes are, and how many */
+static int read_raw(Cursor *c, int is_str, const unsigned char **s, Py_ssize_t *n)
+{
+    const unsigned char *b;
+    uint64_t len;
+    if (!take(c, 1, &b))
+        return 0;
+    unsigned t = b[0], first = is_str ? 0xd9 : 0xc4; /* str 8/16/32, bin 8/16/32 */
+    if (is_str && t >= 0xa0 && t <= 0xbf)
+        len = t - 0xa0;
+    else if (t >= first && t <= first + 2) {
+        if (!big_endian(c, 1 << (t - first), &len))
+            return 0;
+    }
+    else
+        return 0;
+    if (len > (uint64_t)(c->end - c->p))
+        return 0;
+    *n = (Py_ssize_t)len;
+    return take(c, (Py_ssize_t)len, s);
+}
+
+static int read_str(Cursor *c, const unsigned char **s, Py_ssize_t *n)
+{
+    return read_raw(c, 1, s, n);
+}
+
+static int read_bin(Cursor *c, const unsigned char **s, Py_ssize_t *n)
+{
+    return read_raw(c, 0, s, n);
+}
+
+static int read_container(Cursor *c, unsigned fix, unsigned first16, uint64_t *n)
+{
+    const unsigned char *b;
+    if (!take(c, 1, &b))
+        return 0;
+    unsigned t = b[0];
+    if (t >= fix && t <= fix + 15) {
+        *n = t - fix;
+        return 1;
+    }
+    if (t == first16 || t == first16 + 1)
+        return big_endian(c, t == first16 ? 2 : 4, n);
+    return 0;
+}
+
+static int read_float(Cursor *c, double *out)
+{
+    const unsigned char *b;
+    uint64_t u;
+    if (!take(c, 1, &b) || b[0] != 0xcb || !big_endian(c, 8, &u))
+        return 0;
+    memcpy(out, &u, 8);
+    return isfinite(*out);
+}
+
+static int is(const unsigned char *s, Py_ssize_t n, const char *name)
+{
+    return (size_t)n == strlen(name) && memcmp(s, name, (size_t)n) == 0;
+}
+
+static double f8(const unsigned char *data, Py_ssize_t i)
+{
+    double v;
+    memcpy(&v, data + 8 * i, 8);
+    return v;
+}
+
+static int64_t i8(const unsigned char *data, Py_ssize_t i)
+{
+    int64_t v;
+    memcpy(&v, data + 8 * i, 8);
+    return v;
+}
+
+/* an array {shape, data}: `dims` dimensions, the last `cols` wide when dims == 2 (the first
+ * then free), or `want0` long when dims == 1 and want0 >= 0; *rows the first dimension */
+static int read_array(Cursor *c, int dims, int64_t want0, int64_t cols, int is_float,
+                      const unsigned char **data, int64_t *rows)
+{
+    uint64_t n, ndim;
+    const unsigned char *k;
+    Py_ssize_t kn, dn = -1;
+    int64_t shape[2] = {0, 0};
+    int have_shape = 0;
+    *data = NULL;
+    if (!read_container(c, 0x80, 0xde, &n) || n != 2)
+        return 0;
+    for (int e = 0; e < 2; e++) {
+        if (!read_str(c, &k, &kn))
+            return 0;
+        if (is(k, kn, "shape") && !have_shape) {
+            if (!read_container(c, 0x90, 0xdc, &ndim) || ndim != (uint64_t)dims)
+                return 0;
+            for (int i = 0; i < dims; i++)
+                if (!read_int(c, 0, MAX_ID, &shape[i]))
+                    return 0;
+            have_shape = 1;
+        }
+        else if (is(k, kn, "data") && *data == NULL) {
+            if (!read_bin(c, data, &dn))
+                return 0;
+        }
+        else
+            return 0;
+    }
+    if (dims == 1 && want0 >= 0 && shape[0] != want0)
+        return 0;
+    if (dims == 2 && shape[1] != cols)
+        return 0;
+    int64_t count = dims == 2 ? shape[0] * cols : shape[0]; /* < 2**31 * 3: no overflow */
+    if ((int64_t)dn != 8 * count)
+        return 0;
+    for (int64_t i = 0; i < count; i++) {
+        if (is_float ? !isfinite(f8(*data, i)) : (i8(*data, i) < 0 || i8(*data, i) > MAX_ID))
+            return 0;
+    }
+    *rows = shape[0];
+    return 1;
+}
+
+enum { F_V, F_TYPE, F_TICK, F_T, F_TNOW, F_ID, F_POS, F_VEL, F_IDS, F_NPOS, F_NVEL, F_FORM,
+       N_FIELDS };
+static const char *FIELD_NAMES[N_FIELDS] = {"v", "type", "tick", "t", "t_now", "id", "pos",
+                                            "vel", "nbr_ids", "nbr_pos", "nbr_vel",
+                                            "formation"};
+
+typedef struct {
+    int64_t tick, id, formation, k;
+    double t, t_now;
+    const unsigned char *pos, *vel, *ids, *npos, *nvel;
+} SenseMsg;
+
+static int parse_sense(const unsigned char *buf, Py_ssize_t len, SenseMsg *m)
+{
+    Cursor c = {buf, buf + len};
+    uint64_t n;
+    int seen[N_FIELDS] = {0};
+    int64_t version, rows, k_pos = -1, k_vel = -1;
+    const unsigned char *key;
+    Py_ssize_t kn;
+    if (!HOT_LITTLE_ENDIAN || len > MAX_BYTES || !read_container(&c, 0x80, 0xde, &n)
+        || n != N_FIELDS)
+        return 0;
+    m->k = -1;
+    for (uint64_t e = 0; e < n; e++) {
+        int f;
+        if (!read_str(&c, &key, &kn))
+            return 0;
+        for (f = 0; f < N_FIELDS && !is(key, kn, FIELD_NAMES[f]); f++)
+            ;
+        if (f == N_FIELDS || seen[f])
+            return 0;
+        seen[f] = 1;
+        int ok;
+        switch (f) {
+        case F_V:
+            ok = read_int(&c, SCHEMA_VERSION, SCHEMA_VERSION, &version);
+            break;
+        case F_TYPE: {
+            const unsigned char *s;
+            Py_ssize_t sn;
+            ok = read_str(&c, &s, &sn) && is(s, sn, "sense");
+            break;
+        }
+        case F_TICK:
+            ok = read_int(&c, -INT_LIMIT, INT_LIMIT, &m->tick);
+            break;
+        case F_FORM:
+            ok = read_int(&c, -INT_LIMIT, INT_LIMIT, &m->formation);
+            break;
+        case F_ID:
+            ok = read_int(&c, 0, MAX_ID, &m->id);
+            break;
+        case F_T:
+            ok = read_float(&c, &m->t);
+            break;
+        case F_TNOW:
+            ok = read_float(&c, &m->t_now);
+            break;
+        case F_POS:
+            ok = read_array(&c, 1, 3, 0, 1, &m->pos, &rows);
+            break;
+        case F_VEL:
+            ok = read_array(&c, 1, 3, 0, 1, &m->vel, &rows);
+            break;
+        case F_IDS:
+            ok = read_array(&c, 1, -1, 0, 0, &m->ids, &m->k);
+            break;
+        case F_NPOS:
+            ok = read_array(&c, 2, 0, 3, 1, &m->npos, &k_pos);
+            break;
+        default: /* F_NVEL */
+            ok = read_array(&c, 2, 0, 3, 1, &m->nvel, &k_vel);
+            break;
+        }
+        if (!ok)
+            return 0;
+    }
+    if (c.p != c.end || k_pos != m->k || k_vel != m->k) /* every field is there (n == 12) */
+        return 0;
+    for (int64_t q = 0; q < m->k; q++) { /* Sense.check: ascending, not the agent itself */
+        if (i8(m->ids, q) == m->id || (q > 0 && i8(m->ids, q - 1) >= i8(m->ids, q)))
+            return 0;
+    }
+    return 1;
+}
+
+typedef struct {
+    double ar, aa, co, zr2, lr, la, lo;
+    int att, ali;
+} Pair;
+
+/* pair_force_flat: _list_geometry, the exponentials, _weights, _agent_accumulate */
+static void pair_force(const SenseMsg *m, const Pair *p, const double own[3],
+                       const double vel[3], double f[3])
+{
+    double lx = 0.0, ly = 0.0, lz = 0.0, hx = 0.0, hy = 0.0, hz = 0.0;
+    for (int64_t q = 0; q < m->k; q++) {
+        double sx = f8(m->npos, 3 * q), sy = f8(m->npos, 3 * q + 1),
+               sz = f8(m->npos, 3 * q + 2);
+        double dx = own[0] - sx, dy = own[1] - sy, dz = own[2] - sz;
+        double r2 = dx * dx + dy * dy + dz * dz;
+        double d = sqrt(r2);
+        double dot = 0.0, x, er, ea = 0.0, eo = 0.0, w;
+        if (p->ali)
+            dot = (vel[0] - f8(m->nvel, 3 * q)) * dx + (vel[1] - f8(m->nvel, 3 * q + 1)) * dy
+                  + (vel[2] - f8(m->nvel, 3 * q + 2)) * dz;
+        x = d / -p->lr; /* max(x, _EXP_FLOOR) as Python takes it: x unless the floor is more */
+        er = exp(EXP_FLOOR > x ? EXP_FLOOR : x);
+        if (p->att) {
+            x = d / -p->la;
+            ea = exp(EXP_FLOOR > x ? EXP_FLOOR : x);
+        }
+        if (p->ali) {
+            x = d / -p->lo;
+            eo = exp(EXP_FLOOR > x ? EXP_FLOOR : x);
+        }
+        if (r2 > 0.0 && r2 <= p->zr2) {
+            w = p->ar * er;
+            if (p->att)
+                w = w - p->aa * ea;
+            w = w / d;
+            if (p->ali)
+                w = w - p->co * eo * dot / r2;
+        }
+        else
+            w = 0.0;
+        double ax = w * dx, ay = w * dy, az = w * dz;
+        if (i8(m->ids, q) < m->id) { /* bisect_left's split: S_low, then S_high */
+            lx += ax;
+            ly += ay;
+            lz += az;
+        }
+        else {
+            hx += ax;
+            hy += ay;
+            hz += az;
+        }
+    }
+    f[0] = lx + hx;
+    f[1] = ly + hy;
+    f[2] = lz + hz;
+}
+
+static int read_pair(PyObject *t, Pair *p)
+{
+    if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 9) {
+        PyErr_SetString(PyExc_TypeError, "pair: a tuple (ar, aa, co, zr2, Lr, La, Lo, att, ali)");
+        return 0;
+    }
+    double *v[7] = {&p->ar, &p->aa, &p->co, &p->zr2, &p->lr, &p->la, &p->lo};
+    for (int i = 0; i < 7; i++) {
+        *v[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(t, i));
+        if (*v[i] == -1.0 && PyErr_Occurred())
+            return 0;
+    }
+    p->att = PyObject_IsTrue(PyTuple_GET_ITEM(t, 7));
+    p->ali = PyObject_IsTrue(PyTuple_GET_ITEM(t, 8));
+    return p->att >= 0 && p->ali >= 0;
+}
+
+static PyObject *triple(const double v[3])
+{
+    return Py_BuildValue("(ddd)", v[0], v[1], v[2]);
+}
+
+static PyObject *hot_sense(PyObject *self, PyObject *args)
+{
+    Py_buffer buf;
+    long long own_id;
+    PyObject *pair_t;
+    Pair pair;
+    SenseMsg m;
+    if (!PyArg_ParseTuple(args, "y*LO", &buf, &own_id, &pair_t))
+        return NULL;
+    if (!read_pair(pair_t, &pair)) {
+        PyBuffer_Release(&buf);
+        return NULL;
+    }
+    int ok = parse_sense(buf.buf, buf.len, &m) && m.id == own_id;
+    if (!ok) {
+        PyBuffer_Release(&buf);
+        Py_RETURN_NONE;
+    }
+    double pos[3], vel[3], f[3];
+    for (int i = 0; i < 3; i++) {
+        pos[i] = f8(m.pos, i);
+        vel[i] = f8(m.vel, i);
+    }
+    pair_force(&m, &pair, pos, vel, f);
+    PyBuffer_Release(&buf);
+    return Py_BuildValue("(LddLNNN)", (long long)m.tick, m.t, m.t_now, (long long)m.formation,
+                         triple(pos), triple(vel), triple(f));
+}
+
+/* msgpack-python's encodings of an int (the smallest that holds it) */
+static unsigned char *put_int(unsigned char *o, int64_t v)
+{
+    uint64_t u = (uint64_t)v;
+    int n;
+    if (v >= 0 && v <= 0x7f) {
+        *o++ = (unsigned char)v;
+        return o;
+    }
+    if (v < 0 && v >= -32) {
+        *o++ = (unsigned char)(int8_t)v;
+        return o;
+    }
+    if (v >= 0) {
+        n = v <= 0xff ? 1 : v <= 0xffff ? 2 : v <= 0xffffffffLL ? 4 : 8;
+        *o++ = (unsigned char)(n == 1 ? 0xcc : n == 2 ? 0xcd : n == 4 ? 0xce : 0xcf);
+    }
+    else {
+        n = v >= -128 ? 1 : v >= -32768 ? 2 : v >= -2147483648LL ? 4 : 8;
+        *o++ = (unsigned char)(n == 1 ? 0xd0 : n == 2 ? 0xd1 : n == 4 ? 0xd2 : 0xd3);
+    }
+    for (int i = n - 1; i >= 0; i--)
+        *o++ = (unsigned char)(u >> (8 * i));
+    return o;
+}
+
+static unsigned char *put_str(unsigned char *o, const char *s)
+{
+    size_t n = strlen(s); /* our field names and values: all under 32 bytes */
+    *o++ = (unsigned char)(0xa0 | n);
+    memcpy(o, s, n);
+    return o + n;
+}
+
+static PyObject *hot_command(PyObject *self, PyObject *args)
+{
+    long long tick, id, formation;
+    PyObject *u;
+    if (!PyArg_ParseTuple(args, "LLOL", &tick, &id, &u, &formation))
+        return NULL;
+    if (!PyTuple_Check(u) || PyTuple_GET_SIZE(u) > 15) {
+        PyErr_SetString(PyExc_TypeError, "u: a tuple of at most 15 floats");
+        return NULL;
+    }
+    Py_ssize_t n = PyTuple_GET_SIZE(u);
+    unsigned char out[256], *o = out;
+    *o++ = 0x88; /* a map of 8: v, type, the six fields (to_wire's order) */
+    o = put_str(o, "v");
+    o = put_int(o, SCHEMA_VERSION);
+    o = put_str(o, "type");
+    o = put_str(o, "command");
+    o = put_str(o, "tick");
+    o = put_int(o, tick);
+    o = put_str(o, "id");
+    o = put_int(o, id);
+    o = put_str(o, "u");
+    *o++ = 0x82;
+    o = put_str(o, "shape");
+    *o++ = 0x91;
+    o = put_int(o, n);
+    o = put_str(o, "data");
+    *o++ = 0xc4; /* bin 8 */
+    *o++ = (unsigned char)(8 * n);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double v = PyFloat_AsDouble(PyTuple_GET_ITEM(u, i));
+        if (v == -1.0 && PyErr_Occurred())
+            return NULL;
+        memcpy(o, &v, 8); /* little-endian, as struct.pack("<d") (sense() needs such a host) */
+        o += 8;
+    }
+    o = put_str(o, "mode");
+    o = put_str(o, "law");
+    o = put_str(o, "formation");
+    o = put_int(o, formation);
+    o = put_str(o, "mavlink");
+    *o++ = 0xc4;
+    *o++ = 0x00;
+    return PyBytes_FromStringAndSize((const char *)out, o - out);
+}
+
+static PyMethodDef methods[] = {
+    {"sense", hot_sense, METH_VARARGS,
+     "sense(payload, own_id, pair) -> (tick, t, t_now, formation, pos, vel, f_pair) or None"},
+    {"command", hot_command, METH_VARARGS,
+     "command(tick, id, u, formation) -> bytes: a law command, as encode() gives it"},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_agent_hot",
+                                    "An agent's per-message path, compiled (agent/hot.py).",
+                                    -1, methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__agent_hot(void)
+{
+    PyObject *m = PyModule_Create(&module);
+    if (m != NULL && PyModule_AddIntConstant(m, "LITTLE_ENDIAN", HOT_LITTLE_ENDIAN) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,112 @@
+"""An agent's per-message path compiled: ``_agent_hot`` (C, ``agent/_hot.c``, built by
+``pip install``; a top-level module, see ``setup.py``), called ``_hot`` here.
+
+Why: on this 2-core VM every sense message finds the caches cold (the process slept 50
+ms), and then what a message costs is how much the process touches, not how many
+instructions it runs. Measured (session 13, thread CPU time per message at 20 Hz, a
+2-neighbour ring): the Python decode 148-158 us, the pair force 125, the encode 56-66,
+against 12-16 us for one small C call; compiling the same Python with Cython changed
+nothing (the same objects touched). Two calls replace them: ``_hot.sense`` decodes a
+well-formed sense message and computes the pair force (:func:`pair_force_flat`'s
+operations, in its order), ``_hot.command`` encodes the command; the steering term and
+the law's ``command_at`` stay the Python ones (every kind, one implementation).
+
+The contracts stay where they are: :func:`swarm_protocol.messages.decode` decides what a
+message is (``_hot.sense`` returns None for anything not plainly right, and the agent then
+decodes it there, which accepts or refuses it and says why), and :mod:`agent.core.pairwise`
+is the pair force (``tests/test_hot.py`` holds the C to both, bit for bit, on generated and
+mangled messages). :func:`enabled` checks the C against them here too, once per process,
+on generated cases (the C takes libm's ``exp``, numpy's can differ in the last bit on
+other CPUs): where a bit differs, or the module was not built (no C compiler at install),
+agents take the Python path, with the same results.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from agent.core.pairwise import PairParams, pair_force_flat
+from swarm_protocol.messages import Command, Sense, decode, encode
+
+try:
+    import _agent_hot as _hot
+except ImportError:  # not built: the Python path
+    _hot = None
+
+__all__ = ["command", "enabled", "pair_constants", "sense", "why_not"]
+
+#: the compiled calls (None where not built; agents call them only when :func:`enabled`):
+#: ``sense(payload, own_id, pair_constants) -> (tick, t, t_now, formation, pos, vel,
+#: f_pair) | None`` (pos, vel [m, m/s], f_pair [N] as 3 floats each), ``command(tick, id,
+#: u, formation) -> bytes``
+sense = getattr(_hot, "sense", None)
+command = getattr(_hot, "command", None)
+
+
+def pair_constants(p: PairParams) -> tuple:
+    """What ``_hot.sense`` reads of the pair parameters: the weight kernel's constants
+    (:attr:`PairParams.kernel_tuple`), the three length scales, which terms are on."""
+    return (*p.kernel_tuple, p.Lr, p.La, p.Lo, p.has_attraction, p.has_alignment)
+
+
+def _cases(n: int = 48, seed: int = 13):
+    """Generated sense messages and pair parameters: 0-6 neighbours, some beyond Z_r, one
+    at the agent's own position, every combination of attraction and alignment."""
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        k = int(rng.integers(0, 7))
+        own = int(rng.integers(0, 20))
+        ids = np.sort(rng.choice([j for j in range(20) if j != own], k, replace=False))
+        pos = rng.normal(0.0, 3.0, 3)
+        nbr = pos + rng.normal(0.0, 1.5, (k, 3))
+        if k and i % 5 == 0:
+            nbr[0] = pos  # coincident: weight 0
+        params = PairParams(Cr=float(rng.uniform(0.5, 3.0)), Lr=float(rng.uniform(0.2, 2.0)),
+                            Zr=math.inf if i % 3 else float(rng.uniform(0.5, 3.0)),
+                            Ca=float(rng.uniform(0.1, 1.0)) if i & 1 else 0.0,
+                            La=float(rng.uniform(0.5, 3.0)),
+                            Co=float(rng.uniform(0.1, 1.0)) if i & 2 else 0.0,
+                            Lo=float(rng.uniform(0.5, 3.0)))
+        yield encode(Sense(tick=i, t=0.05 * i, t_now=0.05 * i, id=own, pos=pos,
+                           vel=rng.normal(0.0, 1.0, 3), nbr_ids=ids.astype(np.int64),
+                           nbr_pos=nbr, nbr_vel=rng.normal(0.0, 1.0, (k, 3)),
+                           formation=i)), params
+
+
+def mismatch(payload: bytes, params: PairParams) -> str | None:
+    """Where ``_hot`` differs from the Python code it stands for on this message (decoded
+    values, pair force, the command's bytes), or None."""
+    s = decode(payload, Sense, flat=True)
+    got = _hot.sense(payload, s.id, pair_constants(params))
+    if got is None:
+        return "sense: declined a well-formed message"
+    f = pair_force_flat(s.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos, s.nbr_vel, params)
+    want = (s.tick, s.t, s.t_now, s.formation, tuple(s.pos), tuple(s.vel), f)
+    if repr(got) != repr(want):  # repr: -0.0 and 0.0 differ too
+        return f"sense: {got!r} != {want!r}"
+    u = f
+    if _hot.command(s.tick, s.id, u, s.formation) != encode(Command(
+            tick=s.tick, id=s.id, u=u, mode="law", formation=s.formation)):
+        return "command: other bytes than encode()"
+    return None
+
+
+@functools.cache
+def why_not() -> str | None:
+    """Why agents take the Python path in this process (None: they take ``_hot``'s)."""
+    if _hot is None:
+        return "_agent_hot is not built (no C compiler when the package was installed)"
+    if not _hot.LITTLE_ENDIAN:
+        return "_agent_hot: a big-endian host (the wire's arrays are little-endian)"
+    for payload, params in _cases():
+        reason = mismatch(payload, params)
+        if reason is not None:
+            return f"_agent_hot differs from the Python path here: {reason}"
+    return None
+
+
+def enabled() -> bool:
+    return why_not() is None
