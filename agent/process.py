@@ -232,13 +232,19 @@ class Agent:
     def _on_sense_floor(self, payload: bytes) -> None:
         """``--floor``, a benchmark's baseline (``swarm bench runtime``): a zero command for
         the sense message's tick, read with :func:`peek_tick` (nothing decoded or checked,
-        no law, no watchdog): what the bus and a process per agent cost by themselves."""
+        no law, no watchdog): what the bus and a process per agent cost by themselves. Its
+        command encoded as an agent's is (compiled where :mod:`agent.hot` is enabled), so
+        that the baseline costs no more than the agent on that count."""
         tick = peek_tick(payload)
         if tick is None:
             self._bad(DecodeError("sense: tick: missing or not an integer"))
             return
-        self.bus.put(self.cmd_key, encode(Command(
-            tick=tick, id=self.id, u=self.zero_u, mode="law", formation=self.formation)))
+        if self.hot is not None:
+            cmd = hot.command(tick, self.id, self.zero_t, self.formation)
+        else:
+            cmd = encode(Command(tick=tick, id=self.id, u=self.zero_u, mode="law",
+                                 formation=self.formation))
+        self.bus.put(self.cmd_key, cmd)
         self._answered(tick)
 
     def _on_tick(self, tick: Tick) -> None:
@@ -285,6 +291,7 @@ class Agent:
             raise AgentError("--floor: a benchmark's baseline for swarms without MAVLink "
                              "(a UAV's command is a MAVLink frame)")
         self.zero_u = np.zeros(self.n_input)
+        self.zero_t = (0.0,) * self.n_input
         # a UAV's companion computer talks MAVLink 2 to its autopilot (DESIGN.md section 7)
         self.mav = Endpoint(sysid(self.id), COMPANION) if self.model == "uav" else None
         self.cmd_key = self.keys.cmd(self.id)
