@@ -340,9 +340,13 @@ def _sweep(ns, run) -> dict[str, Any]:
 
 
 def _from(ns, best: int) -> list[int]:
-    """The sizes of ``ns`` from ``best`` on (the last if none): a baseline tried from the
-    size the one before it reached."""
-    return [n for n in ns if n >= best] or list(ns[-1:])
+    """The sizes of ``ns`` from the one below ``best`` on (all if none is below; the last
+    if none is as large): a baseline tried from just under the size the one before it
+    reached, so that one spell of the machine at that size does not read as 0 (session
+    13: the floor, which now does about an agent's work, failed at the agents' 80 once)."""
+    below = [n for n in ns if n < best]
+    start = below[-1] if below else ns[0]
+    return [n for n in ns if n >= start] or list(ns[-1:])
 
 
 def _machine_idle() -> tuple[int, int]:
@@ -559,7 +563,7 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
                         t_end=2.0 if quick else 10.0)
     out["realtime"] = rt
     out["max_agents_realtime"] = rt["max_agents_realtime"]
-    # the baseline from the size ours reached (below it the floor passes: less work)
+    # the baselines from just under the size the one before reached
     best = rt["max_agents_realtime"]
     fl = bench_realtime(ns=(5,) if quick else _from(REALTIME_NS, best),
                         t_end=2.0 if quick else 10.0, floor=True)
