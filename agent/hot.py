@@ -36,7 +36,7 @@ try:
 except ImportError:  # not built: the Python path
     _hot = None
 
-__all__ = ["command", "enabled", "pair_constants", "sense", "why_not"]
+__all__ = ["command", "enabled", "mismatch", "pair_constants", "sense", "why_not"]
 
 #: the compiled calls (None where not built; agents call them only when :func:`enabled`):
 #: ``sense(payload, own_id, pair_constants) -> (tick, t, t_now, formation, pos, vel,
@@ -87,7 +87,7 @@ def mismatch(payload: bytes, params: PairParams) -> str | None:
     want = (s.tick, s.t, s.t_now, s.formation, tuple(s.pos), tuple(s.vel), f)
     if repr(got) != repr(want):  # repr: -0.0 and 0.0 differ too
         return f"sense: {got!r} != {want!r}"
-    u = f
+    u = f  # three floats as a command (its bytes are what is checked)
     if _hot.command(s.tick, s.id, u, s.formation) != encode(Command(
             tick=s.tick, id=s.id, u=u, mode="law", formation=s.formation)):
         return "command: other bytes than encode()"

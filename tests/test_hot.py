@@ -202,7 +202,7 @@ def test_each_way_off_the_plain_form_is_declined_and_left_to_the_decoder(case):
 @settings(max_examples=400)
 @given(st.integers(-2**53, 2**53), st.integers(0, MAX_ID), st.integers(-2**53, 2**53),
        st.lists(st.floats(allow_nan=True) | st.sampled_from([-0.0, math.inf]), max_size=6))
-def test_command_is_encodes_bytes(tick, id_, formation, u):
+def test_command_gives_the_bytes_encode_gives(tick, id_, formation, u):
     u = tuple(u)
     assert hot.command(tick, id_, u, formation) == encode(Command(
         tick=tick, id=id_, u=u, mode="law", formation=formation))

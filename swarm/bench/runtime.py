@@ -340,13 +340,13 @@ def _sweep(ns, run) -> dict[str, Any]:
 
 
 def _from(ns, best: int) -> list[int]:
-    """The sizes of ``ns`` from the one below ``best`` on (all if none is below; the last
-    if none is as large): a baseline tried from just under the size the one before it
-    reached, so that one spell of the machine at that size does not read as 0 (session
-    13: the floor, which now does about an agent's work, failed at the agents' 80 once)."""
+    """The sizes of ``ns`` (ascending) from the largest one below ``best`` on (all if
+    none is below): a baseline tried from just under the size the one before it reached,
+    so that one spell of the machine at that size does not read as 0 (session 13: the
+    floor, which now does about an agent's work, failed at the agents' 80 once)."""
     below = [n for n in ns if n < best]
     start = below[-1] if below else ns[0]
-    return [n for n in ns if n >= start] or list(ns[-1:])
+    return [n for n in ns if n >= start]
 
 
 def _machine_idle() -> tuple[int, int]:
