@@ -29,14 +29,14 @@ import math
 import numpy as np
 
 from agent.core.pairwise import PairParams, pair_force_flat
-from swarm_protocol.messages import Command, Sense, decode, encode
+from swarm_protocol.messages import Command, DecodeError, Sense, decode, encode
 
 try:
     import _agent_hot as _hot
 except ImportError:  # not built: the Python path
     _hot = None
 
-__all__ = ["command", "enabled", "mismatch", "pair_constants", "sense", "why_not"]
+__all__ = ["command", "enabled", "expected", "mismatch", "pair_constants", "sense", "why_not"]
 
 #: the compiled calls (None where not built; agents call them only when :func:`enabled`):
 #: ``sense(payload, own_id, pair_constants) -> (tick, t, t_now, formation, pos, vel,
@@ -53,8 +53,9 @@ def pair_constants(p: PairParams) -> tuple:
 
 
 def _cases(n: int = 48, seed: int = 13):
-    """Generated sense messages and pair parameters: 0-6 neighbours, some beyond Z_r, one
-    at the agent's own position, every combination of attraction and alignment."""
+    """Generated (sense message, its agent's id, pair parameters): 0-6 neighbours, some
+    beyond Z_r, one at the agent's own position, every combination of attraction and
+    alignment."""
     rng = np.random.default_rng(seed)
     for i in range(n):
         k = int(rng.integers(0, 7))
@@ -73,23 +74,36 @@ def _cases(n: int = 48, seed: int = 13):
         yield encode(Sense(tick=i, t=0.05 * i, t_now=0.05 * i, id=own, pos=pos,
                            vel=rng.normal(0.0, 1.0, 3), nbr_ids=ids.astype(np.int64),
                            nbr_pos=nbr, nbr_vel=rng.normal(0.0, 1.0, (k, 3)),
-                           formation=i)), params
+                           formation=i)), own, params
 
 
-def mismatch(payload: bytes, params: PairParams) -> str | None:
-    """Where ``_hot`` differs from the Python code it stands for on this message (decoded
-    values, pair force, the command's bytes), or None."""
-    s = decode(payload, Sense, flat=True)
-    got = _hot.sense(payload, s.id, pair_constants(params))
-    if got is None:
-        return "sense: declined a well-formed message"
+def expected(payload: bytes, own_id: int, params: PairParams) -> tuple | None:
+    """What the Python path makes of ``payload`` for agent ``own_id``, in ``sense``'s form
+    (tick, t, t_now, formation, pos, vel, f_pair); None where ``decode`` refuses it or it
+    is another agent's."""
+    try:
+        s = decode(payload, Sense, flat=True)
+    except DecodeError:
+        return None
+    if s.id != own_id:
+        return None
     f = pair_force_flat(s.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos, s.nbr_vel, params)
-    want = (s.tick, s.t, s.t_now, s.formation, tuple(s.pos), tuple(s.vel), f)
+    return (s.tick, s.t, s.t_now, s.formation, tuple(s.pos), tuple(s.vel), f)
+
+
+def mismatch(payload: bytes, own_id: int, params: PairParams) -> str | None:
+    """Where ``_hot`` reads ``payload`` otherwise than the Python path it stands for (it
+    accepts what that refuses, or gives other values, pair force or command bytes), or
+    None. Declining is no mismatch: the Python path then takes the message."""
+    got = _hot.sense(payload, own_id, pair_constants(params))
+    if got is None:
+        return None
+    want = expected(payload, own_id, params)
     if repr(got) != repr(want):  # repr: -0.0 and 0.0 differ too
         return f"sense: {got!r} != {want!r}"
-    u = f  # three floats as a command (its bytes are what is checked)
-    if _hot.command(s.tick, s.id, u, s.formation) != encode(Command(
-            tick=s.tick, id=s.id, u=u, mode="law", formation=s.formation)):
+    tick, _, _, formation, _, _, u = want  # the pair force as a command's three floats
+    if _hot.command(tick, own_id, u, formation) != encode(Command(
+            tick=tick, id=own_id, u=u, mode="law", formation=formation)):
         return "command: other bytes than encode()"
     return None
 
@@ -101,8 +115,10 @@ def why_not() -> str | None:
         return "_agent_hot is not built (no C compiler when the package was installed)"
     if not _hot.LITTLE_ENDIAN:
         return "_agent_hot: a big-endian host (the wire's arrays are little-endian)"
-    for payload, params in _cases():
-        reason = mismatch(payload, params)
+    for payload, own, params in _cases():
+        if _hot.sense(payload, own, pair_constants(params)) is None:
+            return "_agent_hot declined a well-formed sense message"
+        reason = mismatch(payload, own, params)
         if reason is not None:
             return f"_agent_hot differs from the Python path here: {reason}"
     return None

@@ -11,7 +11,7 @@ crashes (with their inputs) and the slowest input [ms].
 
 Targets: every bus message type (``swarm_protocol.messages.decode``), an agent's compiled
 sense decoder (``agent.hot.sense``: what it accepts must be what ``decode`` accepts, with the
-same values; what it declines counts as refused), scenario files
+same values), scenario files
 (``parse_scenario``), mission files (``parse_mission``), console lines
 (``ground_station.core.commands.parse``), flight records (``parse_record``), and MAVLink 2
 as the processes take it: the ground station's and bridge's parser (``Endpoint.parse``,
@@ -199,25 +199,17 @@ def _no_raise(fn: Callable[[Any], Any], x: Any) -> Any:
 
 def _hot_sense(payload: bytes) -> Any:
     """The compiled sense decoder and pair force as the example's agent runs them (every
-    pair term on; the Python path where it is not built): a message it accepts is checked
-    against ``decode`` and the Python pair force (a difference is a crash); one it declines
-    goes to ``decode``, as in the agent."""
+    pair term on): where it reads a message otherwise than the Python path
+    (:func:`agent.hot.mismatch`), a crash; the verdict is ``decode``'s, as in the agent."""
     from agent import hot
     from agent.core.pairwise import PairParams
-    from swarm_protocol.messages import EXAMPLES, DecodeError, Sense, decode
+    from swarm_protocol.messages import EXAMPLES, Sense, decode
 
     params = PairParams(Cr=1.0, Lr=0.5, Zr=3.0, Ca=0.2, Co=0.3)
-    own = EXAMPLES["sense"].id
-    got = hot.sense(payload, own, hot.pair_constants(params)) if hot.enabled() else None
-    if got is None:
-        return decode(payload, Sense, flat=True)
-    try:
-        reason = hot.mismatch(payload, params)
-    except DecodeError as exc:
-        reason = f"accepted what decode refuses ({exc})"
+    reason = hot.mismatch(payload, EXAMPLES["sense"].id, params) if hot.enabled() else None
     if reason is not None:
         raise AssertionError(f"agent.hot.sense: {reason}")
-    return got
+    return decode(payload, Sense, flat=True)
 
 
 TARGETS = ("message:*", "agent:sense", "scenario", "mission", "console", "flight_record",

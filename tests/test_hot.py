@@ -22,14 +22,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent import hot
-from agent.core.pairwise import PairParams, pair_force_flat
+from agent.core.pairwise import PairParams
 from swarm_protocol.messages import (
     MAX_ID,
     SCHEMA_VERSION,
     Command,
-    DecodeError,
     Sense,
-    decode,
     encode,
 )
 from tests.runtime_util import batch_json, in_memory
@@ -41,19 +39,6 @@ def test_the_compiled_path_is_built_and_agrees_with_the_python_one_here():
     own check (agent.hot.why_not, generated cases); else they would take the Python path
     and this benchmark's figures would be the Python path's."""
     assert hot.why_not() is None
-
-
-def _oracle(payload, own_id, params):
-    """What the Python path makes of a payload for agent ``own_id``: None if it refuses it,
-    else (tick, t, t_now, formation, pos, vel, pair force)."""
-    try:
-        s = decode(payload, Sense, flat=True)
-    except DecodeError:
-        return None
-    if s.id != own_id:
-        return None
-    f = pair_force_flat(s.id, s.pos, s.vel, s.nbr_ids, s.nbr_pos, s.nbr_vel, params)
-    return (s.tick, s.t, s.t_now, s.formation, tuple(s.pos), tuple(s.vel), f)
 
 
 coords = (st.floats(-50.0, 50.0, allow_nan=False) | st.sampled_from([0.0, -0.0, 1e-300, 1e3])
@@ -96,7 +81,7 @@ def senses(draw):
 def test_sense_is_the_python_decode_and_pair_force_bit_for_bit(msg, params):
     payload = encode(msg)
     got = hot.sense(payload, msg.id, hot.pair_constants(params))
-    want = _oracle(payload, msg.id, params)
+    want = hot.expected(payload, msg.id, params)
     assert want is not None and repr(got) == repr(want)
     assert hot.sense(payload, msg.id + 1, hot.pair_constants(params)) is None  # not its own
 
@@ -105,11 +90,10 @@ _PARAMS = PairParams(Cr=1.0, Lr=0.5, Ca=0.2, Co=0.3)
 
 
 def _judge(payload, own_id=0, params=_PARAMS):
-    """The compiled path accepts only what the Python path accepts, with the same values."""
-    got = hot.sense(payload, own_id, hot.pair_constants(params))
-    if got is not None:
-        assert repr(got) == repr(_oracle(payload, own_id, params))
-    return got
+    """The compiled path accepts only what the Python path accepts, with the same values
+    (agent.hot.mismatch); what it returns."""
+    assert hot.mismatch(payload, own_id, params) is None
+    return hot.sense(payload, own_id, hot.pair_constants(params))
 
 
 def _example(k=3):
@@ -195,7 +179,7 @@ def test_each_way_off_the_plain_form_is_declined_and_left_to_the_decoder(case):
     elif case == "trailing":
         payload += b"\x00"
     assert hot.sense(payload, own, hot.pair_constants(PairParams(Cr=1.0, Lr=0.5))) is None
-    accepted = _oracle(payload, own, PairParams(Cr=1.0, Lr=0.5)) is not None
+    accepted = hot.expected(payload, own, PairParams(Cr=1.0, Lr=0.5)) is not None
     assert accepted == (case in ("float32", "int for float", "twice"))
 
 
