@@ -32,7 +32,7 @@ The loop: sense messages come on a channel the main thread reads itself (one thr
 wake-up per message, :class:`swarm_protocol.bus.Channel`); everything else (the world's
 clock and end, formations, control, the world's liveliness) into the inbox, and a
 :class:`~swarm_protocol.bus.Waker` wakes the main thread for those and at the next
-deadline (the next heartbeat).
+deadline (the next heartbeat, or the realtime watchdog's expiry if that is sooner).
 """
 
 from __future__ import annotations
@@ -379,7 +379,7 @@ class Agent:
         while True:
             # the next heartbeat: the realtime watchdog, a vanished world token (confirmed
             # gone after TOKEN_CONFIRM) and a lost world's exit are looked at then too
-            waker.set_deadline(self.next_hb)
+            waker.set_deadline(self._deadline())
             waker.rearm()
             payload = channel.recv()  # a sense message, or the waker's empty one
             if len(self.inbox):  # first what came before it on the other keys, in order
@@ -402,6 +402,15 @@ class Agent:
                 self._watch_wall_clock()
             self._heartbeat()
 
+    def _deadline(self) -> float:
+        """When the main thread looks even if no message comes [s, of ``clock``]: the next
+        heartbeat, and in realtime, while the data is fresh, the watchdog's expiry (so the
+        failsafe starts then, not at a heartbeat after; while sense messages flow the
+        heartbeat comes first, and the waker wakes no more often)."""
+        if self.realtime and self.state == "ok" and self.sensed_wall is not None:
+            return min(self.next_hb, self.sensed_wall + self.watchdog / self.speed + 1e-3)
+        return self.next_hb
+
     def _watch_wall_clock(self) -> None:
         """realtime: no sense message for ``watchdog`` sim seconds of wall time -> failsafe,
         asked for again every heartbeat period while it lasts. Without a world: failsafe
@@ -417,8 +426,8 @@ class Agent:
         if self.sensed_wall is None:
             return
         stale = (now - self.sensed_wall) * self.speed
-        if stale > self.watchdog and now >= self.next_hb:
-            self.t_seen = self.t_sensed + stale
+        if stale > self.watchdog and (self.state == "ok" or now >= self.next_hb):
+            self.t_seen = self.t_sensed + stale  # at once, then every heartbeat period
             self._failsafe(self.last_tick)
 
     def _on_world(self, present: bool) -> None:

@@ -9,7 +9,9 @@ report ``(key, True)`` when one appears and ``(key, False)`` when its process is
 
 Delivery never runs user code on the transport's thread: a subscription only appends to an
 inbox (bounded: when full the oldest message is dropped and counted, latest-value
-semantics under a flood); the process's own loop takes messages out with ``get``.
+semantics under a flood); the process's own loop takes messages out with ``get``. (That
+append runs on a thread of zenoh-python's own per subscription, or with
+``ZenohBus(direct=True)``, the world's, on zenoh's receive thread.)
 
 A process's one hot key (an agent's ``sense``) may come instead through a :class:`Channel`
 (``Bus.channel``), which its main thread reads itself: the transport wakes that thread and

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -138,8 +139,9 @@ class ZenohBus:
     """A client session on the router at ``endpoint`` (retried for ``retry`` s wall, so a
     process may start just before its router)."""
 
-    def __init__(self, endpoint: str, retry: float = 5.0, auth: Auth | None = None):
-        self.endpoint = endpoint
+    def __init__(self, endpoint: str, retry: float = 5.0, auth: Auth | None = None,
+                 direct: bool = False):
+        self.endpoint, self.direct = endpoint, direct
         deadline = time.monotonic() + retry
         while True:
             try:
@@ -179,11 +181,26 @@ class ZenohBus:
             pub = self._publisher(key)
         pub.put(payload)
 
-    def subscribe(self, key_expr: str, inbox: Inbox) -> None:
-        def deliver(sample: zenoh.Sample) -> None:
-            inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+    def _callback(self, deliver: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
+        """zenoh-python runs a Python callback on a thread of its own per subscription
+        (``indirect``), which wakes for each sample; ``direct``: on zenoh's receive thread
+        instead, for a process with many subscriptions that each take a message a tick (the
+        world: four per agent). What deliver does there is safe there: an append to an
+        inbox, no zenoh call, no wait but for the GIL, which every blocking call of
+        zenoh-python releases (and :meth:`close` undeclares with it released). Measured
+        (session 14, 80 agents at 20 Hz): the world's CPU 0.41 -> 0.36 cores, its 326
+        threads 6."""
+        return zenoh.handlers.Callback(deliver, indirect=not self.direct)
 
-        self._keep.append(self.session.declare_subscriber(key_expr, deliver))
+    def subscribe(self, key_expr: str, inbox: Inbox) -> None:
+        if "*" in key_expr:
+            def deliver(sample: zenoh.Sample) -> None:
+                inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+        else:  # its one key (not the sample's made a str: 20-24 us cold, measured)
+            def deliver(sample: zenoh.Sample) -> None:
+                inbox.put((key_expr, sample.payload.to_bytes()))
+
+        self._keep.append(self.session.declare_subscriber(key_expr, self._callback(deliver)))
 
     def channel(self, key: str, capacity: int = 64) -> _ZenohChannel:
         """A ring channel on ``key`` (latest ``capacity`` kept) that the main thread reads
@@ -204,7 +221,7 @@ class ZenohBus:
             inbox.put((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
         self._keep.append(self.session.liveliness().declare_subscriber(
-            key_expr, deliver, history=True))
+            key_expr, self._callback(deliver), history=True))
 
     def connected(self) -> bool:
         return any(True for _ in self.session.info.routers_zid())
@@ -213,6 +230,8 @@ class ZenohBus:
         if self.session.is_closed():
             return
         self._pubs.clear()
+        for entity in self._keep:  # undeclared here, the GIL released (not when dropped)
+            entity.undeclare()
         self._keep.clear()
         self.session.close()
 

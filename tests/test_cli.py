@@ -179,7 +179,7 @@ def test_good_scenario_runs(tmp_path):
         ("mu", "--set: mu: expected dotted.key=value"),
         ("schedule[5].t=3", "--set: schedule[5].t: there is no schedule[5]"),
         ("runtime.heartbeat_timeout=0.15", "--set: runtime.heartbeat_timeout: must be at least "
-         "twice runtime.heartbeat (0.1 s), got 0.15"),
+         "twice runtime.heartbeat (0.25 s), got 0.15"),
     ],
 )
 def test_bad_override_names_the_key(override, message):

@@ -287,6 +287,60 @@ def test_a_zenoh_channel_wakes_its_own_thread_and_nothing_else():
         router.close()
 
 
+_DIRECT = """
+import sys, threading, time
+from swarm_protocol.bus import Inbox
+from swarm_protocol.zenoh_bus import ZenohBus
+for _ in range(5):
+    with ZenohBus(sys.argv[1], direct=True) as bus:
+        inbox, before = Inbox(), threading.active_count()
+        for i in range(50):
+            bus.subscribe(f"t/flood/{i}", inbox)
+        bus.subscribe("t/wild/*", inbox)
+        threads = threading.active_count() - before
+        keys, deadline = set(), time.monotonic() + 10.0
+        while time.monotonic() < deadline and not {"t/flood/7", "t/wild/x"} <= keys:
+            item = inbox.get(1.0)
+            if item is not None:
+                keys.add(item[0])
+        busy = sum(k * k for k in range(300_000))  # the GIL held while the flood goes on
+    print(threads, "t/flood/7" in keys, "t/wild/x" in keys, flush=True)
+"""
+_FLOOD = """
+import sys
+from swarm_protocol.zenoh_bus import ZenohBus
+with ZenohBus(sys.argv[1]) as bus:
+    i = 0
+    while True:
+        bus.put(f"t/flood/{i % 50}", b"x" * 200)
+        bus.put("t/wild/x", b"y")
+        i += 1
+"""
+
+
+def test_a_direct_session_delivers_on_zenohs_thread_and_closes_under_a_flood():
+    """ZenohBus(direct=True), the world's: callbacks on zenoh's receive thread, no Python
+    thread per subscription (51 here), an exact subscription's items under its own key, a
+    wildcard's under the sample's; and close() returns while a flood still pours in and
+    the main thread holds the GIL in Python (undeclared with the GIL released), 5 rounds
+    in one process (a hang would be the 120 s timeout)."""
+    from swarm_protocol.zenoh_bus import open_router
+
+    endpoint = free_endpoint()
+    router = open_router(endpoint)
+    flood = subprocess.Popen([sys.executable, "-c", _FLOOD, endpoint])
+    try:
+        out = subprocess.run([sys.executable, "-c", _DIRECT, endpoint], capture_output=True,
+                             text=True, timeout=120)
+    finally:
+        flood.kill()
+        flood.wait()
+        router.close()
+    assert out.returncode == 0, out.stderr[-2000:]
+    rounds = out.stdout.splitlines()
+    assert rounds == ["0 True True"] * 5, rounds
+
+
 def test_a_large_message_travels_without_shared_memory():
     """zenoh's default would put a message over 3 KB (a formation's tables, a telemetry
     frame) in a 16 MB shared-memory pool that every receiver maps and faults in (60 agents

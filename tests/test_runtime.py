@@ -99,6 +99,57 @@ def test_a_floor_agent_refuses_a_uav_swarm_in_one_line():
         agent._session(uav)
 
 
+def test_a_realtime_agent_goes_failsafe_when_its_watchdog_expires_then_every_heartbeat():
+    """realtime, runtime.watchdog 0.5 s, heartbeat 0.25 s (the defaults), speed 1: while
+    sense messages come, the main thread's next look (the waker's deadline) is the next
+    heartbeat; once the data is older than the watchdog's expiry would be at that look, the
+    look is the expiry itself (1 ms after it), where the failsafe command goes out at once;
+    then again every heartbeat period (the clock here is a fake, in wall seconds)."""
+    from agent.process import Agent, AgentConfig
+
+    now = [100.0]
+    bus = MemoryBus()
+    cmds = []
+    agent = Agent(AgentConfig(quiet=True), bus, clock=lambda: now[0])
+    bus.peer().subscribe(agent.keys.cmd(4), _ListInbox(cmds))
+    agent.id, agent.cmd_key, agent.zero_u = 4, agent.keys.cmd(4), np.zeros(3)
+    agent.realtime, agent.speed, agent.watchdog, agent.heartbeat = True, 1.0, 0.5, 0.25
+    agent.world_gone = None
+    for tick in range(1, 11):  # 20 Hz of data: the heartbeat is always the sooner
+        now[0] = 100.0 + 0.05 * tick
+        agent._sensed(tick, 0.05 * tick)
+        assert agent._deadline() == pytest.approx(now[0] + 0.25)
+    last, looks = now[0], []
+    while agent.state == "ok" and len(looks) < 10:  # no more data: the main thread's looks
+        now[0] = agent._deadline()
+        looks.append(now[0] - last)
+        agent._watch_wall_clock()
+        agent._heartbeat()
+    assert looks == pytest.approx([0.25, 0.5, 0.501])  # two heartbeats, then the expiry
+    assert agent.state == "failsafe" and len(_failsafes(cmds)) == 1
+    assert agent._deadline() == pytest.approx(now[0] + 0.25)  # from now on, each heartbeat
+    now[0] += 0.1
+    agent._watch_wall_clock()
+    assert len(_failsafes(cmds)) == 1
+    now[0] += 0.15
+    agent._watch_wall_clock()
+    assert len(_failsafes(cmds)) == 2
+
+
+class _ListInbox:
+    def __init__(self, items: list):
+        self.items = items
+
+    def put(self, item) -> None:
+        self.items.append(item)
+
+
+def _failsafes(items: list) -> list:
+    from swarm_protocol.messages import Command, decode
+
+    return [c for c in (decode(p, Command) for _, p in items) if c.mode == "failsafe"]
+
+
 def test_total_downlink_loss_puts_that_agent_in_failsafe_and_the_vehicle_brakes():
     """Agent 2 hears nothing (100 % loss on its downlink): after the 0.5 s watchdog it asks
     for failsafe and the world brakes it (u = -m v / 1 s): its speed decays."""

@@ -1467,7 +1467,7 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
         # the pacing loop competes for the GIL with zenoh's callback threads: hand it over
         # within 0.5 ms instead of 5 ms, so a packet leaves when it falls due
         sys.setswitchinterval(5e-4)
-    with ZenohBus(cfg.connect, auth=auth) as bus:
+    with ZenohBus(cfg.connect, auth=auth, direct=True) as bus:  # four subscriptions an agent
         result, world = run(cfg, bus)
         out = result_json(result, world)
     if world.recorder is not None:
