@@ -189,7 +189,7 @@ class ZenohBus:
         inbox, no zenoh call, no wait but for the GIL, which every blocking call of
         zenoh-python releases (and :meth:`close` undeclares with it released). Measured
         (session 14, 80 agents at 20 Hz): the world's CPU 0.41 -> 0.36 cores, its 326
-        threads 6."""
+        threads 9."""
         return zenoh.handlers.Callback(deliver, indirect=not self.direct)
 
     def subscribe(self, key_expr: str, inbox: Inbox) -> None:
