@@ -231,7 +231,10 @@ class ZenohBus:
             return
         self._pubs.clear()
         for entity in self._keep:  # undeclared here, the GIL released (not when dropped)
-            entity.undeclare()
+            try:
+                entity.undeclare()
+            except zenoh.ZError:  # the session's close below undeclares what is left
+                pass
         self._keep.clear()
         self.session.close()
 

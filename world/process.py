@@ -1464,8 +1464,8 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
                       expected_only=auth is not None and auth.credential is not None,
                       id_limit=getattr(args, "id_limit", None), freeze_gc=True)
     if clock == "realtime":
-        # the pacing loop competes for the GIL with zenoh's callback threads: hand it over
-        # within 0.5 ms instead of 5 ms, so a packet leaves when it falls due
+        # the pacing loop competes for the GIL with the callbacks on zenoh's receive thread:
+        # hand it over within 0.5 ms instead of 5 ms, so a packet leaves when it falls due
         sys.setswitchinterval(5e-4)
     with ZenohBus(cfg.connect, auth=auth, direct=True) as bus:  # four subscriptions an agent
         result, world = run(cfg, bus)
