@@ -106,12 +106,18 @@ def test_a_realtime_agent_goes_failsafe_when_its_watchdog_expires_then_every_hea
     look is the expiry itself (1 ms after it), where the failsafe command goes out at once;
     then again every heartbeat period (the clock here is a fake, in wall seconds)."""
     from agent.process import Agent, AgentConfig
+    from swarm_protocol.bus import Inbox
+    from swarm_protocol.messages import Command, decode
 
     now = [100.0]
-    bus = MemoryBus()
-    cmds = []
+    bus, got, cmds = MemoryBus(), Inbox(), []
     agent = Agent(AgentConfig(quiet=True), bus, clock=lambda: now[0])
-    bus.peer().subscribe(agent.keys.cmd(4), _ListInbox(cmds))
+    bus.peer().subscribe(agent.keys.cmd(4), got)
+
+    def failsafes() -> int:  # failsafe commands the agent has put so far
+        cmds.extend(decode(p, Command) for _, p in got.drain())
+        return sum(c.mode == "failsafe" for c in cmds)
+
     agent.id, agent.cmd_key, agent.zero_u = 4, agent.keys.cmd(4), np.zeros(3)
     agent.realtime, agent.speed, agent.watchdog, agent.heartbeat = True, 1.0, 0.5, 0.25
     agent.world_gone = None
@@ -126,28 +132,14 @@ def test_a_realtime_agent_goes_failsafe_when_its_watchdog_expires_then_every_hea
         agent._watch_wall_clock()
         agent._heartbeat()
     assert looks == pytest.approx([0.25, 0.5, 0.501])  # two heartbeats, then the expiry
-    assert agent.state == "failsafe" and len(_failsafes(cmds)) == 1
+    assert agent.state == "failsafe" and failsafes() == 1
     assert agent._deadline() == pytest.approx(now[0] + 0.25)  # from now on, each heartbeat
     now[0] += 0.1
     agent._watch_wall_clock()
-    assert len(_failsafes(cmds)) == 1
+    assert failsafes() == 1
     now[0] += 0.15
     agent._watch_wall_clock()
-    assert len(_failsafes(cmds)) == 2
-
-
-class _ListInbox:
-    def __init__(self, items: list):
-        self.items = items
-
-    def put(self, item) -> None:
-        self.items.append(item)
-
-
-def _failsafes(items: list) -> list:
-    from swarm_protocol.messages import Command, decode
-
-    return [c for c in (decode(p, Command) for _, p in items) if c.mode == "failsafe"]
+    assert failsafes() == 2
 
 
 def test_total_downlink_loss_puts_that_agent_in_failsafe_and_the_vehicle_brakes():
