@@ -229,6 +229,7 @@ def _world_parser(sub) -> None:
     p.add_argument("--clock", choices=("lockstep", "realtime"), default=None,
                    help="clock mode (default: the scenario's runtime.clock)")
     p.add_argument("--speed", type=float, default=None, help="realtime: sim s per wall s")
+    _rt_priority_arg(p, RT_PRIORITY)
     p.add_argument("--json-out", metavar="FILE", help="write the JSON result here, not stdout")
     p.add_argument("--paused", action="store_true",
                    help="start paused: sim time waits for a console's resume")
@@ -241,6 +242,27 @@ def _world_parser(sub) -> None:
                    "`swarm replay FILE`)")
     _key_arg(p)
     p.set_defaults(func=_world_main)
+
+
+def _rt_priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"must be 0 (none) to 99, got {text!r}")
+    return value
+
+
+#: the SCHED_FIFO priority a realtime world asks for (world.process.realtime_priority):
+#: above every ordinary process, below the kernel's threaded interrupts (50)
+RT_PRIORITY = 10
+
+
+def _rt_priority_arg(p, default: int | None) -> None:
+    p.add_argument("--rt-priority", type=_rt_priority, default=default, metavar="P",
+                   help="realtime: the world's clock and radio at SCHED_FIFO priority P, "
+                   f"when permitted (default {RT_PRIORITY}; 0: ordinary priority)")
 
 
 def _key_arg(p) -> None:
@@ -307,6 +329,7 @@ def _up_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default=None)
     p.add_argument("--speed", type=float, default=None, help="realtime: sim s per wall s")
+    _rt_priority_arg(p, None)  # None: the world's default
     p.add_argument("--agents", type=int, default=None, metavar="N", help="agents.n")
     p.add_argument("--connect", default=DEFAULT_ENDPOINT,
                    help="the router's endpoint (started here unless --no-router)")
@@ -464,7 +487,7 @@ def _up_main(args: argparse.Namespace) -> int:
                  mavlink=_up_mavlink(args.mavlink, sc), mavlink_key=args.mavlink_key,
                  sinks=sinks, console=console, auth=not args.no_auth, tls=args.tls,
                  mtls=args.mtls, credentials=Path(args.credentials) if args.credentials
-                 else None)
+                 else None, rt_priority=args.rt_priority)
     key_file(args.mavlink_key)  # a bad key file stops here
     clock = args.clock or sc["runtime"]["clock"]
     print(f"swarm up: {sc.name} ({sc['']['title']}), {sc['agents']['n']} agents, {clock}; logs in "

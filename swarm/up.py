@@ -82,6 +82,9 @@ class Launch:
     #: agents run at this niceness above the world and the router: on a loaded machine
     #: the radio's timing (the world delivering each packet when it falls due) goes first
     agent_nice: int = 5
+    #: realtime: the world's SCHED_FIFO priority, when permitted (`swarm world
+    #: --rt-priority`; 0: ordinary; None: the world's default)
+    rt_priority: int | None = None
     env: dict[str, str] = field(default_factory=dict)
     #: a mission file: the world starts paused and a ground station (``swarm gs mission``)
     #: sends its commands, then resumes it
@@ -237,6 +240,8 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
                 world_args += ["--clock", cfg.clock]
             if cfg.speed is not None:
                 world_args += ["--speed", str(cfg.speed)]
+            if cfg.rt_priority is not None:
+                world_args += ["--rt-priority", str(cfg.rt_priority)]
             if cfg.mission or cfg.paused:
                 world_args += ["--paused"]
             key = ["--mavlink-key", cfg.mavlink_key] if cfg.mavlink_key else []

@@ -208,6 +208,18 @@ def test_unknown_scenario_and_verb():
     assert proc.returncode == 2 and "invalid choice: 'fly'" in proc.stderr
 
 
+@pytest.mark.parametrize("verb", ["world", "up"])
+@pytest.mark.parametrize("value", ["120", "-1", "high"])
+def test_a_bad_rt_priority_names_the_flag_and_the_range(verb, value):
+    """`--rt-priority` (the realtime world's SCHED_FIFO priority) is 0 (none) to 99; anything
+    else stops the process before it starts anything, naming the flag and the value."""
+    proc = swarm(verb, "fig4_14_ring", *(["--headless"] if verb == "up" else []),
+                 f"--rt-priority={value}")
+    assert proc.returncode == 2
+    assert (f"argument --rt-priority: must be 0 (none) to 99, got '{value}'"
+            in proc.stderr.splitlines()[-1]), proc.stderr
+
+
 def test_bench_forces_json_has_the_named_figures():
     proc = swarm("bench", "forces", "--quick", "--json")
     assert proc.returncode == 0, proc.stderr

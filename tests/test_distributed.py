@@ -142,6 +142,58 @@ def _swarm(*args, timeout=60):
                           text=True, timeout=timeout)
 
 
+def _fifo_permitted(priority: int) -> bool:
+    """Whether a process here may run at SCHED_FIFO ``priority`` (root, CAP_SYS_NICE or an
+    RLIMIT_RTPRIO), asked of a child so this one's scheduling stays as it is."""
+    probe = ("import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
+             f"os.sched_param({priority}))")
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
+@pytest.mark.parametrize("asked", [None, 0])
+def test_a_realtime_world_runs_its_clock_and_zenohs_threads_at_sched_fifo(tmp_path, asked):
+    """realtime: the world asks for SCHED_FIFO 10 (the default; `--rt-priority 0`: not) before
+    it opens its session, so zenoh's threads inherit it, and says in its log and its JSON
+    what it got: where permitted, its main thread and zenoh's (at least one) run at it;
+    where not, it runs on at an ordinary priority and says why."""
+    got = swarm_up("fig4_14_ring", ["agents.n=2", "t_end=1.0", *BOUNDED], tmp_path,
+                   clock="realtime", rt_priority=asked)
+    rt = got["runtime"]
+    log = (tmp_path / "run" / "world.log").read_text().splitlines()
+    if asked == 0:
+        assert rt["rt_priority"] == rt["rt_threads"] == 0
+        assert "world: ordinary priority (--rt-priority 0)" in log
+    elif _fifo_permitted(10):
+        assert rt["rt_priority"] == 10 and rt["rt_threads"] >= 2, rt
+        assert ("world: the clock and zenoh's threads at SCHED_FIFO priority 10 "
+                "(--rt-priority 0: not)") in log
+    else:
+        assert rt["rt_priority"] == rt["rt_threads"] == 0
+        assert any("SCHED_FIFO priority 10 not permitted" in line for line in log), log
+    assert rt["commands_received"] > 0 and rt["commands_unanswered"] == 0
+
+
+def test_the_world_says_why_it_runs_at_an_ordinary_priority(monkeypatch):
+    """Where SCHED_FIFO is not permitted (an ordinary user) or not there (not Linux), the
+    world runs on and its log line says so; 0 asks for nothing."""
+    import os
+
+    from world.process import realtime_priority
+
+    def refused(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refused)
+    got, note = realtime_priority(10)
+    assert got == 0 and note.startswith("ordinary priority: SCHED_FIFO priority 10 not "
+                                        "permitted (it needs root, CAP_SYS_NICE or an "
+                                        "RLIMIT_RTPRIO of 10)")
+    monkeypatch.delattr(os, "sched_setscheduler")
+    assert realtime_priority(10) == (0, "ordinary priority: no SCHED_FIFO priority 10 on "
+                                        "this system")
+    assert realtime_priority(0) == (0, "ordinary priority (--rt-priority 0)")
+
+
 def test_unreachable_router_is_one_line_and_exit_2():
     r = _swarm("agent", "--connect", free_endpoint(), "--join-timeout", "1")
     assert r.returncode == 2, r.stderr

@@ -101,7 +101,10 @@ from world.core.orders import plan_formation
 
 Array = NDArray[np.float64]
 _SAMPLES = 200_000  # latency samples kept per run
-SPIN = 2e-3  # [s] realtime: how long before a packet falls due the world stops sleeping
+#: [s] realtime: how long before a packet falls due the world stops sleeping and polls
+#: the clock: a timed wait wakes up to 1.3 ms late (p99, measured on this VM), unless the
+#: world runs at a real-time priority (SPIN_RT; see realtime_priority)
+SPIN, SPIN_RT = 2e-3, 5e-4
 CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
 #: realtime: before its clock starts the world sends each agent one sense message of this
 #: tick and waits up to REHEARSAL_WAIT [s wall] for its command, which it drops
@@ -122,7 +125,8 @@ NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
 NET_PATHS = {"sense": (DOWN, UP), "command": (CMD_DOWN, CMD_UP),
              "all": (DOWN, UP, CMD_DOWN, CMD_UP)}
 
-__all__ = ["World", "WorldConfig", "WorldError", "main", "network_from", "run"]
+__all__ = ["World", "WorldConfig", "WorldError", "main", "network_from", "realtime_priority",
+           "run"]
 
 
 class WorldError(RunFailure):
@@ -155,6 +159,9 @@ class WorldConfig:
     #: clocked loop to walk it: a 100-agent realtime world paused for one in each
     #: 20 s run (35-88 ms, four runs, measured), none in two with the freeze
     freeze_gc: bool = False
+    #: the SCHED_FIFO priority the process runs at (realtime_priority; 0: ordinary)
+    rt_priority: int = 0
+    rt_threads: int = 0  # how many of its threads (the main one and zenoh's)
 
     @property
     def runtime(self) -> dict[str, Any]:
@@ -1206,7 +1213,9 @@ class World:
 
     def stats_json(self) -> dict[str, Any]:
         s = self.stats
-        return {"clock": self.cfg.clock, "bad_messages": sum(s.bad.values()),
+        return {"clock": self.cfg.clock, "rt_priority": self.cfg.rt_priority,
+                "rt_threads": self.cfg.rt_threads,
+                "bad_messages": sum(s.bad.values()),
                 "bad_senders": len(s.bad), "late_commands": s.late,
                 "sense_sent": s.sense_sent, "sense_lost": s.sense_lost,
                 "commands_received": s.cmd_received, "commands_lost": s.cmd_lost,
@@ -1263,8 +1272,9 @@ class _Source:
             wake = target if nxt is None else min(target, self._wall(nxt))
             # sleep until SPIN before the due time, then poll: a timed wait here wakes up
             # to 1.3 ms late (p99, measured on this VM), the poll within microseconds
-            if wake - now > SPIN:
-                w.pump(wake - now - SPIN)
+            spin = SPIN_RT if w.cfg.rt_priority else SPIN
+            if wake - now > spin:
+                w.pump(wake - now - spin)
             else:
                 w.pump(0.0, limit=1)  # one message at a time: back to the clock soon
 
@@ -1448,6 +1458,45 @@ def result_json(result: RunResult, world: World) -> dict[str, Any]:
     return out
 
 
+def realtime_priority(priority: int) -> tuple[int, str]:
+    """Ask for SCHED_FIFO at ``priority`` (1-99; 0: do not) for the calling thread and the
+    threads it starts from now on (zenoh's, when it opens the session next); returns the
+    priority in effect (0: none) and one line for the log. A realtime world's packets leave
+    when they fall due only if the agents woken by each packet do not take the CPU from
+    it: at an ordinary priority (nice -10 too) the last of a tick's ten packets left up
+    to 4.9 ms late (10 agents at 20 Hz, 50 ms latency: p99 2.5-3.6 ms in six runs of
+    seven, 0.30 in one); at SCHED_FIFO 10, p99 0.21-0.32 ms in six runs (session 15,
+    measured). It needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of ``priority``; without
+    it the world runs on at its ordinary priority and says so."""
+    if priority == 0:
+        return 0, "ordinary priority (--rt-priority 0)"
+    what = f"SCHED_FIFO priority {priority}"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except AttributeError:
+        return 0, f"ordinary priority: no {what} on this system"
+    except PermissionError:
+        return 0, (f"ordinary priority: {what} not permitted (it needs root, CAP_SYS_NICE "
+                   f"or an RLIMIT_RTPRIO of {priority}); on a loaded machine packets may "
+                   "leave milliseconds late")
+    return priority, f"the clock and zenoh's threads at {what} (--rt-priority 0: not)"
+
+
+def _later_threads_ordinary(priority: int) -> int:
+    """Threads the calling thread starts from now on (telemetry's, the recorder's) run at
+    an ordinary priority (SCHED_RESET_ON_FORK), its own stays at ``priority``; returns how
+    many of the process's threads run at SCHED_FIFO (the caller and zenoh's)."""
+    if not priority:
+        return 0
+    os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
+                          os.sched_param(priority))
+    n = 0
+    for tid in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            n += (os.sched_getscheduler(int(tid)) & ~os.SCHED_RESET_ON_FORK) == os.SCHED_FIFO
+    return n
+
+
 def main(args: argparse.Namespace, scenario: Scenario) -> int:
     """`swarm world` (the CLI has parsed and loaded the scenario)."""
     from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
@@ -1457,17 +1506,22 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
     if not speed > 0:
         raise ScenarioError("--speed", "speed", f"must be > 0, got {speed}")
     auth = auth_from_args(args)
+    rt_priority = 0
+    if clock == "realtime":
+        # the pacing loop competes for the GIL with the callbacks on zenoh's receive thread:
+        # hand it over within 0.5 ms instead of 5 ms, so a packet leaves when it falls due
+        sys.setswitchinterval(5e-4)
+        rt_priority, note = realtime_priority(args.rt_priority)
+        print(f"world: {note}", file=sys.stderr)
     cfg = WorldConfig(scenario, args.connect, args.swarm, clock, speed,
                       getattr(args, "json_out", None), paused=getattr(args, "paused", False),
                       mavlink_key=key_file(getattr(args, "mavlink_key", None)),
                       record=getattr(args, "record", None), sinks=sinks_from_args(args),
                       expected_only=auth is not None and auth.credential is not None,
-                      id_limit=getattr(args, "id_limit", None), freeze_gc=True)
-    if clock == "realtime":
-        # the pacing loop competes for the GIL with the callbacks on zenoh's receive thread:
-        # hand it over within 0.5 ms instead of 5 ms, so a packet leaves when it falls due
-        sys.setswitchinterval(5e-4)
+                      id_limit=getattr(args, "id_limit", None), freeze_gc=True,
+                      rt_priority=rt_priority)
     with ZenohBus(cfg.connect, auth=auth, direct=True) as bus:  # four subscriptions an agent
+        cfg = dataclasses.replace(cfg, rt_threads=_later_threads_ordinary(rt_priority))
         result, world = run(cfg, bus)
         out = result_json(result, world)
     if world.recorder is not None:

@@ -536,14 +536,29 @@ def bench_realtime_raw(ns=RAW_NS, t_end: float = 10.0) -> dict[str, Any]:
     return _sweep(ns, run)
 
 
-def bench_latency(n: int = 10, latency: float = 0.05, t_end: float = 10.0) -> dict[str, Any]:
+def bench_latency(n: int = 10, latency: float = 0.05, t_end: float = 10.0,
+                  rounds: int = 2) -> dict[str, Any]:
     """Realtime with latency on every downlink: how late each packet left the world
-    against its scheduled arrival (measured minus configured delay)."""
-    with tempfile.TemporaryDirectory() as d:
-        res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ, f"network.latency={latency}",
-                      "network.uplink_latency=0.0"], "realtime", Path(d))
-    return {"n": n, "latency_s": latency,
-            "delivery_error_ms": res["runtime"]["delivery_error_ms"]}
+    against its scheduled arrival (measured minus configured delay), with the world at its
+    default priority (SCHED_FIFO where permitted: ``rt_priority`` says what it had) and,
+    the baseline, at an ordinary one (``--rt-priority 0``), in interleaved rounds; each
+    figure the worst round's."""
+    runs: dict[str, list] = {"default": [], "ordinary": []}
+    rt_priority = None
+    for _ in range(rounds):
+        for name, prio in (("default", None), ("ordinary", 0)):
+            with tempfile.TemporaryDirectory() as d:
+                res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ, f"network.latency={latency}",
+                              "network.uplink_latency=0.0"], "realtime", Path(d),
+                          rt_priority=prio)
+            runs[name].append(res["runtime"]["delivery_error_ms"])
+            if prio is None:
+                rt_priority = res["runtime"]["rt_priority"]
+    worst = {name: {q: max(r[q] for r in rs) for q in ("p50", "p99", "max")}
+             for name, rs in runs.items()}
+    return {"n": n, "latency_s": latency, "rt_priority": rt_priority, "runs": runs,
+            "delivery_error_ms": worst["default"],
+            "delivery_error_ms_ordinary": worst["ordinary"]}
 
 
 def bench_runtime(quick: bool = False) -> dict[str, Any]:
@@ -574,9 +589,12 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
                              t_end=2.0 if quick else 10.0)
     out["realtime_raw_zenoh"] = raw
     out["max_agents_realtime_raw_zenoh"] = raw["max_agents_realtime"]
-    out["latency"] = bench_latency(n=5 if quick else 10, t_end=2.0 if quick else 10.0)
-    err = out["latency"]["delivery_error_ms"]
+    out["latency"] = lat = bench_latency(n=5 if quick else 10, t_end=2.0 if quick else 10.0,
+                                         rounds=1 if quick else 2)
+    err, ordinary = lat["delivery_error_ms"], lat["delivery_error_ms_ordinary"]
     out["latency_error_p50_ms"], out["latency_error_p99_ms"] = err["p50"], err["p99"]
+    out["latency_error_p99_ms_ordinary"] = ordinary["p99"]
+    out["latency_rt_priority"] = lat["rt_priority"]
     return out
 
 
@@ -600,6 +618,14 @@ def table(result: dict) -> str:
                 f"{result['max_agents_realtime_raw_zenoh']}); cpu per message "
                 f"at 20 Hz {r['cpu_us_per_message_20hz']['ours']:.0f} us (zenoh pong "
                 f"{r['cpu_us_per_message_20hz']['zenoh']:.0f} us)")
+    lat = result["latency"]
+    prio = (f"SCHED_FIFO {lat['rt_priority']}" if lat["rt_priority"]
+            else "an ordinary priority")
+    rows += ["", f"injected latency ({lat['latency_s'] * 1e3:.0f} ms, {lat['n']} agents), "
+             "measured minus configured: p50 / p99 "
+             f"{result['latency_error_p50_ms']:.2f} / {result['latency_error_p99_ms']:.2f} ms "
+             f"(the world at {prio}); at an ordinary priority p99 "
+             f"{result['latency_error_p99_ms_ordinary']:.2f} ms"]
     rows += ["", "| realtime at 20 Hz | N | loop p50 / p99 [ms] | CPU per agent and tick "
              "[us] | cores: agents, world, router | idle [%] |", "|---|---:|---:|---:|---:|---:|"]
     for name, key, who in (("agents", "realtime", ("agents", "world", "router")),
