@@ -51,6 +51,7 @@ __all__ = [
     "OrderStatus",
     "Restart",
     "Sense",
+    "SenseTick",
     "Spawn",
     "Status",
     "Telemetry",
@@ -714,10 +715,52 @@ _PACKERS = threading.local()
 
 def encode(msg: _Message) -> bytes:
     """The message as msgpack bytes."""
+    return _packer().pack(msg.to_wire())
+
+
+class SenseTick:
+    """Every agent's sense message of one control tick, each ``encode(Sense(...))`` byte for
+    byte, at a fraction of its cost: the states and the neighbour rows are gathered and made
+    bytes once for the tick (one numpy call each, not three per agent), and each message is
+    its slices of them in the wire map. ``ids`` (N,) int, ``pos`` and ``vel`` (N, 3) [m, m/s],
+    the neighbour lists CSR (``indptr`` (N+1,), ``indices`` (K,), rows of ascending ids, as
+    :func:`world.core.neighbours.neighbours_within` gives). Measured (session 15): 17.5 ->
+    4.8 us an agent back to back (100 agents, 7 neighbours each); in a 100-agent realtime
+    world, 35 -> 16 % of its main thread's samples (py-spy)."""
+
+    def __init__(self, tick: int, t: float, ids: NDArray[np.int64], pos: NDArray[np.float64],
+                 vel: NDArray[np.float64], indptr: NDArray[np.int64],
+                 indices: NDArray[np.int64], formation: int):
+        self.head = {"v": SCHEMA_VERSION, "type": Sense.TYPE, "tick": int(tick),
+                     "t": float(t)}
+        self.formation = int(formation)
+        self.ids = ids.tolist()
+        self.ptr = indptr.tolist()
+        self.pos = np.ascontiguousarray(pos, dtype="<f8").tobytes()
+        self.vel = np.ascontiguousarray(vel, dtype="<f8").tobytes()
+        self.nbr_ids = np.ascontiguousarray(ids[indices], dtype="<i8").tobytes()
+        self.nbr_pos = np.ascontiguousarray(pos[indices], dtype="<f8").tobytes()
+        self.nbr_vel = np.ascontiguousarray(vel[indices], dtype="<f8").tobytes()
+
+    def encode(self, i: int, t_now: float) -> bytes:
+        """Row i's message, delivered at sim time ``t_now`` [s]."""
+        a, b = self.ptr[i], self.ptr[i + 1]
+        k = b - a
+        wire = {**self.head, "t_now": float(t_now), "id": self.ids[i],
+                "pos": {"shape": [3], "data": self.pos[24 * i:24 * i + 24]},
+                "vel": {"shape": [3], "data": self.vel[24 * i:24 * i + 24]},
+                "nbr_ids": {"shape": [k], "data": self.nbr_ids[8 * a:8 * b]},
+                "nbr_pos": {"shape": [k, 3], "data": self.nbr_pos[24 * a:24 * b]},
+                "nbr_vel": {"shape": [k, 3], "data": self.nbr_vel[24 * a:24 * b]},
+                "formation": self.formation}
+        return _packer().pack(wire)
+
+
+def _packer() -> msgpack.Packer:
     packer = getattr(_PACKERS, "packer", None)
     if packer is None:  # made once per thread (a Packer is not thread-safe), not per call
         packer = _PACKERS.packer = msgpack.Packer(use_bin_type=True)
-    return packer.pack(msg.to_wire())
+    return packer
 
 
 def decode(data: bytes, expect: type | tuple[type, ...] | None = None,

@@ -28,6 +28,7 @@ from swarm_protocol.messages import (
     DecodeError,
     Flat,
     Sense,
+    SenseTick,
     decode,
     encode,
     fast_decoder,
@@ -259,6 +260,32 @@ def test_a_non_finite_neighbour_is_refused_at_every_size_both_ways(k, bad):
     for flat in (False, True):
         with pytest.raises(DecodeError, match="sense: nbr_pos: NaN or inf"):
             decode(wire, Sense, flat=flat)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 40), st.integers(0, 2**31), st.integers(-1, 10**9),
+       st.floats(0, 1e7) | st.integers(0, 10**6), st.floats(0, 1e7) | st.integers(0, 10**6),
+       st.integers(0, 2**20))
+def test_a_ticks_sense_messages_are_each_the_encode_of_its_sense(n, seed, tick, t, lag,
+                                                                  formation):
+    """The world encodes a tick's sense messages at once (SenseTick): each is, byte for byte,
+    ``encode(Sense(...))`` of that agent's row and its neighbours' rows, for any swarm
+    size, ids, neighbour lists (none, some, all) and values (times given as ints too), and
+    decodes back to it."""
+    rng = np.random.default_rng(seed)
+    ids = np.sort(rng.choice(10**6, size=n, replace=False)).astype(np.int64)
+    pos, vel = rng.normal(size=(n, 3)) * 1e3, rng.normal(size=(n, 3))
+    within = rng.random((n, n)) < rng.random()  # a neighbour relation of any density
+    lists = [np.flatnonzero(within[i] & (np.arange(n) != i)) for i in range(n)]
+    indptr = np.concatenate([[0], np.cumsum([len(js) for js in lists])]).astype(np.int64)
+    indices = np.concatenate([np.zeros(0, np.int64), *lists]).astype(np.int64)
+    batch = SenseTick(tick, t, ids, pos, vel, indptr, indices, formation)
+    for i, js in enumerate(lists):
+        msg = Sense(tick=tick, t=t, t_now=t + lag, id=int(ids[i]), pos=pos[i], vel=vel[i],
+                    nbr_ids=ids[js], nbr_pos=pos[js], nbr_vel=vel[js], formation=formation)
+        wire = batch.encode(i, t + lag)
+        assert wire == encode(msg)
+        assert decode(wire, Sense) == msg
 
 
 def test_peek_tick_reads_the_tick_and_nothing_else():

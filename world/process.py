@@ -74,7 +74,7 @@ from swarm_protocol.messages import (
     Order,
     OrderStatus,
     Restart,
-    Sense,
+    SenseTick,
     Spawn,
     Status,
     Telemetry,
@@ -627,12 +627,10 @@ class World:
         pos = self.model.positions(x)
         return pos, self.model.velocity(x, u), neighbours_within(pos, self.law.pair.Zr)
 
-    def sense_message(self, tick: int, t: float, t_now: float, ids: NDArray[np.int64],
-                      i: int, pos: Array, vel: Array, js: NDArray[np.int64]) -> bytes:
-        """Agent ids[i]'s encoded sense message: its state and its neighbours' (rows js)."""
-        return encode(Sense(tick=tick, t=t, t_now=t_now, id=int(ids[i]), pos=pos[i],
-                            vel=vel[i], nbr_ids=ids[js], nbr_pos=pos[js], nbr_vel=vel[js],
-                            formation=self.formation))
+    def sense_tick(self, tick: int, t: float, ids: NDArray[np.int64], pos: Array, vel: Array,
+                   nb: Any) -> SenseTick:
+        """The tick's sense messages (SenseTick): each agent's state and its neighbours'."""
+        return SenseTick(tick, t, ids, pos, vel, nb.indptr, nb.indices, self.formation)
 
     def _rehearse(self, x: Array, ids: NDArray[np.int64]) -> None:
         """realtime, before the clock starts: one sense message of REHEARSAL_TICK to each
@@ -650,9 +648,9 @@ class World:
         one."""
         self.bus.put(self.keys.tick, encode(Tick(tick=REHEARSAL_TICK, t=self.t)))
         pos, vel, nb = self.sensed(x, np.zeros((x.shape[0], self.law.n_input)))
+        sense = self.sense_tick(REHEARSAL_TICK, self.t, ids, pos, vel, nb)
         for i, a in enumerate(ids.tolist()):
-            self.bus.put(self.keys.sense(a), self.sense_message(
-                REHEARSAL_TICK, self.t, self.t, ids, i, pos, vel, nb.of(i)))
+            self.bus.put(self.keys.sense(a), sense.encode(i, self.t))
         end = self.clock() + REHEARSAL_WAIT
         while len(self.rehearsed) < ids.size and self.clock() < end:
             self.pump(0.05)
@@ -1359,8 +1357,8 @@ class _Source:
             w.next_clock = t + CLOCK_DT if w.cfg.clock == "lockstep" else math.inf  # start
         ids = self.live["ids"]
         pos, vel, nb = w.sensed(x, u)
+        sense = w.sense_tick(w.tick, t, ids, pos, vel, nb)
         for i, a in enumerate(ids.tolist()):
-            js = nb.of(i)
             w.stats.sense_sent += 1
             arrival = w.net.link(DOWN, a).send(t)
             if arrival is None:
@@ -1370,8 +1368,7 @@ class _Source:
             # it will be delivered: its arrival (realtime) or the first tick after (lockstep)
             t_now = (arrival if w.cfg.clock == "realtime"
                      else w.period * math.ceil(arrival / w.period - 1e-9))
-            w.down.push(arrival, (arrival, w.tick, a, w.sense_message(
-                w.tick, t, max(t_now, t), ids, i, pos, vel, js)))
+            w.down.push(arrival, (arrival, w.tick, a, sense.encode(i, max(t_now, t))))
         expected.update(self._deliver(t))
         if len(w.sent_at) > 4 * len(ids) + 1000:  # commands that never came (lost, failed)
             keep = {k: v for k, v in w.sent_at.items() if k[1] >= w.tick - 50}
