@@ -44,6 +44,10 @@ services:
               "--rerun", "connect=rerun+http://viewer:9876/proxy"]
     volumes:
       - runs:/runs
+    # a realtime world runs its clock at SCHED_FIFO where permitted (--rt-priority); without
+    # this it runs on at an ordinary priority and its log says so
+    cap_add:
+      - SYS_NICE
     depends_on:
       - router
       - viewer

@@ -1459,8 +1459,9 @@ def realtime_priority(priority: int) -> tuple[int, str]:
     """Ask for SCHED_FIFO at ``priority`` (1-99; 0: do not) for the calling thread and the
     threads it starts from now on (zenoh's, when it opens the session next); returns the
     priority in effect (0: none) and one line for the log. A realtime world's packets leave
-    when they fall due only if the agents woken by each packet do not take the CPU from
-    it: at an ordinary priority (nice -10 too) the last of a tick's ten packets left up
+    when they fall due only if the threads each packet wakes (the router's, the agents')
+    do not take its core between the puts of a tick's burst: at an ordinary priority
+    (nice -10 too; the world alone on a core: p99 1.15 ms) the last of ten packets left up
     to 4.9 ms late (10 agents at 20 Hz, 50 ms latency: p99 2.5-3.6 ms in six runs of
     seven, 0.30 in one); at SCHED_FIFO 10, p99 0.21-0.32 ms in six runs (session 15,
     measured). It needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of ``priority``; without
