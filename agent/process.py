@@ -93,11 +93,17 @@ class WorldLost(RunFailure):
 
 
 _REJOIN = "rejoin"  # _dispatch: the world took this agent for hung; join again
-#: [s wall] the world's token gone this long with the router there: the world is lost.
-#: 0.5: a loaded session was seen to count a SIGKILLed router as there 0.1 s after the
-#: world's token (which the router took with it) had gone; six agents of a CI run then took
-#: a router restart for their world's loss. The watchdog's failsafe comes meanwhile anyway.
+#: [s wall] the world's token gone this long with the same router there all along (a
+#: restarted router has a new id: Bus.routers): the world is lost. 0.5: a loaded session
+#: was seen to count a SIGKILLed router as there 0.1 s after the world's token (which the
+#: router took with it) had gone. The watchdog's failsafe comes meanwhile anyway.
 TOKEN_CONFIRM = 0.5
+#: [s wall] the router came back (a new id) while the world's token was gone: the world's
+#: session reconnects on its own, retrying every 0.1-1 s (zenoh_bus: connect/retry), and
+#: its token is waited for this long after. Without it, agents whose sessions had found the
+#: restarted router before the world's had took the restart for their world's loss (a CI run
+#: and 4 of 12 loaded runs of bench launch's router restart: agents lost)
+RECONNECT_WAIT = 2.0
 
 
 @dataclass(frozen=True)
@@ -137,6 +143,8 @@ class Agent:
         self.mav: Endpoint | None = None
         self.world_gone: float | None = None  # [s wall] when the world was found lost
         self.token_gone: float | None = None  # [s wall] when the world's token went
+        self.token_due = 0.0  # [s wall] when its absence is looked at (_check_world)
+        self.routers_then: frozenset[str] = frozenset()  # the router's id since then
         self.rejoin_due = False  # a new world is there (after the old one was lost)
         self.channels: dict[int, Channel] = {}  # id -> its sense channel (keys declared)
 
@@ -432,7 +440,10 @@ class Agent:
 
     def _on_world(self, present: bool) -> None:
         if not present:
-            self.token_gone = self.token_gone or self.clock()
+            if self.token_gone is None:
+                self.token_gone = self.clock()
+                self.token_due = self.token_gone + TOKEN_CONFIRM
+                self.routers_then = self.bus.routers()
             return
         self.token_gone = self.router_gone = None
         if self.world_gone is not None:
@@ -441,19 +452,27 @@ class Agent:
             self.rejoin_due = True
 
     def _check_world(self) -> None:
-        """The world's token gone for TOKEN_CONFIRM with the router there: the world is
-        lost (a router that went away takes every token with it; that is no world's
-        loss, and sim time holds until the router is back)."""
+        """The world's token gone for TOKEN_CONFIRM with the same router there all along:
+        the world is lost. A router that went away takes every token with it; that is no
+        world's loss, and sim time holds until the router is back; a router back as a
+        new process (another id) gives the world's session RECONNECT_WAIT to find it."""
         now = self.clock()
-        if now - self.token_gone < TOKEN_CONFIRM or self.world_gone is not None:
+        if now < self.token_due or self.world_gone is not None:
             return
-        if not self.bus.connected():
+        routers = self.bus.routers()
+        if not routers:
             self.router_gone = self.router_gone or now
             if now - self.router_gone <= self.router_timeout:
-                self.token_gone = now  # the router is away: ask again later
+                self.routers_then = routers
+                self.token_due = now + TOKEN_CONFIRM  # the router is away: ask again later
                 return
             self._log(f"the router has been gone for {self.router_timeout:g} s "
                       "(runtime.router_timeout): the world is lost")
+        elif routers != self.routers_then:
+            self.router_gone = None
+            self.routers_then = routers
+            self.token_due = now + RECONNECT_WAIT
+            return
         self.router_gone = None
         self.world_gone = now
         self.t_seen = self.t_sensed + self.watchdog  # stale now, not in a while

@@ -171,9 +171,11 @@ class Bus(Protocol):
 
     def watch(self, key_expr: str, inbox: Inbox) -> None: ...
 
-    def connected(self) -> bool:
-        """Whether the bus reaches its router now (a client whose router went away is
-        not; its session reconnects on its own)."""
+    def routers(self) -> frozenset[str]:
+        """The ids of the routers the bus reaches now: empty when its router went away
+        (its session reconnects on its own), another set once it reached a restarted one
+        (a router process takes a new random id at each start). A liveliness token lost
+        with the router is no process's death: who watches tokens compares this set."""
         ...
 
     def close(self) -> None: ...
@@ -193,6 +195,9 @@ def key_matches(expr: str, key: str) -> bool:
         return (e[i] == "*" or e[i] == k[j]) and match(i + 1, j + 1)
 
     return match(0, 0)
+
+
+_MEMORY_ROUTER = frozenset({"memory"})
 
 
 class _MemoryChannel:
@@ -254,8 +259,8 @@ class MemoryBus:
         for inbox in targets:
             inbox.put((key, True))
 
-    def connected(self) -> bool:
-        return True  # in memory, there is nothing to lose
+    def routers(self) -> frozenset[str]:
+        return _MEMORY_ROUTER  # in memory, there is nothing to lose
 
     def watch(self, key_expr: str, inbox: Inbox) -> None:
         with self.hub.lock:

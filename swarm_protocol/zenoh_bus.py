@@ -223,8 +223,8 @@ class ZenohBus:
         self._keep.append(self.session.liveliness().declare_subscriber(
             key_expr, self._callback(deliver), history=True))
 
-    def connected(self) -> bool:
-        return any(True for _ in self.session.info.routers_zid())
+    def routers(self) -> frozenset[str]:
+        return frozenset(str(z) for z in self.session.info.routers_zid())
 
     def close(self) -> None:
         if self.session.is_closed():

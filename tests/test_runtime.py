@@ -291,3 +291,64 @@ def test_the_world_imports_what_a_stage_end_needs_before_its_clock_starts():
                          cwd=root, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["False", "False", "True", "True"]
+
+
+@pytest.mark.parametrize("routers, lost_at", [
+    ([{"A"}, {"A"}], 100.5),  # the same router all along: the world died
+    ([{"A"}, set(), {"B"}, {"B"}], 103.0),  # a restarted router, and no world came back
+    ([{"A"}, set(), {"B"}, "world"], None),  # a restarted router, then the world's token
+    ([set(), {"B"}, "world"], None),  # the router was gone when the token went
+])
+def test_an_agent_takes_its_worlds_lost_token_for_a_lost_world_only_with_the_same_router(
+        routers, lost_at):
+    """The world's liveliness token goes at 100 s (wall, a fake clock): with the same router
+    there TOKEN_CONFIRM (0.5 s) later, the world is lost; a router that went away took the
+    token with it (looked at again each 0.5 s); a router back with a new id (a restarted
+    process) gives the world's session RECONNECT_WAIT (2 s) to reconnect and bring its token
+    back. The looks come at the times _check_world asks for (token_due)."""
+    from agent.process import RECONNECT_WAIT, TOKEN_CONFIRM, Agent, AgentConfig
+
+    assert (TOKEN_CONFIRM, RECONNECT_WAIT) == (0.5, 2.0)
+    now, seen = [100.0], [frozenset(routers[0])]
+    bus = MemoryBus()
+    agent = Agent(AgentConfig(quiet=True), bus, clock=lambda: now[0])
+    bus.routers = lambda: seen[0]
+    agent.id, agent.cmd_key, agent.zero_u = 4, agent.keys.cmd(4), np.zeros(3)
+    agent.world_gone, agent.router_gone, agent.router_timeout = None, None, 10.0
+    agent.watchdog, agent.heartbeat, agent.t_sensed, agent.last_tick = 0.5, 0.25, 3.0, 60
+    agent.world_lost, agent.world_timeout, agent.formation = "exit", 3.0, 0
+    agent._on_world(False)
+    for r in routers[1:]:
+        now[0] = agent.token_due
+        if r == "world":
+            agent._on_world(True)
+            break
+        seen[0] = frozenset(r)
+        agent._check_world()
+        if agent.world_gone is not None:
+            break
+    assert agent.world_gone == lost_at
+    assert agent.state == ("ok" if lost_at is None else "failsafe")
+
+
+@pytest.mark.parametrize("restarted", [True, False])
+def test_a_world_takes_a_router_back_as_a_new_process_for_an_outage_not_lost_agents(
+        restarted):
+    """Agent 0's token goes, and TOKEN_CONFIRM (0.3 s, wall: a fake clock) later the world's
+    router answers with another id than at the start: the router was restarted between two
+    looks (it took every token with it), so that is an outage (sim time held), not agent 0's
+    death; with the same router there, agent 0 is failed."""
+    from world.process import TOKEN_CONFIRM
+
+    now, router = [50.0], frozenset({"B" if restarted else "memory"})
+    bus = MemoryBus()
+    w = World(WorldConfig(scenario(RING, ["agents.n=1"]), quiet=True), bus.peer(),
+              clock=lambda: now[0])
+    w.agents[0] = _Agent("n0", 1, "host", last_seen=now[0])
+    w.bus.routers = lambda: router
+    w.token_lost[0] = now[0]
+    now[0] += TOKEN_CONFIRM + 0.01
+    w.agents[0].last_seen = now[0] + 0.01  # heard again once the router is back
+    assert w._confirm_tokens() is not restarted
+    assert w.failed == ({} if restarted else {0: "process gone (liveliness token lost)"})
+    assert len(w.stats.outages) == restarted and w.routers == router

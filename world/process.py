@@ -277,6 +277,7 @@ class World:
         self.told: dict[int, tuple[bytes, float]] = {}  # removed: (Control, wall time)
         self.cont_at: list[tuple[float, list[int]]] = []  # [s sim] SIGCONT due
         self.next_link_check = 0.0
+        self.routers = bus.routers()  # the router's id: another after a restart
         self.resend_sense = False  # after an outage: re-send this tick's sense messages
         self.last_sense: dict[int, tuple[int, bytes]] = {}  # agent -> (tick, payload)
         self.failsafe: set[int] = set()  # agents whose vehicle is in failsafe
@@ -488,7 +489,7 @@ class World:
         now = self.clock()
         if now >= self.next_link_check or self.token_lost:
             self.next_link_check = now + LINK_CHECK
-            if not self.bus.connected():
+            if self.bus.routers() != self.routers:  # gone, or back as a new process
                 self._outage()
                 return False
         for a, lost in list(self.token_lost.items()):
@@ -501,17 +502,19 @@ class World:
         return True
 
     def _outage(self) -> None:
-        """The router is gone: hold sim time, then, once it is back, give every live agent
-        a heartbeat timeout to be heard again (their sessions reconnect on their own)."""
+        """The router is gone (or was, between two looks: a restarted router has a new
+        id): hold sim time, then, once it is back, give every live agent a heartbeat
+        timeout to be heard again (their sessions reconnect on their own)."""
         start = self.clock()
         self._event("router_lost", -1, f"router at {self.cfg.connect} lost at t = "
                     f"{self.t:g} s: sim time holds")
-        while not self.bus.connected():
+        while not self.bus.routers():
             if self.clock() - start > self.rt["router_timeout"]:
                 raise WorldError(f"the router at {self.cfg.connect} has been gone for "
                                  f"{self.rt['router_timeout']:g} s (runtime.router_timeout)")
             time.sleep(0.05)
         back = self.clock()
+        self.routers = self.bus.routers()
         self.token_lost.clear()
         grace = back + self.rt["heartbeat_timeout"]
         live = [a for a, ag in self.agents.items() if ag.live]
