@@ -267,11 +267,13 @@ bounded = 'steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}'
 sc = scenario("fig4_14_ring", ["agents.n=3", bounded])
 w = World(WorldConfig(sc, quiet=True), MemoryBus().peer())
 from swarm_protocol import messages
+from world.core.neighbours import _cell_list
 def built():
     return messages.Command.FAST is not messages._UNBUILT
-before = "scipy.optimize" in sys.modules, built()
+assert w.law.pair.Zr == float("inf") and sc["safety"]["d_collision"] > 0
+before = "scipy.optimize" in sys.modules, built(), bool(_cell_list.signatures)
 w._warm_up(initial_state(sc["agents"], w.model, 3, np.random.default_rng(0)))
-print(*before, "scipy.optimize" in sys.modules, built())
+print(*before, "scipy.optimize" in sys.modules, built(), bool(_cell_list.signatures))
 """
 
 
@@ -280,8 +282,11 @@ def test_the_world_imports_what_a_stage_end_needs_before_its_clock_starts():
     mid-run) needs scipy.optimize, which the modules import only where it is used (0.2-0.7 s:
     a CLI call need not pay it). The world's warm-up, before the clock starts, imports it,
     so a realtime run does not stall at its first stage's end; and it compiles the
-    command's one-pass decoder (messages.fast_decoder), not the first tick. In a fresh
-    interpreter: neither done by loading the world, both by its warm-up."""
+    command's one-pass decoder (messages.fast_decoder), not the first tick; and it loads
+    the cell list the run's collision search takes (agents within safety.d_collision),
+    which a swarm sensing everyone (Z_r = inf) used nowhere else: numba loaded it at the
+    first close pair, 13-20 ms of a 100-agent realtime world's tick. In a fresh
+    interpreter: none done by loading the world, all three by its warm-up."""
     import subprocess
     import sys
     from pathlib import Path
@@ -290,7 +295,7 @@ def test_the_world_imports_what_a_stage_end_needs_before_its_clock_starts():
     out = subprocess.run([sys.executable, "-c", _WARM], capture_output=True, text=True,
                          cwd=root, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.split() == ["False", "False", "True", "True"]
+    assert out.stdout.split() == ["False", "False", "False", "True", "True", "True"]
 
 
 @pytest.mark.parametrize("routers, lost_at", [

@@ -596,6 +596,12 @@ class World:
         u = np.zeros((x.shape[0], self.law.n_input))
         pos, vel, _ = self.sensed(x, u)
         closest_pair(pos)
+        # the run's collision search (swarm.run: agents within safety.d_collision) takes
+        # the cell list, which a swarm that senses everyone (Z_r = inf) loads nowhere else:
+        # at the first close pair, 13-20 ms of a 100-agent realtime world's tick 6 went
+        # to numba loading it (profiled: the late tick of every such run)
+        if self.sc["safety"]["d_collision"] > 0:
+            neighbours_within(pos, self.sc["safety"]["d_collision"])
         self.model.hold(0.0, x, u, self.mparams.vector(), self.sc["integration"]["dt"], 1)
         energy(0.0, pos, vel, self.sc["dynamics"]["m"], self.law.steering, self.law.pair)
         # a stage's metrics (at its end, mid-run) may need scipy.optimize (a bounded
