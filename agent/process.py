@@ -256,8 +256,11 @@ class Agent:
         self._answered(tick)
 
     def _on_tick(self, tick: Tick) -> None:
-        if self.realtime:  # the start: the wall-clock watchdog runs from here (also
-            self.sensed_wall = self.clock()  # after the world's rehearsal message)
+        if self.realtime:  # the start: the wall-clock watchdog runs from when it falls due
+            # (the world sends it ahead, its time before the data's; also after the
+            # world's rehearsal message, whose time is the data's)
+            lead = max(0.0, self.t_sensed - tick.t) / self.speed
+            self.sensed_wall = self.clock() + lead
             return
         self.t_seen = max(self.t_seen, tick.t)
         if self.cfg.floor:  # it reads no sense message's time

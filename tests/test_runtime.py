@@ -357,3 +357,39 @@ def test_a_world_takes_a_router_back_as_a_new_process_for_an_outage_not_lost_age
     assert w._confirm_tokens() is not restarted
     assert w.failed == ({} if restarted else {0: "process gone (liveliness token lost)"})
     assert len(w.stats.outages) == restarted and w.routers == router
+
+
+def test_a_realtime_world_announces_its_start_ahead_of_tick_0_with_that_sim_time():
+    """realtime: the start's clock message goes out START_LEAD (wall) before tick 0's sense
+    messages (each agent handles it off tick 0's burst), its time START_LEAD * speed before
+    the start's; an agent's watchdog then runs from when the start falls due, as if the
+    start's data had come then (the rehearsal's tick, whose time is the data's, arms it at
+    once)."""
+    import time
+
+    from agent.process import Agent, AgentConfig
+    from swarm_protocol.bus import Inbox
+    from swarm_protocol.messages import Sense, Tick, decode
+    from world.process import START_LEAD
+
+    class Stamped(Inbox):
+        def put(self, item):
+            super().put((time.monotonic(), item))
+
+    hub, clock, sense = MemoryBus(), Stamped(), Stamped()
+    hub.subscribe(Keys("default").tick, clock)
+    hub.subscribe(Keys("default").sense(0), sense)
+    in_memory(RING, ["agents.n=2", "t_end=0.3"], clock="realtime", hub=hub, speed=2.0)
+    ticks = [(at, decode(p, Tick)) for at, (_, p) in clock.drain()]
+    (at, start), = [(at, k) for at, k in ticks if k.tick == 0]
+    assert start.t == pytest.approx(-START_LEAD * 2.0) and START_LEAD == 0.03
+    first = min(at for at, (_, p) in sense.drain() if decode(p, Sense).tick == 0)
+    assert first - at >= START_LEAD
+
+    now = [10.0]
+    agent = Agent(AgentConfig(quiet=True), MemoryBus(), clock=lambda: now[0])
+    agent.realtime, agent.speed, agent.t_sensed = True, 2.0, 4.0
+    agent._on_tick(Tick(tick=80, t=4.0 - START_LEAD * 2.0))
+    assert agent.sensed_wall == pytest.approx(10.0 + START_LEAD)
+    agent._on_tick(Tick(tick=-1, t=4.0))  # the rehearsal's
+    assert agent.sensed_wall == 10.0

@@ -111,6 +111,12 @@ CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
 #: (World._rehearse)
 REHEARSAL_TICK = -1
 REHEARSAL_WAIT = 2.0
+#: [s wall] realtime: the start's clock message goes out this long before tick 0's sense
+#: messages, its time that much before the start (an agent's watchdog runs from when the
+#: start falls due). Each agent takes it through its inbox and waker thread: sent with the
+#: sense messages, it doubled every agent's work at tick 0, whose loop p50 read 39-44 ms
+#: against 21-28 at the ticks after (100 agents, measured); 30 ms ahead, tick 0 is as they
+START_LEAD = 0.03
 STATUS_DT = 0.5  # [s wall] the status for ground stations goes out this often
 RTO_MIN, RTO_MAX = 0.005, 1.0  # [s wall] bounds of the adaptive re-send timeout
 RTO_GAIN = 2.0  # the re-send timeout in smoothed round trips
@@ -627,6 +633,8 @@ class World:
         if self.cfg.freeze_gc:
             gc.collect()  # 40-80 ms at 100 agents: before the clock starts
             gc.freeze()
+        if self.cfg.clock == "realtime" and not self.paused:  # (paused: the first tick's)
+            self._announce_start()
         self.wall0 = self.clock()
         self.paused = self.cfg.paused
 
@@ -640,6 +648,17 @@ class World:
                    nb: Any) -> SenseTick:
         """The tick's sense messages (SenseTick): each agent's state and its neighbours'."""
         return SenseTick(tick, t, ids, pos, vel, nb.indptr, nb.indices, self.formation)
+
+    def _announce_start(self) -> None:
+        """realtime: the clock's one message (the start of every agent's wall-clock
+        watchdog), START_LEAD before the start, with the sim time of its sending; then
+        the wait for the start, handling what comes."""
+        tick = Tick(tick=round(self.t / self.period), t=self.t - START_LEAD * self.cfg.speed)
+        self.bus.put(self.keys.tick, encode(tick))
+        self.next_clock = math.inf  # no other in realtime
+        start = self.clock() + START_LEAD
+        while (left := start - self.clock()) > 0:
+            self.pump(left)
 
     def _rehearse(self, x: Array, ids: NDArray[np.int64]) -> None:
         """realtime, before the clock starts: one sense message of REHEARSAL_TICK to each
@@ -1362,8 +1381,9 @@ class _Source:
         w.publish_status()
         expected = self._deliver(t)  # what fell due by now goes first
         if t + 1e-9 >= w.next_clock:  # the agents' clock (for their watchdog): <= 10 Hz;
-            w.bus.put(w.keys.tick, encode(Tick(tick=w.tick, t=t)))  # realtime: once, the
-            w.next_clock = t + CLOCK_DT if w.cfg.clock == "lockstep" else math.inf  # start
+            w.bus.put(w.keys.tick, encode(Tick(tick=w.tick, t=t)))  # realtime: once, ahead
+            w.next_clock = t + CLOCK_DT if w.cfg.clock == "lockstep" else math.inf  # of
+            # the start (World._announce_start), or here after a paused start
         ids = self.live["ids"]
         pos, vel, nb = w.sensed(x, u)
         sense = w.sense_tick(w.tick, t, ids, pos, vel, nb)
