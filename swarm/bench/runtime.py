@@ -15,7 +15,7 @@
   shared pages, such as the interpreter's and numba's, once per sharer) [MB].
 * ``realtime``: for a rising number of agents at a 20 Hz control rate, whether the
   realtime mode keeps every command (none late, none lost) with p99 loop latency under one
-  period; ``max_agents_realtime`` the largest that does (tried up to 120, past the target
+  period; ``max_agents_realtime`` the largest that does (tried up to 150, past the target
   of 100: ``REALTIME_NS``). ``max_agents_realtime_floor``: the
   same with ``swarm agent --floor`` processes, which answer each sense message with a zero
   command and do nothing else (no decoding, no law): the baseline of the bus, the world
@@ -316,7 +316,7 @@ BOUNDED_20HZ = ['steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}', "contr
 
 #: the swarm sizes bench_realtime tries, in order (it stops at the first that fails):
 #: past the target of 100, so that the figure says by how much it is met
-REALTIME_NS = (10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120)
+REALTIME_NS = (10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120, 135, 150)
 
 
 PERIOD_MS = 50.0  # the realtime sweeps' control period (20 Hz) [ms]
@@ -445,7 +445,7 @@ def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0, floor: bool = False) -> 
 
 
 #: the sizes the raw zenoh fan-out tries (from the floor's), past the target
-RAW_NS = (*REALTIME_NS, 150, 200)
+RAW_NS = (*REALTIME_NS, 175, 200)
 
 
 class _Stamped(Inbox):
