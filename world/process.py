@@ -115,7 +115,8 @@ REHEARSAL_WAIT = 2.0
 #: messages, its time that much before the start (an agent's watchdog runs from when the
 #: start falls due). Each agent takes it through its inbox and waker thread: sent with the
 #: sense messages, it doubled every agent's work at tick 0, whose loop p50 read 39-44 ms
-#: against 21-28 at the ticks after (100 agents, measured); 30 ms ahead, tick 0 is as they
+#: against 21-28 at the ticks after (100 agents, measured); 30 ms ahead, tick 0 reads as
+#: the ticks after it
 START_LEAD = 0.03
 STATUS_DT = 0.5  # [s wall] the status for ground stations goes out this often
 RTO_MIN, RTO_MAX = 0.005, 1.0  # [s wall] bounds of the adaptive re-send timeout
