@@ -142,8 +142,8 @@ class Agent:
         self.last_tick = 0
         self.mav: Endpoint | None = None
         self.world_gone: float | None = None  # [s wall] when the world was found lost
-        self.token_gone: float | None = None  # [s wall] when the world's token went
-        self.token_due = 0.0  # [s wall] when its absence is looked at (_check_world)
+        #: [s wall] the world's token gone: when its absence is looked at (_check_world)
+        self.token_due: float | None = None
         self.routers_then: frozenset[str] = frozenset()  # the router's id since then
         self.rejoin_due = False  # a new world is there (after the old one was lost)
         self.channels: dict[int, Channel] = {}  # id -> its sense channel (keys declared)
@@ -314,7 +314,7 @@ class Agent:
         self.world_lost, self.world_timeout = w.world_lost, w.world_timeout
         self.router_timeout = w.router_timeout
         self.router_gone: float | None = None  # [s wall] since when the router is away
-        self.world_gone = self.token_gone = None
+        self.world_gone = self.token_due = None
         self.t_seen = self.t_sensed = w.t
         self.realtime, self.speed = w.clock == "realtime", w.speed
         self.sensed_wall: float | None = None  # realtime: armed by the world's start
@@ -407,7 +407,7 @@ class Agent:
                         self._on_sense(decode(payload, Sense, flat=True))
                     except DecodeError as exc:
                         self._bad(exc)
-            if self.token_gone is not None:
+            if self.token_due is not None:
                 self._check_world()
             if self.realtime or self.world_gone is not None:
                 self._watch_wall_clock()
@@ -443,12 +443,11 @@ class Agent:
 
     def _on_world(self, present: bool) -> None:
         if not present:
-            if self.token_gone is None:
-                self.token_gone = self.clock()
-                self.token_due = self.token_gone + TOKEN_CONFIRM
+            if self.token_due is None:
+                self.token_due = self.clock() + TOKEN_CONFIRM
                 self.routers_then = self.bus.routers()
             return
-        self.token_gone = self.router_gone = None
+        self.token_due = self.router_gone = None
         if self.world_gone is not None:
             self._log("a world is there again: joining it")
             self.world_gone = None

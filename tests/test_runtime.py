@@ -365,18 +365,12 @@ def test_a_realtime_world_announces_its_start_ahead_of_tick_0_with_that_sim_time
     the start's; an agent's watchdog then runs from when the start falls due, as if the
     start's data had come then (the rehearsal's tick, whose time is the data's, arms it at
     once)."""
-    import time
-
     from agent.process import Agent, AgentConfig
-    from swarm_protocol.bus import Inbox
+    from swarm_protocol.bus import StampedInbox
     from swarm_protocol.messages import Sense, Tick, decode
     from world.process import START_LEAD
 
-    class Stamped(Inbox):
-        def put(self, item):
-            super().put((time.monotonic(), item))
-
-    hub, clock, sense = MemoryBus(), Stamped(), Stamped()
+    hub, clock, sense = MemoryBus(), StampedInbox(), StampedInbox()
     hub.subscribe(Keys("default").tick, clock)
     hub.subscribe(Keys("default").sense(0), sense)
     in_memory(RING, ["agents.n=2", "t_end=0.3"], clock="realtime", hub=hub, speed=2.0)

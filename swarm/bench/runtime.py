@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from swarm.up import free_endpoint, up_scenario
-from swarm_protocol.bus import Inbox
+from swarm_protocol.bus import Inbox, StampedInbox
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import EXAMPLES, Command, Join, Sense, Welcome, decode, encode
 
@@ -448,13 +448,6 @@ def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0, floor: bool = False) -> 
 RAW_NS = (*REALTIME_NS, 175, 200)
 
 
-class _Stamped(Inbox):
-    """An inbox that notes when each item came [s, perf_counter], on the bus's thread."""
-
-    def put(self, item: Any) -> None:
-        super().put((time.perf_counter(), item))
-
-
 def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str, Any]:
     """One raw zenoh fan-out run at 20 Hz (see the module docstring): the loop latency of
     each echo (ping put -> echo here) [ms], the echoes missing, CPU by role [cores]."""
@@ -477,7 +470,7 @@ def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str
     try:
         router.stderr.readline()  # listening
         with ZenohBus(endpoint) as bus:
-            got = _Stamped(capacity=1 << 22)
+            got = StampedInbox(capacity=1 << 22)
             bus.subscribe("bench/fan/*/pong", got)
             for i in range(n):
                 bus.declare(f"bench/fan/{i}/ping")
