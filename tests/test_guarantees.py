@@ -25,8 +25,10 @@ from agent.core.guarantees import (
     turning_radius,
     x_min_first_order,
     x_min_second_order,
+    zigzag_spacing,
+    zigzag_stiffness,
 )
-from agent.core.pairwise import PairParams
+from agent.core.pairwise import PairParams, pair_energy_swarm
 from agent.core.steering import (
     BoundedRing,
     CuspSphere,
@@ -315,6 +317,41 @@ def test_table_5_3_first_order_x_min_above_twice_the_turning_radius():
 
 def test_unbounded_potentials_report_an_infinite_force_bound():
     assert steering_force_sup(PitchforkRing(mu=-5, r=10)) == math.inf
+
+
+# ------------------------------------------------------------- zig-zag buckling of a ring
+
+
+@pytest.mark.parametrize(("s", "Zr"), [(0.7, math.inf), (1.26, math.inf), (0.5, 1.2),
+                                       (2.09, 10.0)])
+def test_zigzag_stiffness_is_the_repulsions_curvature_along_the_zigzag(s, Zr):
+    """The repulsion energy (Eq. 2.26, as Eq. 3.52 sums it, pair_energy_swarm) of a ring of
+    400 agents s apart, alternately lifted +-z out of its plane: its curvature per agent,
+    (E(z) - E(0)) / (N z^2), is -k*/2 (the plane term k z^2 / 2 must outweigh it). Within
+    1e-4 relative: the ring's chords are its arcs to (pi / N)^2 / 6 = 1e-5, z = 1e-4 s."""
+    n, Cr, Lr = 400, 3.0 if Zr == 10.0 else 1.0, 5.0 if Zr == 10.0 else 0.5
+    R = n * s / (2 * math.pi)
+    a = 2 * math.pi * np.arange(n) / n
+    flat = np.column_stack([R * np.cos(a), R * np.sin(a), np.zeros(n)])
+    z = 1e-4 * s
+    lifted = flat.copy()
+    lifted[:, 2] = z * (-1.0) ** np.arange(n)
+    pair = PairParams(Cr=Cr, Lr=Lr, Zr=Zr)
+    curvature = (pair_energy_swarm(lifted, pair) - pair_energy_swarm(flat, pair)) / (n * z * z)
+    assert curvature == pytest.approx(-zigzag_stiffness(Cr, Lr, s, Zr) / 2, rel=1e-4)
+
+
+def test_zigzag_spacing_inverts_the_stiffness_at_chapter_4s_constants():
+    """Cr = 1, Lr = 0.5: a plane term alpha = 1 holds a ring flat down to 1.03 m, alpha = 5
+    down to 0.55 m (to 5e-3 m); the spacing and the stiffness are inverses (to 1e-9)."""
+    assert zigzag_spacing(1.0, 0.5, 1.0) == pytest.approx(1.03, abs=5e-3)
+    assert zigzag_spacing(1.0, 0.5, 5.0) == pytest.approx(0.55, abs=5e-3)
+    for k in (0.1, 1.0, 4.0, 100.0):
+        assert zigzag_stiffness(1.0, 0.5, zigzag_spacing(1.0, 0.5, k)) == pytest.approx(k,
+                                                                                        rel=1e-9)
+    assert zigzag_spacing(0.0, 0.5, 1.0) == 0.0
+    with pytest.raises(ParameterError, match="^s: "):
+        zigzag_stiffness(1.0, 0.5, 0.0)
 
 
 # ---------------------------------------------------------------------------- energy (3.52)

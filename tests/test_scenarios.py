@@ -246,6 +246,41 @@ def test_fig4_22_hopf_rotating_ring():
     assert abs(_rotation_rate("fig4_22_hopf_ring", 30.0) + 1.0) < 0.05
 
 
+def _max_z(name, overrides):
+    r = run_scenario(load_scenario(scenarios.folder() / f"{name}.toml", overrides))
+    return float(np.abs(r.positions[-1][:, 2]).max())
+
+
+def test_fig4_22_the_ring_leaves_its_plane_where_the_zigzag_criterion_says():
+    """Fig. 4.22 is not the planar ring the text describes (Section 3.2.4: "an equally
+    spaced ring formation in the x-y plane"): its 20 agents, 0.705 m apart on the limit
+    cycle, stay in the plane only under a z term alpha above zigzag_stiffness = 2.83 1/s,
+    and Eq. 3.53's alpha = 1 is far below. At 30 s the ring is a zig-zag out of the plane
+    (max |z| above 0.3 m). The criterion's own check: the same swarm with alpha 12 % below
+    it (2.5) leaves the plane (max |z| above 0.05 m), 6 % above it (3.0) stays in it
+    (below 0.01 m)."""
+    from agent.core.guarantees import zigzag_stiffness
+
+    (g,) = groups("fig4_22_hopf_ring", 0)
+    spacing = 2 * g["mean_radius"] * math.sin(math.pi / 20)
+    assert zigzag_stiffness(1.0, 0.5, spacing) == pytest.approx(2.83, abs=0.01)
+    p, _ = at("fig4_22_hopf_ring", 30.0)
+    assert np.abs(p[:, 2]).max() > 0.3
+    assert _max_z("fig4_22_hopf_ring", ["steering.alpha=2.5"]) > 0.05
+    assert _max_z("fig4_22_hopf_ring", ["steering.alpha=3.0"]) < 0.01
+
+
+def test_fig4_14s_ring_buckles_out_of_its_plane_below_the_zigzag_spacing():
+    """A ring held in its plane by alpha z^2 / 2 leaves it in a zig-zag when its agents are
+    closer than zigzag_spacing(Cr, Lr, alpha): 1.03 m for chapter 4's constants and
+    alpha = 1. Fig. 4.14's swarm with alpha = 1 on a ring of r = 5 m for 150 s: 25 agents
+    (1.26 m apart) end flat (max |z| below 1e-6 m), 35 (0.90 m apart) buckled (above
+    0.1 m). So Fig. 4.14 itself (1.26 m apart) would be planar with alpha = 1 too."""
+    base = ["steering.r=5", "steering.alpha=1", "t_end=150", "agents.spread=1.5"]
+    assert _max_z("fig4_14_ring", ["agents.n=25", *base]) < 1e-6
+    assert _max_z("fig4_14_ring", ["agents.n=35", *base]) > 0.1
+
+
 # ------------------------------------------------------------------------- other patterns
 
 
@@ -274,11 +309,24 @@ def test_fig4_24_grid():
 
 
 def test_fig4_26_multiple_rings():
-    """Fig. 4.26: agents on the rings rho = (2k+1) pi / 10 (pattern error below 0.01 m),
-    at least four rings occupied."""
+    """Fig. 4.26 (chapter 4's Cr = 1, Lr = 0.5): at least four of the rings rho = (2k+1)
+    pi / 10 occupied, each ring's mean radius 0-0.02 m outside its prediction (its agents'
+    repulsion pushes it out), and evenly spaced, as the thesis describes: on the rings
+    that lie wholly inside the walls with room to spare (radius below 2 m) every angular
+    gap within 5 % of its ring's mean."""
     s = stage("fig4_26_multiple_rings", 0)
-    assert s["pattern"]["pattern_error"] < 0.01
-    assert len(s["pattern"]["groups"]) >= 4
+    g = s["pattern"]["groups"]
+    assert len(g) >= 4
+    for x in g:
+        assert 0.0 <= x["mean_radius"] - x["location"] < 0.02, x
+    p, _ = at("fig4_26_multiple_rings", 30.0)
+    rho = np.hypot(p[:, 0], p[:, 1])
+    for x in g:
+        if x["location"] < 2.0:
+            on = np.abs(rho - x["location"]) < 0.1
+            assert on.sum() == x["count"]
+            np.testing.assert_allclose(angular_gaps(p[on]), 2 * math.pi / x["count"],
+                                       rtol=0.05)
 
 
 def test_fig4_27_oriented_ring():
@@ -327,13 +375,24 @@ def test_fig4_30_transcritical_lines_at_8_4_0():
 
 
 def test_fig4_32_double_ring_cluster_ring():
-    """Figs. 4.31-4.32: the double ring r_o = 4.9, r_i = 2.1 (printed to 0.1) at 20 s (outer
-    within 0.05 m; inner within 0.15 m: its agents, 0.5 m apart, crowd it outwards), a
+    """Figs. 4.31-4.32: the double ring r_o = 4.9, r_i = 2.1 (printed to 0.1) at 20 s, a
     cluster at 40 s (all within 1.5 m of the origin), the ring of radius 4 m at 60 s (each
-    agent within 0.05 m)."""
+    agent within 0.05 m). The outer ring's mean within 0.05 m. The inner one is a zig-zag
+    in its plane, which the thesis does not show: its 26 agents, 0.54 m apart, are closer
+    than zigzag_spacing(1, 0.5, 2 mu = 4) = 0.61 m, the spacing its radial well holds
+    (Eq. 3.33), so their radii alternate over more than 0.3 m (2.0-2.6 m; the outer ring's
+    within 0.05 m) and their mean lies 0.1-0.2 m outside the printed 2.1."""
+    from agent.core.guarantees import zigzag_spacing
+
     inner, outer = radii(groups("fig4_32_pitchfork", 0))
     assert abs(outer - 4.9) < 0.05 + 0.05
-    assert abs(inner - 2.1) < 0.05 + 0.15
+    assert 0.1 < inner - 2.1 < 0.2
+    p, _ = at("fig4_32_pitchfork", 20.0)
+    rho = np.hypot(p[:, 0], p[:, 1])
+    ring_i, ring_o = rho[rho < 3.5], rho[rho >= 3.5]
+    assert ring_i.size == 26
+    assert 2 * math.pi * inner / 26 < zigzag_spacing(1.0, 0.5, 4.0)
+    assert np.ptp(ring_i) > 0.3 and np.ptp(ring_o) < 0.05
     p, _ = at("fig4_32_pitchfork", 40.0)
     assert np.linalg.norm(p, axis=1).max() < 1.5
     p, _ = at("fig4_32_pitchfork", 60.0)

@@ -15,6 +15,10 @@ What a user can compute *before* flying a swarm (what makes it "verifiable"):
   :func:`turning_radius` (5.24): minimum-separation estimates and their conditions, and
   :func:`x_min_static`, the separation a steady steering push achieves, and
   :func:`x_min_head_on`, 5.13 for two moving agents (two cases that 5.13 omits).
+* :func:`zigzag_stiffness`, :func:`zigzag_spacing`: how steep the steering potential must
+  be across a ring or a line for agents a given distance apart to stay on it instead of
+  buckling into a zig-zag (out of a ring's plane, or within it), which the thesis's
+  figures assume without saying so.
 
 Scale separation (Section 3.2.1) is assumed wherever the thesis assumes it: the equilibria
 and spectra are of the steering potential alone.
@@ -72,6 +76,8 @@ __all__ = [
     "x_min_head_on",
     "x_min_second_order",
     "x_min_static",
+    "zigzag_spacing",
+    "zigzag_stiffness",
 ]
 
 
@@ -524,3 +530,61 @@ def turning_radius(V_max: float, psidot_max: float) -> float:
     check_positive("V_max", V_max)
     check_positive("psidot_max", psidot_max)
     return V_max / psidot_max
+
+
+def zigzag_stiffness(Cr: float, Lr: float, s: float, Zr: float = math.inf) -> float:
+    """The stiffness k* below which agents s [m] apart in a row buckle into a zig-zag
+    across it: k* = 4 (Cr/Lr) sum over odd k (ks <= Zr) of e^(-ks/Lr) / (ks) [N/m for a
+    second-order law, 1/s for a first-order one].
+
+    k is the steering potential's curvature across the row: for a ring, alpha out of its
+    plane (Eq. 3.34) and d^2 U^S / d rho^2 within it (Eq. 3.33: -mu at the ring of mu < 0,
+    2 mu at either ring of mu > 0; 2 mu too for the Hopf limit cycle, Eq. 3.53); for the
+    line of Eq. 4.2, alpha. Agents in a straight row alternately displaced by +-z across
+    it: a pair k places apart, k odd, draws 2z apart, which lowers its repulsion (Eq.
+    2.26) by (Cr/Lr) e^(-ks/Lr) 2 z^2 / (ks); pairs with k even do not move. The straight
+    row is the equilibrium while k > k*, and the zig-zag grows when k < k* (the Hessian's
+    zig-zag eigenvalue changes sign, for first- and second-order laws alike); a ring
+    buckles in whichever direction is the softer. A ring of radius R counts as a row
+    while R is large against Lr and s (its chords are then its arcs). The sum over every
+    odd k is atanh(e^(-s/Lr)); a sensing radius Z_r cuts it at k s = Z_r.
+    """
+    check_nonnegative("Cr", Cr)
+    check_positive("Lr", Lr)
+    check_positive("s", s)
+    if math.isnan(Zr) or Zr <= 0:
+        raise ParameterError("Zr", f"must be > 0, got {Zr!r}")
+    a = s / Lr
+    if Zr / s < 1.0:
+        return 0.0
+    if Zr / s <= 100_001:  # the pairs within Z_r, one by one
+        last = int(Zr / s)
+        total = math.fsum(math.exp(-k * a) / k for k in range(1, last + 1, 2))
+    else:  # all of them, less the tail beyond Z_r (an integral: e^(-ka)/k varies slowly)
+        total = 0.5 * math.log1p(2.0 / math.expm1(a))  # atanh(e^-a)
+        if math.isfinite(Zr):
+            from scipy import special  # as in _bounded_roots
+
+            total -= 0.5 * float(special.exp1(a * (int(Zr / s) + 1)))
+    return 4.0 * (Cr / (Lr * s)) * total
+
+
+def zigzag_spacing(Cr: float, Lr: float, k: float, Zr: float = math.inf) -> float:
+    """The spacing s* [m] below which a row or ring of agents held across it by a stiffness
+    k (see :func:`zigzag_stiffness`) buckles into a zig-zag: the root of
+    ``zigzag_stiffness(Cr, Lr, s, Zr) = k``, which falls as s grows (0 when nothing
+    repels). Chapter 4's constants (Cr = 1, Lr = 0.5): 1.03 m at k = 1, 0.55 m at k = 5."""
+    check_nonnegative("Cr", Cr)
+    check_positive("Lr", Lr)
+    check_positive("k", k)
+    if Cr == 0:
+        return 0.0
+    lo, hi = 0.0, Lr
+    while zigzag_stiffness(Cr, Lr, hi, Zr) > k:
+        lo, hi = hi, 2.0 * hi
+    while hi - lo > 1e-12 * hi:  # bisection (the stiffness steps down at each k s = Z_r)
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        lo, hi = (mid, hi) if zigzag_stiffness(Cr, Lr, mid, Zr) > k else (lo, mid)
+    return hi
