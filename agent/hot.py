@@ -1,15 +1,14 @@
 """An agent's per-message path compiled: ``_agent_hot`` (C, ``agent/_hot.c``, built by
 ``pip install``; a top-level module, see ``setup.py``), called ``_hot`` here.
 
-Why: on this 2-core VM every sense message finds the caches cold (the process slept 50
-ms), and then what a message costs is how much the process touches, not how many
-instructions it runs. Measured (session 13, thread CPU time per message at 20 Hz, a
-2-neighbour ring): the Python decode 148-158 us, the pair force 125, the encode 56-66,
-against 12-16 us for one small C call; compiling the same Python with Cython changed
-nothing (the same objects touched). Two calls replace them: ``_hot.sense`` decodes a
-well-formed sense message and computes the pair force (:func:`pair_force_flat`'s
-operations, in its order), ``_hot.command`` encodes the command; the steering term and
-the law's ``command_at`` stay the Python ones (every kind, one implementation).
+Why: a 20 Hz agent sleeps 50 ms between sense messages, so every message finds the caches
+cold, and then what a message costs is how much the process touches, not how many
+instructions it runs. The Python decode, pair force and encode touch many objects (each a
+cache miss); two calls replace them: ``_hot.sense`` decodes a well-formed sense message
+and computes the pair force (:func:`pair_force_flat`'s operations, in its order),
+``_hot.command`` encodes the command. The steering term and the law's ``command_at`` stay
+the Python ones (every kind, one implementation). ``swarm bench runtime`` measures what a
+message costs the whole agent process against a raw zenoh pong (docs/benchmarks.md).
 
 The contracts stay where they are: :func:`swarm_protocol.messages.decode` decides what a
 message is (``_hot.sense`` returns None for anything not plainly right, and the agent then

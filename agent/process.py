@@ -336,8 +336,8 @@ class Agent:
             self.bus.token(k.alive("agent", self.id))
         # the hot path once now, not on the first tick (a fresh process takes about a
         # second to load the law's kernels, and its first pass through the codec and the
-        # law pages their code in: 60 agents doing that at once held up the first ticks by
-        # 0.2 s): the first heartbeat says "ready"
+        # law pages their code in: a swarm doing that at once would hold up the first
+        # ticks): the first heartbeat says "ready"
         self._warm_up(w)
         if self.hot is None and self.mav is None:  # said once: this agent runs slower
             self._log(f"the Python path for every message: {hot.why_not()}")

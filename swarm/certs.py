@@ -1,4 +1,4 @@
-"""Certificates for ``swarm up --tls`` (issue 9): a certificate authority made for the run,
+"""Certificates for ``swarm up --tls``: a certificate authority made for the run,
 the router's certificate (valid for 127.0.0.1, localhost and this host's name), and, for
 mutual TLS, one client certificate the run's processes present. ECDSA P-256, valid for a
 week, keys 0600 in RUN_DIR/tls. The ``cryptography`` package does the work (x509 and key

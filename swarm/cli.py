@@ -2,8 +2,9 @@
 configuration and calling a ``run`` that tests can call directly (STYLE.md 9).
 
 Verbs: ``sim`` (batch simulation), ``up`` (the distributed swarm: router, world, agents),
-``router``, ``world``, ``agent`` (one process each), ``bench`` (benchmarks). ``gs`` (the
-ground station) arrives with its issue.
+``router``, ``world``, ``agent`` (one process each), ``gs`` (the ground station: console,
+commands, missions, the MAVLink bridge, a viewer), ``replay`` (a flight record), ``bench``
+(benchmarks).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Fuzzing every decoder a process runs on input it did not make (issue 9).
+"""Fuzzing every decoder a process runs on input it did not make.
 
 Each target is a decoder, a few valid seeds (the canonical examples, the shipped files, real
 frames) and the errors it may raise: a one-line refusal is a rejection, anything else is a

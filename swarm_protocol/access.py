@@ -1,4 +1,4 @@
-"""Who may say what on the bus (issue 9): credentials and the router's access-control list.
+"""Who may say what on the bus: credentials and the router's access-control list.
 
 Every process authenticates to the router with a user name and password (zenoh's
 user/password authentication); the router denies by default and allows each user only its

@@ -15,8 +15,8 @@ append runs on a thread of zenoh-python's own per subscription, or with
 
 A process's one hot key (an agent's ``sense``) may come instead through a :class:`Channel`
 (``Bus.channel``), which its main thread reads itself: the transport wakes that thread and
-nothing else, where a callback costs two thread wake-ups per message (measured on this
-2-core VM: the agent's sense -> command round trip 0.57 -> 0.33 ms). A channel has no timed
+nothing else, where a callback costs two thread wake-ups per message (the sense ->
+command round trip of ``swarm bench runtime`` is mostly wake-ups). A channel has no timed
 receive, so a :class:`Waker` thread stands in for one: it wakes the main thread (an empty
 payload on the channel, from this process only) when the process's inbox has messages or
 its deadline passes.
@@ -102,8 +102,8 @@ class Channel(Protocol):
 
     def recv(self) -> bytes:
         """The next payload, waiting as long as it takes; an empty one is a :meth:`wake`
-        (no message on the bus is empty). Its key is the channel's (not read: the
-        zenoh sample's key, made a str, cost an agent 20-24 us a message, measured)."""
+        (no message on the bus is empty). Its key is the channel's (not read: making the
+        zenoh sample's key a str would cost every message)."""
         ...
 
     def wake(self) -> None:

@@ -1,7 +1,7 @@
 """The wire contract: versioned messages, a msgpack codec, strict decoding.
 
 Every message is a frozen dataclass; on the wire it is a msgpack map
-``{"v": 1, "type": <name>, <field>: <value>, ...}``. Arrays travel as
+``{"v": SCHEMA_VERSION, "type": <name>, <field>: <value>, ...}``. Arrays travel as
 ``{"shape": [...], "data": <little-endian bytes>}`` (float64, or int64 for ids), one row per
 agent as everywhere else (SI units). ``EXAMPLES`` holds one canonical instance of every
 message (a test round-trips each and feeds every decoder garbage).
@@ -63,7 +63,8 @@ __all__ = [
     "peek_tick",
 ]
 
-SCHEMA_VERSION = 2  # 2: Welcome.world_lost/world_timeout, Control "rejoin", Restart
+#: the wire schema's version: every message carries it, and a decoder refuses any other
+SCHEMA_VERSION = 2
 #: the largest message any decoder accepts [bytes] (a 10,000-agent telemetry frame is ~1 MB)
 MAX_BYTES = 8 * 1024 * 1024
 MAX_ID = 2**31 - 1
@@ -195,11 +196,10 @@ def _dec_tables(msg: str, field: str, kind: _Kind, v: Any) -> dict:
 
 #: arrays of at most this many bytes are checked value by value in Python, not by numpy:
 #: an agent decodes a few small arrays per tick, 50 ms apart, with the machine's caches
-#: cold by then, and there every distinct numpy function costs about 25 us (measured on
-#: this 2-core VM: five of them take 6 us hot and 133 us after a 50 ms sleep). Decoded
-#: flat (into Python numbers: an agent's sense message), an array of any size is: with 59
-#: neighbours (an all-to-all swarm of 60), numpy's checks made an agent's decode take 336
-#: us of CPU per message in a realtime run, most of its time (measured, session 10).
+#: cold by then, and there every distinct numpy function called costs a cache-cold call
+#: (tens of microseconds) where a Python loop over 64 values costs a few. Decoded flat
+#: (into Python numbers: an agent's sense message), an array of any size is checked in
+#: Python: there the numbers are made Python numbers anyway.
 _SMALL = 8 * 64
 _LITTLE = sys.byteorder == "little"  # the wire is little-endian; memoryview is native
 _PAYLOADS = (bytes, bytearray, memoryview)  # what decode takes (a tuple, built once)
@@ -291,10 +291,8 @@ def _fast_decoder(cls: type, flat: bool) -> Callable[[dict], Any] | None:
     decode into numpy), and :func:`decode` then takes the field-by-field path, which
     accepts or refuses it and says why. What it accepts it decodes to the same values (a
     test compares the two on generated messages and on mangled ones). A sense message is
-    decoded in one function instead of sixteen calls: on one core, where a round trip is
-    the sum of its work, the decode's share of it went from about 45 to 27 us over
-    msgpack's own, and an agent's CPU per message at 20 Hz from 633-641 to 599 us
-    (measured, session 9). None for a type with a field it does not cover (a table)."""
+    decoded in one function instead of sixteen calls (each call a cost on an agent's
+    per-message path). None for a type with a field it does not cover (a table)."""
     fields = cls.FIELDS
     if any(kind.name not in _FAST_KINDS for kind in fields.values()):
         return None
@@ -708,8 +706,8 @@ class Event(_Message):
 # codec
 
 
-#: each thread's msgpack Packer (msgpack.packb makes one per call: 117 -> 91 us for a
-#: command 10 ms after the last with the caches cold, measured; 9.2 -> 8.4 us back to back)
+#: each thread's msgpack Packer (msgpack.packb makes one per call, which costs an agent a
+#: fresh object on every command)
 _PACKERS = threading.local()
 
 
@@ -724,9 +722,9 @@ class SenseTick:
     bytes once for the tick (one numpy call each, not three per agent), and each message is
     its slices of them in the wire map. ``ids`` (N,) int, ``pos`` and ``vel`` (N, 3) [m, m/s],
     the neighbour lists CSR (``indptr`` (N+1,), ``indices`` (K,), rows of ascending ids, as
-    :func:`world.core.neighbours.neighbours_within` gives). Measured (session 15): 17.5 ->
-    4.8 us an agent back to back (100 agents, 7 neighbours each); in a 100-agent realtime
-    world, 35 -> 16 % of its main thread's samples (py-spy)."""
+    :func:`world.core.neighbours.neighbours_within` gives). A realtime world builds N of
+    them every control period on its main thread, so this is on the world's critical path
+    (``swarm bench runtime``)."""
 
     def __init__(self, tick: int, t: float, ids: NDArray[np.int64], pos: NDArray[np.float64],
                  vel: NDArray[np.float64], indptr: NDArray[np.int64],

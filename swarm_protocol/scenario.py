@@ -175,9 +175,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "speed": (NUMBER, 1.0),  # realtime: sim seconds per wall second
         "deadline": (NUMBER, 1.0),  # [s wall] lockstep: wait this long for a command
         "watchdog": (NUMBER, 0.5),  # [s sim] agent: no sense message -> failsafe
-        # [s wall] agent heartbeat period (a command counts as one): 4 per timeout. Not
-        # 0.1: an agent's waker thread looks at its deadline twice a period, and each look
-        # cost ~70 us of CPU on the 2-core VM, ~7 % of what a 20 Hz agent costs (session 14)
+        # [s wall] agent heartbeat period (a command counts as one): 4 per timeout. An
+        # agent's waker thread looks at its deadline twice a period, each look a wake-up
+        # of the process, so a shorter period costs every agent CPU (swarm bench runtime)
         "heartbeat": (NUMBER, 0.25),
         "heartbeat_timeout": (NUMBER, 1.0),  # [s wall] world: silent this long -> failed
         "join_timeout": (NUMBER, 60.0),  # [s wall] world: wait for the agents to join

@@ -187,16 +187,15 @@ class ZenohBus:
         instead, for a process with many subscriptions that each take a message a tick (the
         world: four per agent). What deliver does there is safe there: an append to an
         inbox, no zenoh call, no wait but for the GIL, which every blocking call of
-        zenoh-python releases (and :meth:`close` undeclares with it released). Measured
-        (session 14, 80 agents at 20 Hz): the world's CPU 0.41 -> 0.36 cores, its 326
-        threads 9."""
+        zenoh-python releases (and :meth:`close` undeclares with it released). A world of
+        N agents then runs a handful of threads, not 4 N (``swarm bench runtime``)."""
         return zenoh.handlers.Callback(deliver, indirect=not self.direct)
 
     def subscribe(self, key_expr: str, inbox: Inbox) -> None:
         if "*" in key_expr:
             def deliver(sample: zenoh.Sample) -> None:
                 inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
-        else:  # its one key (not the sample's made a str: 20-24 us cold, measured)
+        else:  # its one key (making the sample's key a str costs every message)
             def deliver(sample: zenoh.Sample) -> None:
                 inbox.put((key_expr, sample.payload.to_bytes()))
 

@@ -1,4 +1,4 @@
-"""compose.yaml (issue 8, deliverable 3). There is no container engine here, so the file is
+"""compose.yaml. There is no container engine here, so the file is
 checked against the Compose Specification's JSON schema (as check-jsonschema vendors it),
 and every `swarm` command in it is parsed by the CLI the native launcher runs."""
 

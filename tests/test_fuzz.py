@@ -1,4 +1,4 @@
-"""Fuzz (issue 9): every decoder of every process, 1,000 random and mutated inputs each
+"""Fuzz: every decoder of every process, 1,000 random and mutated inputs each
 (seeded, so a failure is repeatable); `swarm bench fuzz` runs 100,000 each. A decoder may
 accept an input or refuse it with its one-line error; any other exception is a crash, and
 there must be none. Each target's seeds are valid (so the mutations start from inputs that
@@ -37,9 +37,9 @@ def test_a_thousand_inputs_no_crash_every_refusal_counted(name):
     ("integration.dt=inf", "integration.dt"),
 ])
 def test_what_the_fuzzer_found_an_infinite_ratio_of_time_steps_is_one_line(override, key):
-    """`swarm bench fuzz` (100,000 scenario inputs, seed 0) found one crash: a control
-    period over an integration step that overflows (OverflowError in round()). Now it is
-    the scenario's one-line error naming the key."""
+    """A control period over an integration step whose ratio overflows (an input of `swarm
+    bench fuzz`'s scenario target, seed 0) is the scenario's one-line error naming the key,
+    not an OverflowError from round()."""
     import scenarios
     from swarm_protocol.scenario import ScenarioError, load_scenario
 

@@ -1,4 +1,4 @@
-"""Past one machine (issue 8): agents on their own hosts join a swarm whose router and
+"""Past one machine: agents on their own hosts join a swarm whose router and
 world run on another. Here the hosts are Linux network namespaces, each with its own
 address, joined to the world's namespace by a veth pair (as root, as CI runs; skipped, with
 the reason, where namespaces cannot be made). Realtime clock: a cut link is a wall-clock

@@ -1,4 +1,4 @@
-"""`swarm up` as the main job, and fault injection (issue 8): the demo, the console on the
+"""`swarm up` as the main job, and fault injection: the demo, the console on the
 terminal, the fault schedule and the console's faults, on real processes and a real zenoh
 router on 127.0.0.1, lockstep unless said.
 

@@ -1,4 +1,4 @@
-"""MAVLink 2 for the UAVs (issue 6, deliverable 5; DESIGN.md section 7): real pymavlink
+"""MAVLink 2 for the UAVs (DESIGN.md section 7): real pymavlink
 bytes throughout. The adapter's frames and its refusals, the autopilot's command protocol,
 the bridge on real UDP sockets, and the whole swarm (`swarm up`, real processes, a real
 zenoh router) watched and flown by an independent pymavlink client in its own process."""

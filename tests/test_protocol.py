@@ -374,12 +374,12 @@ def test_keys_are_versioned_and_validated():
     assert id_from_key(k.cmd(7), "agent") == "7"
     assert k.alive("agent", 3) == "swarm/v1/alpha/alive/agent/3"
     with pytest.raises(ValueError, match="swarm name"):
-        Keys("a/b")
+        Keys("one/two")
 
 
 @pytest.mark.parametrize(("expr", "key", "match"), [
-    ("a/*/c", "a/b/c", True), ("a/*/c", "a/b/x/c", False), ("a/**", "a/b/c", True),
-    ("a/**/c", "a/c", True), ("a/**/c", "a/x/y/c", True), ("a/b", "a/b/c", False),
+    ("p/*/r", "p/q/r", True), ("p/*/r", "p/q/x/r", False), ("p/**", "p/q/r", True),
+    ("p/**/r", "p/r", True), ("p/**/r", "p/x/y/r", True), ("p/q", "p/q/r", False),
 ])
 def test_memory_bus_matches_keys_as_zenoh_does(expr, key, match):
     assert key_matches(expr, key) is match

@@ -1,4 +1,4 @@
-"""The flight record (issue 7, deliverables 2-3): framed msgpack with checksums, flushed at
+"""The flight record: framed msgpack with checksums, flushed at
 least every half second; read back up to its last whole frame; `swarm replay`."""
 
 from __future__ import annotations

@@ -75,8 +75,8 @@ def test_a_realtime_world_rehearses_every_agent_before_its_clock_starts():
 def test_a_world_of_its_own_freezes_what_lives_as_long_as_the_run():
     """``freeze_gc`` (`swarm world` sets it): the objects there when the clock starts are
     frozen out of the garbage collector's sight, so no full collection walks them mid-run
-    (a 100-agent realtime world paused 35-88 ms for one); a world sharing its process (as
-    here, over the memory bus) leaves the collector alone unless told."""
+    (at 100 agents such a pause is longer than a control period); a world sharing its
+    process (as here, over the memory bus) leaves the collector alone unless told."""
     import gc
 
     gc.unfreeze()
@@ -211,8 +211,8 @@ def test_a_realtime_segment_ends_at_its_wall_time_and_takes_its_last_commands_th
     """simulate tells its command source that the segment is integrated to its end (once,
     at t_end; not when the source interrupts it), and the world's source, realtime, then
     pumps the bus until that time on the wall clock: the last tick's commands are taken as
-    they come, not after the stage's metrics (which counted that work into their loop
-    latency: 150-200 ms at the last tick of a 40-agent run, against 20-40 ms elsewhere).
+    they come, not after the stage's metrics (which would count that work into their loop
+    latency).
     Lockstep: nothing to wait for (the tick already waited for its commands)."""
     from types import SimpleNamespace
 
@@ -284,8 +284,8 @@ def test_the_world_imports_what_a_stage_end_needs_before_its_clock_starts():
     so a realtime run does not stall at its first stage's end; and it compiles the
     command's one-pass decoder (messages.fast_decoder), not the first tick; and it loads
     the cell list the run's collision search takes (agents within safety.d_collision),
-    which a swarm sensing everyone (Z_r = inf) used nowhere else: numba loaded it at the
-    first close pair, 13-20 ms of a 100-agent realtime world's tick. In a fresh
+    which a swarm sensing everyone (Z_r = inf) uses nowhere else (numba would load it at
+    the first close pair, in the middle of a tick). In a fresh
     interpreter: none done by loading the world, all three by its warm-up."""
     import subprocess
     import sys

@@ -1,4 +1,4 @@
-"""Only the ground station commands the swarm (issue 9): `swarm up` turns on user/password
+"""Only the ground station commands the swarm: `swarm up` turns on user/password
 authentication and a default-deny access-control list (zenoh's, applied by the router), and
 a rogue process on the same machine tries what it can (tests/rogue.py). Real processes, a
 real router on 127.0.0.1, lockstep: a rogue that changed anything would change the final

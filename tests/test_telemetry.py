@@ -1,4 +1,4 @@
-"""Telemetry in rerun (issue 7, deliverable 1): recordings saved with --rrd by a
+"""Telemetry in rerun: recordings saved with --rrd by a
 distributed run, the batch simulator and a replay, read back with rerun's own reader."""
 
 from __future__ import annotations

@@ -102,8 +102,8 @@ from world.core.orders import plan_formation
 Array = NDArray[np.float64]
 _SAMPLES = 200_000  # latency samples kept per run
 #: [s] realtime: how long before a packet falls due the world stops sleeping and polls
-#: the clock: a timed wait wakes up to 1.3 ms late (p99, measured on this VM), unless the
-#: world runs at a real-time priority (SPIN_RT; see realtime_priority)
+#: the clock: at an ordinary priority a timed wait can wake a millisecond or more late,
+#: at a real-time priority it wakes on time (SPIN_RT; see realtime_priority)
 SPIN, SPIN_RT = 2e-3, 5e-4
 CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
 #: realtime: before its clock starts the world sends each agent one sense message of this
@@ -113,10 +113,9 @@ REHEARSAL_TICK = -1
 REHEARSAL_WAIT = 2.0
 #: [s wall] realtime: the start's clock message goes out this long before tick 0's sense
 #: messages, its time that much before the start (an agent's watchdog runs from when the
-#: start falls due). Each agent takes it through its inbox and waker thread: sent with the
-#: sense messages, it doubled every agent's work at tick 0, whose loop p50 read 39-44 ms
-#: against 21-28 at the ticks after (100 agents, measured); 30 ms ahead, tick 0 reads as
-#: the ticks after it
+#: start falls due). Each agent takes it through its inbox and waker thread: sent with
+#: tick 0's sense messages it would double every agent's work at the tick with the
+#: largest burst; 30 ms ahead, it is handled before that burst comes
 START_LEAD = 0.03
 STATUS_DT = 0.5  # [s wall] the status for ground stations goes out this often
 RTO_MIN, RTO_MAX = 0.005, 1.0  # [s wall] bounds of the adaptive re-send timeout
@@ -163,8 +162,8 @@ class WorldConfig:
     #: a process of its own (``swarm world``): what exists when the clock starts (the
     #: modules, the kernels, the agents' records) lives as long as the run, so it is frozen
     #: out of the garbage collector's sight (gc.freeze), and no full collection stops the
-    #: clocked loop to walk it: a 100-agent realtime world paused for one in each
-    #: 20 s run (35-88 ms, four runs, measured), none in two with the freeze
+    #: clocked loop to walk it (at 100 agents one such collection takes tens of ms, longer
+    #: than a control period)
     freeze_gc: bool = False
     #: the SCHED_FIFO priority the process runs at (realtime_priority; 0: ordinary)
     rt_priority: int = 0
@@ -386,7 +385,7 @@ class World:
                 if payload:
                     self.token_lost.pop(a, None)
                 elif a in self.agents and self.agents[a].live and a not in self.failed:
-                    self.token_lost.setdefault(a, self.clock())  # confirmed in _liveness
+                    self.token_lost.setdefault(a, self.clock())  # confirmed in _confirm_tokens
             return
         if key == self.keys.gs_cmd:
             self._on_order(payload)
@@ -544,8 +543,8 @@ class World:
         self.agents[agent_id] = _Agent(j.nonce, j.pid, j.host, self.clock(),
                                        formation=self.formation)
         self.by_nonce[j.nonce] = agent_id
-        # its links made now, off the clock: each seeds a generator (made at first use,
-        # 100 of them took 8 ms of a 100-agent realtime run's first tick, profiled)
+        # its links made now, off the clock: each seeds a generator, which at first use
+        # would cost the first tick a few milliseconds per hundred agents
         for direction in (DOWN, UP, CMD_DOWN, CMD_UP):
             self.net.link(direction, agent_id)
         if self.autopilots is not None:
@@ -605,8 +604,7 @@ class World:
         closest_pair(pos)
         # the run's collision search (swarm.run: agents within safety.d_collision) takes
         # the cell list, which a swarm that senses everyone (Z_r = inf) loads nowhere else:
-        # at the first close pair, 13-20 ms of a 100-agent realtime world's tick 6 went
-        # to numba loading it (profiled: the late tick of every such run)
+        # numba loading it at the first close pair would make that tick late
         if self.sc["safety"]["d_collision"] > 0:
             neighbours_within(pos, self.sc["safety"]["d_collision"])
         self.model.hold(0.0, x, u, self.mparams.vector(), self.sc["integration"]["dt"], 1)
@@ -666,13 +664,10 @@ class World:
         agent (the state at the start, out of band: no impairment), and a wait until each
         has answered (its command is dropped) or REHEARSAL_WAIT has passed. The first
         message on each agent's keys costs the router a route and, with access control,
-        a policy check; 80 agents doing that at once made the run's first tick 250-310 ms
-        late (measured, floor agents): now it is done before tick 0 falls due. The clock's
-        key first, with a tick of REHEARSAL_TICK: its first message costs the router a
-        route to every agent, and what the world puts next waits behind it on the one
-        link (with the start tick the first, a 100-agent run's tick-0 sense messages
-        reached their agents 120-260 ms late, its first second's loop p50 over 56 ms
-        in six runs of seven; with it here, 34 ms at tick 0 in two, measured). An agent
+        a policy check, which for a whole swarm at once would make the first tick late by
+        hundreds of milliseconds: it is done before tick 0 falls due. The clock's key
+        first, with a tick of REHEARSAL_TICK: its first message costs the router a route to
+        every agent, and what the world puts next waits behind it on the one link. An agent
         takes any tick for the start of its wall-clock watchdog: it is re-armed at the real
         one."""
         self.bus.put(self.keys.tick, encode(Tick(tick=REHEARSAL_TICK, t=self.t)))
@@ -1297,8 +1292,8 @@ class _Source:
                 return
             nxt = w.down.next_arrival()
             wake = target if nxt is None else min(target, self._wall(nxt))
-            # sleep until SPIN before the due time, then poll: a timed wait here wakes up
-            # to 1.3 ms late (p99, measured on this VM), the poll within microseconds
+            # sleep until SPIN before the due time, then poll: a timed wait here can wake a
+            # millisecond late at an ordinary priority, the poll within microseconds
             spin = SPIN_RT if w.cfg.rt_priority else SPIN
             if wake - now > spin:
                 w.pump(wake - now - spin)
@@ -1490,11 +1485,10 @@ def realtime_priority(priority: int) -> tuple[int, str]:
     threads it starts from now on (zenoh's, when it opens the session next); returns the
     priority in effect (0: none) and one line for the log. A realtime world's packets leave
     when they fall due only if the threads each packet wakes (the router's, the agents')
-    do not take its core between the puts of a tick's burst: at an ordinary priority
-    (nice -10 too; the world alone on a core: p99 1.15 ms) the last of ten packets left up
-    to 4.9 ms late (10 agents at 20 Hz, 50 ms latency: p99 2.5-3.6 ms in six runs of
-    seven, 0.30 in one); at SCHED_FIFO 10, p99 0.21-0.32 ms in six runs (session 15,
-    measured). It needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of ``priority``; without
+    do not take its core between the puts of a tick's burst; at an ordinary priority they
+    do, and the last packets of a burst leave milliseconds late (``swarm bench runtime``
+    measures both: ``latency_error_p99_ms`` and ``latency_error_p99_ms_ordinary``). It
+    needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of ``priority``; without
     it the world runs on at its ordinary priority and says so."""
     if priority == 0:
         return 0, "ordinary priority (--rt-priority 0)"

@@ -136,7 +136,7 @@ def bench_forces(ns=(100, 1_000, 10_000, 100_000), neighbours: float = 20.0,
 
 
 def table(result: dict) -> str:
-    """The README's markdown table of a result."""
+    """A markdown table of a result (docs/benchmarks.md)."""
     lines = [
         "| case | N | pairs/s (ours) | pairs/s (numpy) | speed-up | ns per agent-step |",
         "|---|---:|---:|---:|---:|---:|",

@@ -242,11 +242,10 @@ def bench_rtt(n: int = 2000, n_paced: int = 250, n_cpu: int = 400) -> dict[str, 
 def bench_rtt_one_core(cpu: int = 0, **sizes: int) -> dict[str, Any]:
     """:func:`bench_rtt` with every process of it (this benchmark's own, with the router in
     it, the agent, the pong, the echo) on one core, ``cpu``: the round trip is then the
-    sum of the CPU work on its path, and the ratio is that of the work (measured on this
-    2-core VM: a raw zenoh round trip takes 0.16 ms on one core and 0.2-1.5 ms spread over
-    both, by how long the hypervisor takes to wake the other, idle, virtual CPU at each
-    hand-over). Run in a fresh interpreter: zenoh's runtime threads take the affinity of
-    the thread that starts them, once per process."""
+    sum of the CPU work on its path, and the ratio is that of the work (spread over two
+    virtual CPUs a round trip also waits for the hypervisor to wake the other, idle one at
+    each hand-over, which varies by machine and hour). Run in a fresh interpreter: zenoh's
+    runtime threads take the affinity of the thread that starts them, once per process."""
     code = (f"import json, os, sys; os.sched_setaffinity(0, {{{cpu:d}}}); "
             "from swarm.bench.runtime import bench_rtt; "
             "print(json.dumps(bench_rtt(**json.loads(sys.argv[1]))))")
@@ -344,8 +343,7 @@ def _sweep(ns, run) -> dict[str, Any]:
 def _from(ns, best: int) -> list[int]:
     """The sizes of ``ns`` (ascending) from the largest one below ``best`` on (all if
     none is below): a baseline tried from just under the size the one before it reached,
-    so that one spell of the machine at that size does not read as 0 (session 13: the
-    floor, which now does about an agent's work, failed at the agents' 80 once)."""
+    so that one slow spell of the machine at the first size tried does not read as 0."""
     below = [n for n in ns if n < best]
     start = below[-1] if below else ns[0]
     return [n for n in ns if n >= start]

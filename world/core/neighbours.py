@@ -156,7 +156,7 @@ def neighbours_within(pos: NDArray[np.float64], Zr: float) -> Neighbours:
     if n == 0:
         return Neighbours(np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
     if not math.isfinite(Zr):  # row i: every j != i, ascending (one call, not N: a
-        # realtime world asks this every tick; 100 np.delete calls took 0.3 ms hot)
+        # realtime world asks this every tick)
         indices = np.nonzero(~np.eye(n, dtype=bool))[1].astype(np.int64, copy=False)
         return Neighbours(np.arange(n + 1, dtype=np.int64) * (n - 1), indices)
     # cubes a hair larger than Z_r, so that rounding in floor((x - lo) / side) can never put
