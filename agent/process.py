@@ -94,15 +94,14 @@ class WorldLost(RunFailure):
 
 _REJOIN = "rejoin"  # _dispatch: the world took this agent for hung; join again
 #: [s wall] the world's token gone this long with the same router there all along (a
-#: restarted router has a new id: Bus.routers): the world is lost. 0.5: a loaded session
-#: was seen to count a SIGKILLed router as there 0.1 s after the world's token (which the
-#: router took with it) had gone. The watchdog's failsafe comes meanwhile anyway.
+#: restarted router has a new id: Bus.routers): the world is lost. 0.5: on a loaded machine
+#: a session can count a SIGKILLed router as there for a moment after the world's token
+#: (which the router took with it) has gone. The watchdog's failsafe comes meanwhile anyway.
 TOKEN_CONFIRM = 0.5
 #: [s wall] the router came back (a new id) while the world's token was gone: the world's
 #: session reconnects on its own, retrying every 0.1-1 s (zenoh_bus: connect/retry), and
-#: its token is waited for this long after. Without it, agents whose sessions had found the
-#: restarted router before the world's had took the restart for their world's loss (a CI run
-#: and 4 of 12 loaded runs of bench launch's router restart: agents lost)
+#: its token is waited for this long after. Without it, an agent whose session finds the
+#: restarted router before the world's does would take the restart for its world's loss
 RECONNECT_WAIT = 2.0
 
 

@@ -308,7 +308,7 @@ def _up_parser(sub) -> None:
                        "on a terminal, the ground station's console with live telemetry; "
                        "run SCENARIO to t_end (or until quit), stop everything, print the "
                        "result. Without SCENARIO: the demo (double ring -> cluster -> ring "
-                       "-> rotating ring, 30 agents, realtime).")
+                       "-> rotating ring, 20 agents, realtime).")
     p.add_argument("scenario", nargs="?", default=DEMO_SCENARIO, metavar="SCENARIO")
     _scenario_args(p)
     p.add_argument("--headless", action="store_true",

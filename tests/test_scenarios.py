@@ -270,7 +270,7 @@ def test_fig4_22_the_ring_leaves_its_plane_where_the_zigzag_criterion_says():
     assert _max_z("fig4_22_hopf_ring", ["steering.alpha=3.0"]) < 0.01
 
 
-def test_fig4_14s_ring_buckles_out_of_its_plane_below_the_zigzag_spacing():
+def test_a_ring_buckles_out_of_its_plane_below_the_zigzag_spacing():
     """A ring held in its plane by alpha z^2 / 2 leaves it in a zig-zag when its agents are
     closer than zigzag_spacing(Cr, Lr, alpha): 1.03 m for chapter 4's constants and
     alpha = 1. Fig. 4.14's swarm with alpha = 1 on a ring of r = 5 m for 150 s: 25 agents

@@ -123,8 +123,8 @@ RTO_GAIN = 2.0  # the re-send timeout in smoothed round trips
 ACK_QUIET = 0.01  # [s wall] no acknowledgement for this long: the missing ones are lost
 #: [s wall] a liveliness token gone this long, with the router still there, is a dead
 #: process (a router that went away takes every token with it: that is no agent's failure).
-#: 0.3: a loaded session was seen to count a SIGKILLed router as there 0.1 s after the
-#: tokens it took had gone (a CI run: agents taken for failed during a router restart)
+#: 0.3: on a loaded machine a session can count a SIGKILLed router as there for a moment
+#: after the tokens it took have gone
 TOKEN_CONFIRM = 0.3
 LINK_CHECK = 0.1  # [s wall] how often the world asks whether its router is there
 NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")

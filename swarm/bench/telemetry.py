@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -38,11 +39,18 @@ def _scenario(n: int, t_end: float):
                           f"agents.spread={spread:.3f}"])
 
 
-def bench_ticks(n: int, t_end: float = 20.0, repeats: int = 3) -> dict[str, Any]:
+def bench_ticks(n: int, t_end: float = 20.0, repeats: int = 3, budget: float = 3.0
+                ) -> dict[str, Any]:
+    """At least ``repeats`` interleaved pairs of runs, more where one run is short: each
+    side gets about ``budget`` wall seconds, so that a short tick is timed as well as a
+    long one."""
     from swarm.viewer import SwarmView
 
     sc = _scenario(n, t_end)
     run_scenario(sc)  # warm: the kernels compile once
+    t0 = time.perf_counter()
+    run_scenario(sc)
+    repeats = max(repeats, math.ceil(budget / max(time.perf_counter() - t0, 1e-3)))
     off, on = [], []
     with tempfile.TemporaryDirectory() as d:
         for k in range(repeats):
@@ -58,7 +66,7 @@ def bench_ticks(n: int, t_end: float = 20.0, repeats: int = 3) -> dict[str, Any]
     a, b = float(np.median(off)), float(np.median(on))
     return {"n": n, "ticks": ticks, "tick_ms_off": 1e3 * a / ticks,
             "tick_ms_on": 1e3 * b / ticks, "overhead": b / a - 1.0,
-            "samples": len(res.t)}
+            "samples": len(res.t), "repeats": repeats}
 
 
 def bench_world(n: int = 100, t_end: float = 10.0, repeats: int = 2) -> dict[str, Any]:
@@ -110,7 +118,8 @@ def bench_recorder(n: int = 1000, frames: int = 2000, tick_ms: float | None = No
 def bench_telemetry(quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {"what": "telemetry"}
     ns = (100,) if quick else (100, 1000)
-    out["ticks"] = [bench_ticks(n, t_end=5.0 if quick else 20.0, repeats=1 if quick else 3)
+    out["ticks"] = [bench_ticks(n, t_end=5.0 if quick else 20.0, repeats=1 if quick else 3,
+                                budget=0.0 if quick else 3.0)
                     for n in ns]
     out["overhead_max"] = max(t["overhead"] for t in out["ticks"])
     if not quick:
