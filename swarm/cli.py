@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from swarm.sinks import add_sink_args, sinks_from_args
+from swarm.supervise import die_with_launcher
 from swarm_protocol.scenario import ScenarioError
 from swarm_protocol.validate import ParameterError, RunFailure
 
@@ -169,14 +170,31 @@ def _router_parser(sub) -> None:
     p.add_argument("--tls-cert", metavar="FILE", default=None, help="TLS: the router's")
     p.add_argument("--tls-key", metavar="FILE", default=None, help="TLS: the router's key")
     p.add_argument("--mtls", action="store_true", help="clients must present certificates")
+    p.add_argument("--max-message", type=_byte_count, default=None, metavar="BYTES",
+                   help="drop any message larger than this (e.g. 1MiB, 4MB, 65536; "
+                   "default 1MiB)")
     p.set_defaults(func=_router_main)
+
+
+_UNITS = {"": 1, "B": 1, "KB": 10**3, "MB": 10**6, "KIB": 1 << 10, "MIB": 1 << 20}
+
+
+def _byte_count(text: str) -> int:
+    """A size such as 65536, 512KiB or 1MiB [bytes] (argparse type: one-line error)."""
+    import re
+
+    m = re.fullmatch(r"\s*([0-9]+)\s*([A-Za-z]*)\s*", text)
+    if m is None or m.group(2).upper() not in _UNITS or int(m.group(1)) < 1:
+        raise argparse.ArgumentTypeError(
+            f"{text[:200]!r}: not a size (a whole number of bytes, KB, MB, KiB or MiB)")
+    return int(m.group(1)) * _UNITS[m.group(2).upper()]
 
 
 def _router_main(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from swarm_protocol.zenoh_bus import Auth, open_router
+    from swarm_protocol.zenoh_bus import MAX_MESSAGE, Auth, open_router
 
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -191,7 +209,7 @@ def _router_main(args: argparse.Namespace) -> int:
                 raise ParameterError("--acl", f"{args.acl}: {exc}") from None
         auth = Auth(users=args.users, acl=acl, ca=args.tls_ca, cert=args.tls_cert,
                     key=args.tls_key, mtls=args.mtls)
-    session = open_router(args.listen, args.connect, auth)
+    session = open_router(args.listen, args.connect, auth, args.max_message or MAX_MESSAGE)
     print(f"swarm router: listening on {args.listen}", file=sys.stderr, flush=True)
     try:
         stop.wait()
@@ -551,6 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; a user mistake gives one line and exit 2."""
+    die_with_launcher()  # started by `swarm up`: end with it, however it ends
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -11,13 +11,13 @@ crashes (with their inputs) and the slowest input [ms].
 
 Targets: every bus message type (``swarm_protocol.messages.decode``), an agent's compiled
 sense decoder (``agent.hot.sense``: what it accepts must be what ``decode`` accepts, with the
-same values), scenario files
-(``parse_scenario``), mission files (``parse_mission``), console lines
-(``ground_station.core.commands.parse``), flight records (``parse_record``), and MAVLink 2
-as the processes take it: the ground station's and bridge's parser (``Endpoint.parse``,
-which reports bad frames and never raises), a UAV autopilot's guidance frames
-(``Autopilots.guidance``) and the ground station's frames to a vehicle
-(``Autopilots.on_down``).
+same values), scenario files (``parse_scenario``), mission files (``parse_mission``),
+console lines (``ground_station.core.commands.parse``), flight records as ``swarm replay``
+reads them (``parse_record``, the summary and ``--json``; each frame's checksum made right
+again, so that a mutation reaches the frame's fields), and MAVLink 2 as the processes take
+it: the ground station's and bridge's parser (``Endpoint.parse``, which reports bad frames
+and never raises), a UAV autopilot's guidance frames (``Autopilots.guidance``) and the
+ground station's frames to a vehicle (``Autopilots.on_down``).
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ def targets() -> list[Target]:
     from swarm_protocol.keys import Keys
     from swarm_protocol.mavlink import COMPANION, GCS_COMP, GCS_SYSID, Endpoint, mav2, sysid
     from swarm_protocol.messages import EXAMPLES, MESSAGES, DecodeError, decode, encode
-    from swarm_protocol.record import MAGIC, RecordError, RecordWriter, parse_record
+    from swarm_protocol.record import MAGIC, RecordError, RecordWriter
     from swarm_protocol.scenario import ScenarioError, parse_scenario
     from swarm_protocol.validate import ParameterError
     from world.autopilot import Autopilots
@@ -166,14 +166,18 @@ def targets() -> list[Target]:
 
     with tempfile.TemporaryDirectory() as tmp:
         w = RecordWriter(Path(tmp) / "r.rec")
-        w.append("header", scenario="fuzz", model="point_mass")
+        w.append("header", scenario="fuzz", source="fuzz.toml", model="point_mass",
+                 data={"": {"t_end": 1.0, "reproduces": "-"}})
         for k in range(3):
-            w.append("tick", t=0.1 * k, ids=np.arange(3), pos=np.zeros((3, 3)))
+            w.append("tick", t=0.1 * k, tick=k, ids=np.arange(3), x=np.zeros((3, 6)),
+                     pos=np.zeros((3, 3)), vel=np.zeros((3, 3)), u=np.zeros((3, 3)),
+                     formation=0)
         w.append("event", t=0.2, event="join", agent=1, text="x")
         w.append("result", json={"n": 3})
         w.close()
         rec = (Path(tmp) / "r.rec").read_bytes()
-    out.append(Target("flight_record", parse_record, [rec, MAGIC], (RecordError,)))
+    head = len(MAGIC) + 8 + int.from_bytes(rec[len(MAGIC):len(MAGIC) + 4], "little")
+    out.append(Target("flight_record", _replay, [rec, rec[:head]], (RecordError,)))
     gcs = Endpoint(GCS_SYSID, GCS_COMP)
     companion = Endpoint(sysid(0), COMPANION)
     frames = [companion.setpoint(1.0, sysid(0), [3.0, 1.0, 0.0, 0.5]),
@@ -191,6 +195,31 @@ def targets() -> list[Target]:
                       lambda b: pilots.on_down(0, b, origin, np.array([12.0, 0.0, 0.0])),
                       frames, ()))
     return out
+
+
+def _replay(data: bytes) -> Any:
+    """``swarm replay``'s reading of a record (the summary and ``--json``) after each whole
+    frame's checksum is made right again, so that a mutation reaches the frame's decoding
+    and its fields (a wrong checksum alone is the first refusal)."""
+    import json
+    import struct
+    import zlib
+
+    from swarm.replay import _jsonable, record_json, summary
+    from swarm_protocol.record import MAGIC, RecordError, parse_record
+
+    buf, at = bytearray(data), len(MAGIC)
+    while at + 8 <= len(buf):
+        (n,) = struct.unpack_from("<I", buf, at)
+        if at + 8 + n > len(buf):
+            break
+        struct.pack_into("<I", buf, at + 4, zlib.crc32(bytes(buf[at + 8:at + 8 + n])))
+        at += 8 + n
+    rec = parse_record(bytes(buf))
+    if rec.header is None:
+        raise RecordError(rec.stopped or "no header frame")
+    summary(rec)
+    return json.dumps(record_json(rec), default=_jsonable)
 
 
 def _no_raise(fn: Callable[[Any], Any], x: Any) -> Any:

@@ -15,18 +15,39 @@ import math
 import sys
 from typing import Any
 
+import numpy as np
+
 from swarm.run import RunResult
 from swarm.sinks import Sinks
 from swarm_protocol.record import Record, RecordError, read_record
 from swarm_protocol.scenario import Scenario, stages
 from world.core.neighbours import closest_pair
 
-__all__ = ["record_json", "record_result", "replay_main"]
+__all__ = ["record_json", "record_result", "replay_main", "summary"]
 
 
 def _scenario(rec: Record) -> Scenario:
     h = rec.header
     return Scenario(h["scenario"], h["source"], h["data"], {})
+
+
+def _stages(rec: Record) -> list:
+    """The schedule of the record's scenario; RecordError if its header's tables are not
+    a scenario's (a record this version did not write)."""
+    try:
+        return stages(_scenario(rec))
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        raise RecordError(f"{rec.path}: the header's tables are not a scenario's "
+                          f"({type(exc).__name__}: {str(exc)[:200]})") from None
+
+
+def _jsonable(v: Any) -> Any:
+    """What json.dump cannot write itself: an event's arrays and bytes."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, bytes):
+        return v.hex()
+    raise TypeError(f"{type(v).__name__} is not JSON")
 
 
 def record_json(rec: Record) -> dict[str, Any]:
@@ -36,7 +57,7 @@ def record_json(rec: Record) -> dict[str, Any]:
     sc = _scenario(rec)
     last = rec.ticks[-1] if rec.ticks else None
     return {
-        "scenario": sc.name, "reproduces": sc[""]["reproduces"], "complete": False,
+        "scenario": sc.name, "reproduces": sc[""].get("reproduces"), "complete": False,
         "stopped": rec.stopped or "the record ends before the run did (no result frame)",
         "n": int(last["ids"].size) if last else 0, "t_end": sc.t_end,
         "t_reached": float(last["t"]) if last else None,
@@ -60,7 +81,7 @@ def record_result(rec: Record, max_samples: int = 2000) -> RunResult:
     else:  # what the scenario's schedule says, up to where the record stops
         t_last = float(rec.ticks[-1]["t"])
         st = [{"t0": s.t0, "t1": min(s.t1, t_last), "steering": dict(s.tables["steering"]),
-               "pattern": None} for s in stages(sc) if s.t0 <= t_last]
+               "pattern": None} for s in _stages(rec) if s.t0 <= t_last]
     last = rec.ticks[-1]
     return RunResult(
         scenario=sc, t=[float(k["t"]) for k in ticks], positions=[k["pos"] for k in ticks],
@@ -73,8 +94,7 @@ def record_result(rec: Record, max_samples: int = 2000) -> RunResult:
 def replay_to(view, rec: Record) -> None:
     """The record into a rerun view (:class:`swarm.viewer.SwarmView`): every tick, the
     law of each stage, the events, the stages' certificates."""
-    sc = _scenario(rec)
-    st = stages(sc)
+    st = _stages(rec)
     k = 0
     events = sorted(rec.events, key=lambda e: e["t"])
     e = 0
@@ -102,27 +122,36 @@ def replay_main(path: str, as_json: bool, plot: str | None, sinks: Sinks | None 
         raise RecordError(rec.stopped or f"{path}: no header frame")
     if rec.stopped:
         print(f"swarm replay: {rec.stopped}", file=sys.stderr)
-    if sinks is not None and sinks.active:
-        from swarm.viewer import SwarmView
+    try:
+        if sinks is not None and sinks.active:
+            from swarm.viewer import SwarmView
 
-        view = SwarmView(sinks, f"{rec.header['scenario']} (replay)")
-        try:
-            replay_to(view, rec)
-        finally:
-            view.close()
-        view.serve_until_interrupted()
-    if plot:
-        from swarm.plot import plot_run
+            view = SwarmView(sinks, f"{rec.header['scenario']} (replay)")
+            try:
+                replay_to(view, rec)
+            finally:
+                view.close()
+            view.serve_until_interrupted()
+        if plot:
+            from swarm.plot import plot_run
 
-        plot_run(record_result(rec), plot)
-        print(f"swarm replay: {plot}", file=sys.stderr)
+            plot_run(record_result(rec), plot)
+            print(f"swarm replay: {plot}", file=sys.stderr)
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        # whole frames of the right kinds whose contents this version did not write
+        raise RecordError(f"{path}: a frame's contents cannot be drawn "
+                          f"({type(exc).__name__}: {str(exc)[:200]})") from None
     if as_json:
-        json.dump(record_json(rec), sys.stdout)
+        json.dump(record_json(rec), sys.stdout, default=_jsonable)
         sys.stdout.write("\n")
     elif not plot and not (sinks is not None and sinks.active):
-        n = len(rec.ticks)
-        t = f"t = {rec.ticks[0]['t']:g} ... {rec.ticks[-1]['t']:g} s" if n else "no ticks"
-        print(f"{rec.header['scenario']}: {rec.frames} frames, {n} ticks ({t}), "
-              f"{len(rec.events)} events, {'complete' if rec.complete else 'incomplete'}")
+        print(summary(rec))
     return 0
 
+
+def summary(rec: Record) -> str:
+    """One line: the scenario, frames, ticks and their span, events, complete or not."""
+    n = len(rec.ticks)
+    t = f"t = {rec.ticks[0]['t']:g} ... {rec.ticks[-1]['t']:g} s" if n else "no ticks"
+    return (f"{rec.header['scenario']}: {rec.frames} frames, {n} ticks ({t}), "
+            f"{len(rec.events)} events, {'complete' if rec.complete else 'incomplete'}")

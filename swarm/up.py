@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm.sinks import Sinks
+from swarm.supervise import LAUNCHER_ENV
 from swarm_protocol.access import (
     USERS_FILE,
     acl,
@@ -136,7 +137,8 @@ class Processes:
 
     def __init__(self, run_dir: Path, env: dict[str, str]):
         self.run_dir = run_dir
-        self.env = {**os.environ, **env}
+        # every process started here dies with this one, SIGKILL included (swarm.supervise)
+        self.env = {**os.environ, **env, LAUNCHER_ENV: str(os.getpid())}
         self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, argv: list[str], append: bool = False) -> subprocess.Popen:

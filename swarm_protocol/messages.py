@@ -28,7 +28,7 @@ import msgpack
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_protocol.validate import strictly_ascending
+from swarm_protocol.validate import QUOTE, quote, strictly_ascending
 
 __all__ = [
     "EXAMPLES",
@@ -114,9 +114,12 @@ def _fail(msg: str, field: str, reason: str):
 
 
 def _name(key: Any) -> str:
-    """A map key as an error message names it: as it is if it is a printable string, else
-    its repr (a key with a newline in it, or bytes, still makes a one-line error)."""
-    return key if isinstance(key, str) and key.isprintable() else repr(key)
+    """A map key as an error message names it: as it is if it is a short printable
+    string, else its quoted repr (a key with a newline in it, or bytes, or 100 KB long,
+    still makes a short one-line error)."""
+    if isinstance(key, str) and key.isprintable() and len(key) <= QUOTE:
+        return key
+    return quote(key)
 
 
 def _check_plain(msg: str, field: str, v: Any, depth: int = 0) -> Any:
@@ -178,7 +181,7 @@ def _dec_str(msg: str, field: str, kind: _Kind, v: Any) -> str:
 
 def _dec_choice(msg: str, field: str, kind: _Kind, v: Any) -> str:
     if v not in kind.choices:
-        _fail(msg, field, f"{v!r} is not one of {', '.join(kind.choices)}")
+        _fail(msg, field, f"{quote(v)} is not one of {', '.join(kind.choices)}")
     return v
 
 
@@ -227,11 +230,11 @@ def _dec_array(msg: str, field: str, kind: _Kind, v: Any, flat: bool = False) ->
     if type(shape) is not list or data is None:
         _fail(msg, field, "expected an array {shape, data}")
     if len(shape) != len(kind.shape):
-        _fail(msg, field, f"bad shape {shape!r}, expected {len(kind.shape)} dimensions")
+        _fail(msg, field, f"bad shape {quote(shape)}, expected {len(kind.shape)} dimensions")
     n = 8
     for got, want in zip(shape, kind.shape, strict=True):
         if type(got) is not int or not 0 <= got <= MAX_ID:
-            _fail(msg, field, f"bad shape {shape!r}, expected {len(kind.shape)} dimensions")
+            _fail(msg, field, f"bad shape {quote(shape)}, expected {len(kind.shape)} dimensions")
         if want is not None and got != want:
             _fail(msg, field, f"shape {tuple(shape)}, expected {kind.shape}")
         n *= got
@@ -774,15 +777,15 @@ def decode(data: bytes, expect: type | tuple[type, ...] | None = None,
     if not isinstance(raw, dict):
         raise DecodeError(f"message: expected a map, got {type(raw).__name__}")
     if raw.get("v") != SCHEMA_VERSION:
-        raise DecodeError(f"message: schema version {raw.get('v')!r}, expected "
+        raise DecodeError(f"message: schema version {quote(raw.get('v'))}, expected "
                           f"{SCHEMA_VERSION}")
     cls = MESSAGES.get(raw.get("type")) if isinstance(raw.get("type"), str) else None
     if cls is None:
-        raise DecodeError(f"message: unknown type {raw.get('type')!r}")
+        raise DecodeError(f"message: unknown type {quote(raw.get('type'))}")
     if expect is not None and not issubclass(cls, expect):
         raise DecodeError(f"{cls.TYPE}: not a message this key carries")
     if not raw.keys() <= cls.KEYS:
-        extra = min(set(raw) - cls.KEYS, key=repr)  # keys may be str and bytes
+        extra = min(set(raw) - cls.KEYS, key=quote)  # keys may be str and bytes
         raise DecodeError(f"{cls.TYPE}: {_name(extra)}: unknown field")
     fast = fast_decoder(cls, flat)
     msg = fast(raw) if fast is not None else None

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarm_protocol.validate import ParameterError
+from swarm_protocol.validate import ParameterError, quote
 
 __all__ = [
     "FAULT_NET",
@@ -278,7 +278,7 @@ class Scenario:
 
 
 def _type_error(fail, key: str, expected: str, value: Any) -> None:
-    fail(key, f"must be {expected}, got {value!r}")
+    fail(key, f"must be {expected}, got {quote(value)}")
 
 
 def _convert(fail, key: str, kind: Any, value: Any) -> Any:
@@ -319,7 +319,7 @@ def _convert(fail, key: str, kind: Any, value: Any) -> Any:
 def _check_table(fail, name: str, raw: Any, schema: Mapping[str, tuple[Any, Any]],
                  open_keys: bool = False) -> dict[str, Any]:
     if not isinstance(raw, dict):
-        fail(name, f"must be a table, got {raw!r}")
+        fail(name, f"must be a table, got {quote(raw)}")
     out: dict[str, Any] = {}
     for key, value in raw.items():
         full = f"{name}.{key}" if name else key
@@ -351,7 +351,7 @@ def _validate(fail, doc: dict[str, Any]) -> dict[str, Any]:
     top = {k: v for k, v in doc.items() if not isinstance(v, dict | list) or k not in SCHEMA}
     for k, v in top.items():
         if k in known_tables:
-            fail(k, f"must be a table, got {v!r}")
+            fail(k, f"must be a table, got {quote(v)}")
     data: dict[str, Any] = {"": _check_table(fail, "", top, SCHEMA[""])}
     for table in known_tables:
         raw = doc.get(table)
@@ -360,7 +360,7 @@ def _validate(fail, doc: dict[str, Any]) -> dict[str, Any]:
                 data[table] = []
                 continue
             if not isinstance(raw, list):
-                fail(table, f"must be an array of tables ([[{table}]]), got {raw!r}")
+                fail(table, f"must be an array of tables ([[{table}]]), got {quote(raw)}")
             data[table] = [
                 _check_entry(fail, table, i, entry) for i, entry in enumerate(raw)
             ]
@@ -380,7 +380,7 @@ def _check_entry(fail, table: str, i: int, entry: Any) -> dict[str, Any]:
     if table != "schedule":
         return _check_table(fail, name, entry, SCHEMA[table])
     if not isinstance(entry, dict):
-        fail(name, f"must be a table, got {entry!r}")
+        fail(name, f"must be a table, got {quote(entry)}")
     out: dict[str, Any] = {"t": None}
     for key, value in entry.items():
         full = f"{name}.{key}"
@@ -397,7 +397,7 @@ def _check_entry(fail, table: str, i: int, entry: Any) -> dict[str, Any]:
             out[key] = {k: v for k, v in changes.items() if k in value}
         elif key == "dynamics":
             if not isinstance(value, dict):
-                fail(full, f"must be a table, got {value!r}")
+                fail(full, f"must be a table, got {quote(value)}")
             for k in value:
                 if k not in SCHEDULE_DYNAMICS:
                     fail(f"{full}.{k}", "a schedule may change only "
@@ -415,12 +415,12 @@ def _check_values(fail, data: dict[str, Any]) -> None:
     """Ranges that the schema's types cannot say (the law's own checks come later)."""
     top, agents = data[""], data["agents"]
     if not top["t_end"] > 0:
-        fail("t_end", f"must be > 0, got {top['t_end']!r}")
+        fail("t_end", f"must be > 0, got {quote(top['t_end'])}")
     if agents["n"] < 1:
-        fail("agents.n", f"must be >= 1, got {agents['n']!r}")
+        fail("agents.n", f"must be >= 1, got {quote(agents['n'])}")
     if agents["init"] not in ("randn", "uniform", "pco", "given"):
         fail("agents.init",
-             f"unknown value {agents['init']!r}; known: given, pco, randn, uniform")
+             f"unknown value {quote(agents['init'])}; known: given, pco, randn, uniform")
     if agents["init"] == "given":
         rows = agents["positions"]
         if not isinstance(rows, list) or len(rows) != agents["n"]:
@@ -431,15 +431,15 @@ def _check_values(fail, data: dict[str, Any]) -> None:
         fail("agents.pco_radius", "must be > 0 when agents.init = \"pco\"")
     dyn = data["dynamics"]
     if dyn["model"] in ("hcw", "relative_two_body") and not (dyn["R_t"] or 0) > 0:
-        fail("dynamics.R_t", f"must be > 0 for dynamics.model = {dyn['model']!r}")
+        fail("dynamics.R_t", f"must be > 0 for dynamics.model = {quote(dyn['model'])}")
     if any(s < 0 for s in agents["spread"]):
         fail("agents.spread", f"must be >= 0, got {list(agents['spread'])!r}")
     integ = data["integration"]
     if integ["method"] not in ("rk4", "dopri5"):
-        fail("integration.method", f"unknown value {integ['method']!r}; known: dopri5, rk4")
+        fail("integration.method", f"unknown value {quote(integ['method'])}; known: dopri5, rk4")
     for key in ("dt", "sample_dt", "rtol", "atol"):
         if not 0 < integ[key] < math.inf:
-            fail(f"integration.{key}", f"must be > 0 and finite, got {integ[key]!r}")
+            fail(f"integration.{key}", f"must be > 0 and finite, got {quote(integ[key])}")
     if data["control"]["dt"] is not None:
         ratio = data["control"]["dt"] / integ["dt"]
         if (not 0 < data["control"]["dt"] < math.inf or not math.isfinite(ratio)
@@ -458,29 +458,29 @@ def _check_values(fail, data: dict[str, Any]) -> None:
     for key in ("latency", "jitter", "uplink_latency", "uplink_jitter", "command_latency",
                 "command_jitter"):
         if net[key] is not None and not net[key] >= 0:
-            fail(f"network.{key}", f"must be >= 0 [s], got {net[key]!r}")
+            fail(f"network.{key}", f"must be >= 0 [s], got {quote(net[key])}")
     for i, ln in enumerate([net, *data["links"]]):
         where = "network" if i == 0 else f"links[{i - 1}]"
         for key in ("loss", "ge_p", "ge_r", "ge_loss", "uplink_loss", "command_loss"):
             if ln.get(key) is not None and not 0 <= ln[key] <= 1:
-                fail(f"{where}.{key}", f"must be a probability in [0, 1], got {ln[key]!r}")
+                fail(f"{where}.{key}", f"must be a probability in [0, 1], got {quote(ln[key])}")
         if i and ln["direction"] not in ("down", "up", "both"):
-            fail(f"{where}.direction", f"unknown value {ln['direction']!r}; known: both, "
+            fail(f"{where}.direction", f"unknown value {quote(ln['direction'])}; known: both, "
                  "down, up")
         if i and ln["agent"] < 0:
-            fail(f"{where}.agent", f"must be an agent id >= 0, got {ln['agent']!r}")
+            fail(f"{where}.agent", f"must be an agent id >= 0, got {quote(ln['agent'])}")
     if rt["clock"] not in ("lockstep", "realtime"):
-        fail("runtime.clock", f"unknown value {rt['clock']!r}; known: lockstep, realtime")
+        fail("runtime.clock", f"unknown value {quote(rt['clock'])}; known: lockstep, realtime")
     if rt["world_lost"] not in ("exit", "wait"):
-        fail("runtime.world_lost", f"unknown value {rt['world_lost']!r}; known: exit, wait")
+        fail("runtime.world_lost", f"unknown value {quote(rt['world_lost'])}; known: exit, wait")
     for key in ("speed", "deadline", "watchdog", "heartbeat", "heartbeat_timeout",
                 "join_timeout", "telemetry_dt", "order_deadline", "world_timeout",
                 "router_timeout"):
         if not rt[key] > 0:
-            fail(f"runtime.{key}", f"must be > 0, got {rt[key]!r}")
+            fail(f"runtime.{key}", f"must be > 0, got {quote(rt[key])}")
     if not rt["heartbeat_timeout"] >= 2 * rt["heartbeat"]:  # beats come <= 1.5 periods apart
         fail("runtime.heartbeat_timeout", f"must be at least twice runtime.heartbeat "
-             f"({rt['heartbeat']:g} s), got {rt['heartbeat_timeout']!r}")
+             f"({rt['heartbeat']:g} s), got {quote(rt['heartbeat_timeout'])}")
     for i, f in enumerate(data["faults"]):
         kinds = [k for k in FAULT_KINDS if f[k] is not None]
         if len(kinds) != 1:
@@ -491,12 +491,12 @@ def _check_values(fail, data: dict[str, Any]) -> None:
             fail(f"faults[{i}].t", f"must be inside (0, t_end), got {f['t']:g}")
         for k in ("remove", "add"):
             if f[k] is not None and f[k] < 1:
-                fail(f"faults[{i}].{k}", f"must be >= 1, got {f[k]!r}")
+                fail(f"faults[{i}].{k}", f"must be >= 1, got {quote(f[k])}")
         if f["init"] is not None and f["init"] not in ("randn", "uniform"):
-            fail(f"faults[{i}].init", f"unknown value {f['init']!r}; known: randn, uniform")
+            fail(f"faults[{i}].init", f"unknown value {quote(f['init'])}; known: randn, uniform")
         if f["ids"] is not None and not all(isinstance(v, int) and not isinstance(v, bool)
                                             for v in f["ids"]):
-            fail(f"faults[{i}].ids", f"must be whole numbers, got {f['ids']!r}")
+            fail(f"faults[{i}].ids", f"must be whole numbers, got {quote(f['ids'])}")
 
 
 FAULT_KINDS = ("remove", "ids", "add", "crash", "router", "net")
@@ -517,28 +517,28 @@ def _check_fault(fail, where: str, f: dict, kind: str) -> None:
             fail(f"{where}.{k}", f"does not go with {kind} (its keys: "
                  + (", ".join(own) or "none") + ")")
     if f["how"] not in FAULT_HOW:
-        fail(f"{where}.how", f"unknown value {f['how']!r}; known: " + ", ".join(FAULT_HOW))
+        fail(f"{where}.how", f"unknown value {quote(f['how'])}; known: " + ", ".join(FAULT_HOW))
     if f["hang_for"] is not None and (f["how"] != "hang" or not f["hang_for"] > 0):
         fail(f"{where}.hang_for", 'needs how = "hang" and a time > 0 [s sim]')
     if kind == "crash" and f["crash"] != "world":
-        fail(f"{where}.crash", f'unknown value {f["crash"]!r}; known: world')
+        fail(f"{where}.crash", f'unknown value {quote(f["crash"])}; known: world')
     if kind == "router" and f["router"] != "restart":
-        fail(f"{where}.router", f'unknown value {f["router"]!r}; known: restart')
+        fail(f"{where}.router", f'unknown value {quote(f["router"])}; known: restart')
     if not f["down"] >= 0:
-        fail(f"{where}.down", f"must be >= 0 [s wall], got {f['down']!r}")
+        fail(f"{where}.down", f"must be >= 0 [s wall], got {quote(f['down'])}")
     if kind == "net":
         if f["net"] not in ("sense", "command", "all"):
-            fail(f"{where}.net", f"unknown value {f['net']!r}; known: all, command, sense")
+            fail(f"{where}.net", f"unknown value {quote(f['net'])}; known: all, command, sense")
         if not any(f[k] is not None for k in FAULT_NET):
             fail(where, "net needs at least one of " + ", ".join(FAULT_NET))
         for k in ("latency", "jitter"):
             if f[k] is not None and not f[k] >= 0:
-                fail(f"{where}.{k}", f"must be >= 0 [s], got {f[k]!r}")
+                fail(f"{where}.{k}", f"must be >= 0 [s], got {quote(f[k])}")
         for k in ("loss", "ge_p", "ge_r", "ge_loss"):
             if f[k] is not None and not 0 <= f[k] <= 1:
-                fail(f"{where}.{k}", f"must be a probability in [0, 1], got {f[k]!r}")
+                fail(f"{where}.{k}", f"must be a probability in [0, 1], got {quote(f[k])}")
         if f["agent"] is not None and f["agent"] < 0:
-            fail(f"{where}.agent", f"must be an agent id >= 0, got {f['agent']!r}")
+            fail(f"{where}.agent", f"must be an agent id >= 0, got {quote(f['agent'])}")
 
 
 # --------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import operator
+import reprlib
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -22,8 +23,22 @@ __all__ = [
     "check_nonnegative",
     "check_positive",
     "check_positive_or_inf",
+    "quote",
     "strictly_ascending",
 ]
+
+#: [characters] the most of a received or written value an error message quotes
+QUOTE = 200
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = QUOTE
+_REPR.maxlist, _REPR.maxdict, _REPR.maxlevel = 12, 6, 2
+
+
+def quote(v: object) -> str:
+    """A value as an error message quotes it: its repr, at most QUOTE characters (a
+    368 KB field makes a short line, and building it costs no more than that)."""
+    r = _REPR.repr(v)
+    return r if len(r) <= QUOTE else r[:QUOTE - 3] + "..."
 
 
 class RunFailure(RuntimeError):
@@ -51,7 +66,7 @@ def _number(key: str, value: Any) -> float:
                 return float(value)
         except ImportError:  # pragma: no cover - numpy is a dependency
             pass
-        raise ParameterError(key, f"must be a number, got {value!r}")
+        raise ParameterError(key, f"must be a number, got {quote(value)}")
     return float(value)
 
 
@@ -59,7 +74,7 @@ def check_finite(key: str, value: Any) -> float:
     """Return ``value`` as float; it must be a finite number."""
     v = _number(key, value)
     if not math.isfinite(v):
-        raise ParameterError(key, f"must be finite, got {v!r}")
+        raise ParameterError(key, f"must be finite, got {quote(v)}")
     return v
 
 
@@ -67,7 +82,7 @@ def check_positive(key: str, value: Any) -> float:
     """A finite number > 0 (length scales, masses, time constants)."""
     v = check_finite(key, value)
     if v <= 0.0:
-        raise ParameterError(key, f"must be > 0, got {v!r}")
+        raise ParameterError(key, f"must be > 0, got {quote(v)}")
     return v
 
 
@@ -75,7 +90,7 @@ def check_nonnegative(key: str, value: Any) -> float:
     """A finite number >= 0 (amplitudes of dissipative terms)."""
     v = check_finite(key, value)
     if v < 0.0:
-        raise ParameterError(key, f"must be >= 0, got {v!r}")
+        raise ParameterError(key, f"must be >= 0, got {quote(v)}")
     return v
 
 
@@ -83,7 +98,7 @@ def check_positive_or_inf(key: str, value: Any) -> float:
     """A number > 0, +inf allowed (a sensing radius Z_r, a speed limit)."""
     v = _number(key, value)
     if math.isnan(v) or v <= 0.0:
-        raise ParameterError(key, f"must be > 0 (inf allowed), got {v!r}")
+        raise ParameterError(key, f"must be > 0 (inf allowed), got {quote(v)}")
     return v
 
 
@@ -91,7 +106,7 @@ def check_choice(key: str, value: Any, choices: Iterable[str]) -> str:
     """One of a fixed set of names; the message lists the known ones."""
     options = sorted(choices)
     if value not in options:
-        raise ParameterError(key, f"unknown value {value!r}; known: {', '.join(options)}")
+        raise ParameterError(key, f"unknown value {quote(value)}; known: {', '.join(options)}")
     return value
 
 

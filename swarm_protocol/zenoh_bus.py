@@ -20,7 +20,7 @@ from swarm_protocol.access import Credential
 from swarm_protocol.bus import Inbox
 from swarm_protocol.validate import RunFailure
 
-__all__ = ["Auth", "BusError", "ZenohBus", "auth_from_args", "open_router"]
+__all__ = ["MAX_MESSAGE", "Auth", "BusError", "ZenohBus", "auth_from_args", "open_router"]
 
 
 class BusError(RunFailure):
@@ -29,8 +29,16 @@ class BusError(RunFailure):
     exit_code = 2  # a configuration mistake, as a bad scenario value
 
 
+#: [bytes] the largest message a router takes from a link (zenoh's own default is 1 GiB): a
+#: larger put is dropped at the router, so it costs the router no memory and its
+#: subscribers nothing. The largest message of a swarm of a few hundred agents (a
+#: telemetry snapshot, a sense message of every neighbour) is a few hundred KB
+MAX_MESSAGE = 1 << 20
+
+
 def _config(mode: str, listen: list[str] | None = None,
-            connect: list[str] | None = None, auth: Auth | None = None) -> zenoh.Config:
+            connect: list[str] | None = None, auth: Auth | None = None,
+            max_message: int = MAX_MESSAGE) -> zenoh.Config:
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
@@ -40,6 +48,8 @@ def _config(mode: str, listen: list[str] | None = None,
     # 60 agents doing that at the first formation took the machine's two cores for a second
     # (kernel time), and the processes may be on different hosts anyway
     c.insert_json5("transport/shared_memory/enabled", "false")
+    if mode == "router":
+        c.insert_json5("transport/link/rx/max_message_size", json.dumps(int(max_message)))
     if listen is not None:
         c.insert_json5("listen/endpoints", json.dumps(listen))
     if connect is not None:
@@ -97,14 +107,15 @@ def _reason(exc: Exception) -> str:
     return text.rstrip(".!") or type(exc).__name__
 
 
-def open_router(endpoint: str, peers: list[str] | None = None, auth: Auth | None = None
-                ) -> zenoh.Session:
+def open_router(endpoint: str, peers: list[str] | None = None, auth: Auth | None = None,
+                max_message: int = MAX_MESSAGE) -> zenoh.Session:
     """A zenoh session in router mode listening on ``endpoint`` (meshing with the routers
     at ``peers``; with ``auth``, refusing clients without credentials and applying the
-    access-control list); BusError if it cannot."""
+    access-control list; dropping messages over ``max_message`` bytes); BusError if it
+    cannot."""
     try:
         return zenoh.open(_config("router", listen=[endpoint], connect=peers or None,
-                                  auth=auth))
+                                  auth=auth, max_message=max_message))
     except zenoh.ZError as exc:
         raise BusError(f"router on {endpoint}: {_reason(exc)}") from None
 

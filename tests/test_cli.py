@@ -254,6 +254,7 @@ def test_plot_for_orbits_and_uavs(tmp_path, scenario, extra):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
 
 
+@pytest.mark.timeout(900)  # a quick run of each benchmark: runtime's takes minutes
 @pytest.mark.parametrize(("what", "figures"), [
     ("runtime", ("rtt_ratio_vs_zenoh_p50", "rtt_ratio_vs_zenoh_p50_one_core",
                  "cpu_ratio_vs_zenoh_20hz", "max_agents_realtime",
@@ -261,7 +262,7 @@ def test_plot_for_orbits_and_uavs(tmp_path, scenario, extra):
                  "rss_mb_per_agent")),
     ("gs", ("ratio_bridge_vs_pymavlink_parse",)),
     ("telemetry", ("what",)),
-    ("launch", ("demo", "faults")),
+    ("launch", ("demo", "faults", "launcher_kill")),
     ("fuzz", ("crashes", "inputs")),
 ])
 def test_every_benchmark_runs_and_names_its_figures(what, figures):
@@ -274,6 +275,9 @@ def test_every_benchmark_runs_and_names_its_figures(what, figures):
     assert out["what"] == what and all(f in out for f in figures), sorted(out)
     if what == "fuzz":
         assert out["crashes"] == 0 and out["inputs"] >= 24 * 2_000
+    if what == "launch":  # every process of the SIGKILLed launcher's run ended
+        kill = out["launcher_kill"]
+        assert kill["processes"] >= 6 and kill["orphans_at_limit"] == 0, kill
     if what == "runtime":  # the baseline's processes answered (no agent work)
         floor = out["realtime_floor"]
         assert floor["floor"] and floor["runs"]["5"]["commands_received"] > 0

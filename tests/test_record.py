@@ -7,6 +7,8 @@ import json
 import signal
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -18,16 +20,8 @@ from swarm_protocol.record import MAGIC, RecordError, RecordWriter, read_record
 from tests.runtime_util import Driver, swarm_up
 
 
-class _Clock:
-    def __init__(self):
-        self.t = 0.0
-
-    def __call__(self):
-        return self.t
-
-
-def _write(path, n=20, clock=None):
-    w = RecordWriter(path, clock or _Clock())
+def _write(path, n=20):
+    w = RecordWriter(path)
     w.append("header", scenario="s", source="s.toml", data={"": {"t_end": 1.0}},
              model="point_mass", clock="lockstep", speed=1.0)
     for k in range(n):
@@ -94,21 +88,25 @@ def test_not_a_record_is_one_line(tmp_path):
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
 
 
-def test_the_writer_flushes_at_least_every_half_second(tmp_path):
-    """Frames appended before a flush point are on disk while the writer is still open
-    (what a SIGKILL leaves), those after it not yet."""
-    clock = _Clock()
-    p = tmp_path / "r.rec"
-    w = RecordWriter(p, clock)
-    w.append("header", scenario="s", source="", data={}, model="m", clock="c", speed=1.0)
-    clock.t = 0.6
-    w.append("tick", t=0.0, tick=0, ids=np.arange(2), x=np.zeros((2, 6)),
-             pos=np.zeros((2, 3)), vel=np.zeros((2, 3)), u=np.zeros((2, 3)), formation=0)
-    assert read_record(p).frames == 2  # flushed at 0.6 s
-    w.append("event", t=0.0, event="e", agent=-1, text="")
-    assert read_record(p).frames == 2  # buffered until the next flush
-    w.close()
-    assert read_record(p).frames == 3
+def test_the_writer_flushes_on_its_timer_while_nothing_new_comes(tmp_path):
+    """A frame appended and then nothing more (a paused world's last event) is on disk
+    within the flush period, while the writer is still open (what a SIGKILL leaves). The
+    control: with a period longer than the wait it is still in the writer's buffer, so
+    the probe does see what a lost flush loses."""
+    def on_disk_after(period: float, wait: float) -> int:
+        p = tmp_path / f"r{period}.rec"
+        w = RecordWriter(p, flush_every=period)
+        w.append("event", t=0.0, event="e", agent=-1, text="the last thing")
+        deadline = time.monotonic() + wait
+        while read_record(p).frames == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        frames = read_record(p).frames
+        w.close()
+        assert read_record(p).frames == 1
+        return frames
+
+    assert on_disk_after(0.05, wait=30.0) == 1
+    assert on_disk_after(3600.0, wait=0.3) == 0
 
 
 def test_replay_json_equals_the_live_run_and_plots(tmp_path):
@@ -150,3 +148,79 @@ def test_the_record_of_a_world_killed_with_sigkill_replays(tmp_path):
     out = json.loads(r.stdout)
     assert out["complete"] is False and out["t_reached"] == pytest.approx(ts[-1])
     assert len(out["final"]["ids"]) == 6
+
+
+def _frame(payload: bytes) -> bytes:
+    import struct
+    import zlib
+
+    return struct.pack("<II", len(payload), zlib.crc32(payload)) + payload
+
+
+@pytest.mark.parametrize("body, why", [
+    (b"\x82\xa1k\xa5event\xa1x" + b"\x91" * 600 + b"\xc0", "nested deeper"),  # 640 bytes
+    (b"\x82\xa1k\xa4tick\xa1t\xa1x", "without its time or ids"),
+    (b"\x81\xa1k\xa6header", "without its scenario"),
+])
+def test_a_crafted_record_is_one_line_from_replay(tmp_path, body, why):
+    """Whole frames with the right checksum whose contents this module did not write (a
+    nesting deep enough to exhaust Python's recursion, a tick without its fields, a
+    header without its tables) end the reading with the reason: `swarm replay` prints
+    one line, no traceback."""
+    p = tmp_path / "crafted.rec"
+    p.write_bytes(MAGIC + _frame(body))
+    rec = read_record(p)
+    assert rec.frames == 0 and why in rec.stopped
+    for extra in ([], ["--json"]):
+        r = subprocess.run([sys.executable, "-m", "swarm", "replay", str(p), *extra],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and why in r.stderr, r.stderr
+        assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_a_paused_worlds_last_events_survive_a_sigkill(tmp_path):
+    """`swarm up` (real processes, access control on) with the world paused: a console's
+    two orders are answered at once (their events appended to the record, the second
+    within a flush period of the first), no tick follows, and the world is SIGKILLed, not
+    the cooperative crash (which flushes first). Both events are in the record: the
+    writer's timer flushed the second although nothing new was appended after it."""
+    from tests.runtime_util import gs_auth
+
+    endpoint = free_endpoint()
+    run_dir = tmp_path / "run"
+    done: dict = {}
+
+    def act(procs):
+        def go():
+            try:
+                deadline = time.monotonic() + 120.0
+                while "paused at" not in _log(run_dir / "world.log"):
+                    assert time.monotonic() < deadline, "the world did not pause"
+                    time.sleep(0.1)
+                r = subprocess.run([sys.executable, "-m", "swarm", "gs", "exec",
+                                    "net latency=20ms", "net latency=30ms", "--connect",
+                                    endpoint,
+                                    *gs_auth(tmp_path)], capture_output=True, text=True,
+                                   timeout=60)
+                done["gs"] = r.returncode, r.stderr
+                time.sleep(2.0)  # four flush periods, and no tick: paused
+            finally:
+                procs.procs["world"].send_signal(signal.SIGKILL)
+        threading.Thread(target=go, daemon=True).start()
+
+    with pytest.raises(UpError, match="the world was killed by SIGKILL"):
+        swarm_up("fig4_14_ring", ["agents.n=4", "t_end=20.0"], tmp_path, connect=endpoint,
+                 paused=True, on_start=act)
+    assert done["gs"][0] == 0, done["gs"][1]
+    rec = read_record(run_dir / "flight.rec")
+    assert rec.result is None and all(k["t"] == 0.0 for k in rec.ticks)  # paused at 0
+    texts = [e["text"] for e in rec.events]
+    assert any("net latency=20ms" in t for t in texts), texts
+    assert any("net latency=30ms" in t for t in texts), texts
+
+
+def _log(path) -> str:
+    try:
+        return path.read_text(errors="replace")
+    except OSError:
+        return ""

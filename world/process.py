@@ -91,6 +91,7 @@ from swarm_protocol.validate import (
     RunFailure,
     check_nonnegative,
     check_positive,
+    quote,
 )
 from world.autopilot import Autopilots
 from world.core.build import initial_state
@@ -311,7 +312,7 @@ class World:
         self.paused = False
         self.crash_due = False  # a console's crash order: after its answer has gone out
         #: the flight record: every tick's states and commands, the events, the result
-        self.recorder = RecordWriter(cfg.record, clock) if cfg.record else None
+        self.recorder = RecordWriter(cfg.record) if cfg.record else None
         #: live telemetry in rerun (None: off)
         self.view = None
         if cfg.sinks is not None and cfg.sinks.active:
@@ -623,7 +624,7 @@ class World:
                                  clock=self.cfg.clock, speed=self.cfg.speed)
         self._warm_up(x)
         self.log(f"waiting for {ids.size} agents on {self.cfg.connect} "
-                 f"(swarm {self.cfg.swarm!r}, {self.cfg.clock})")
+                 f"(swarm {quote(self.cfg.swarm)}, {self.cfg.clock})")
         self._admit(ids.tolist(), self.rt["join_timeout"], "start")
         for a in ids.tolist():
             self._event("join", a, f"agent {a} joined (pid {self.agents[a].pid})")
@@ -849,7 +850,7 @@ class World:
         system = id_from_key(key, "mavlink") or ""
         a = agent_of(int(system)) if system.isdigit() else None
         if self.autopilots is None or a is None or a not in self.autopilots.vehicles:
-            self._bad(key, DecodeError(f"mavlink: no UAV system {system!r} in this swarm"))
+            self._bad(key, DecodeError(f"mavlink: no UAV system {quote(system)} in this swarm"))
             return
         arrival = self.net.link(CMD_DOWN, a).send(self.t)
         if arrival is not None:
@@ -895,7 +896,7 @@ class World:
         self.orders[key] = rec
         flag = " (forced past its pre-flight check)" if o.forced else ""
         kind = "refusal" if rec.state == "refused" else "order"
-        self._event(kind, -1, f"order {o.seq} {o.text!r} {rec.state}{flag}: {rec.text}",
+        self._event(kind, -1, f"order {o.seq} {quote(o.text)} {rec.state}{flag}: {rec.text}",
                     order=o.seq, forced=o.forced)
         self._publish_order(key)
         if self.crash_due:
@@ -918,7 +919,7 @@ class World:
         if o.action in ("kill", "hang", "cont"):
             ids = a.get("ids")
             if not isinstance(ids, list) or not ids or not all(type(i) is int for i in ids):
-                raise ParameterError("ids", f"must be a list of agent ids, got {ids!r}")
+                raise ParameterError("ids", f"must be a list of agent ids, got {quote(ids)}")
             for i in ids:
                 if i not in self.agents or not self.agents[i].live:
                     raise ParameterError("ids", f"no live agent with id {i}")
@@ -933,7 +934,7 @@ class World:
         if o.action == "add":
             n = a.get("n")
             if type(n) is not int or not 1 <= n <= 1000:
-                raise ParameterError("n", f"must be a whole number in [1, 1000], got {n!r}")
+                raise ParameterError("n", f"must be a whole number in [1, 1000], got {quote(n)}")
             first = max(self.agents, default=-1) + 1
             self._ask_for(list(range(first, first + n)), "n")
             return _Order(o, "applied", text=f"{n} agent processes asked for")
@@ -947,22 +948,22 @@ class World:
             self.paused = o.action == "pause"
             return _Order(o, "applied", text=f"{'paused' if self.paused else 'running'} at "
                           f"t = {self.t:g} s")
-        raise ParameterError("action", f"unknown action {o.action!r}")  # pragma: no cover
+        raise ParameterError("action", f"unknown action {quote(o.action)}")  # pragma: no cover
 
     def _set_net(self, a: dict) -> str:
         path = a.get("path", "all")
         if path not in NET_PATHS:
-            raise ParameterError("path", f"unknown value {path!r}; known: "
+            raise ParameterError("path", f"unknown value {quote(path)}; known: "
                                  + ", ".join(sorted(NET_PATHS)))
         agent = a.get("agent")
         if agent is not None and (type(agent) is not int or agent not in self.agents):
-            raise ParameterError("agent", f"no agent with id {agent!r}")
+            raise ParameterError("agent", f"no agent with id {quote(agent)}")
         changes = {k: v for k, v in a.items() if k not in ("path", "agent")}
         for k, v in changes.items():
             if k not in NET_KEYS:
                 raise ParameterError(k, "unknown key; known: " + ", ".join(NET_KEYS))
             if isinstance(v, bool) or not isinstance(v, int | float):
-                raise ParameterError(k, f"must be a number, got {v!r}")
+                raise ParameterError(k, f"must be a number, got {quote(v)}")
         for d in NET_PATHS[path]:  # check every spec first: all or nothing
             LinkSpec(**{**self.net.default[d].__dict__, **changes})
         for d in NET_PATHS[path]:

@@ -32,6 +32,7 @@ from typing import Any
 
 from agent.core.steering import STEERING_KINDS
 from swarm_protocol.scenario import SCHEDULE_DYNAMICS
+from swarm_protocol.validate import quote
 
 __all__ = ["COMMANDS", "PATTERNS", "CommandError", "Parsed", "parameter_names", "parse"]
 
@@ -125,7 +126,7 @@ class Parsed:
 
 def _close(word: str, known) -> str:
     near = difflib.get_close_matches(word, list(known), n=1)
-    return f"; did you mean {near[0]!r}?" if near else ""
+    return f"; did you mean {quote(near[0])}?" if near else ""
 
 
 def number(key: str, text: str) -> float:
@@ -139,7 +140,7 @@ def number(key: str, text: str) -> float:
     try:
         v = float(t)
     except ValueError:
-        raise CommandError(f"{key}: {text!r} is not a number") from None
+        raise CommandError(f"{key}: {quote(text)} is not a number") from None
     if math.isnan(v):
         raise CommandError(f"{key}: NaN is not a value")
     return v * scale
@@ -175,10 +176,10 @@ def _pairs(words: list[str], verb: str) -> list[tuple[str, str]]:
     out = []
     for w in words:
         if "=" not in w:
-            raise CommandError(f"{verb}: {w!r}: expected NAME=VALUE")
+            raise CommandError(f"{verb}: {quote(w)}: expected NAME=VALUE")
         k, v = w.split("=", 1)
         if not k or not v:
-            raise CommandError(f"{verb}: {w!r}: expected NAME=VALUE")
+            raise CommandError(f"{verb}: {quote(w)}: expected NAME=VALUE")
         out.append((k, v))
     return out
 
@@ -193,7 +194,7 @@ def _at(pairs: list[tuple[str, str]]) -> tuple[list[tuple[str, str]], tuple[str,
             rel = v.startswith("+")
             t = number("at", v[1:] if rel else v)
             if not math.isfinite(t) or t < 0:
-                raise CommandError(f"at: must be a finite time >= 0, got {v!r}")
+                raise CommandError(f"at: must be a finite time >= 0, got {quote(v)}")
             at = ("rel" if rel else "abs", t)
         else:
             rest.append((k, v))
@@ -208,7 +209,7 @@ def _law_change(pairs: list[tuple[str, str]], tables: Mapping[str, Any] | None,
         if "." in k:
             table, key = k.split(".", 1)
             if table not in ("steering", *_TABLE_KEYS):
-                raise CommandError(f"{verb}: {k}: unknown table {table!r}"
+                raise CommandError(f"{verb}: {k}: unknown table {quote(table)}"
                                    f"{_close(table, ('steering', *_TABLE_KEYS))}")
         elif k in names:
             table, key = names[k]
@@ -240,11 +241,11 @@ def parse(line: str, tables: Mapping[str, Any] | None = None) -> Parsed:
 
     if verb in ("status", "pause", "resume", "history", "quit"):
         if rest:
-            raise CommandError(f"{verb}: takes no arguments, got {rest[0]!r}")
+            raise CommandError(f"{verb}: takes no arguments, got {quote(rest[0])}")
         return Parsed(verb, text)
     if verb == "help":
         if len(rest) > 1 or (rest and rest[0] not in COMMANDS):
-            raise CommandError(f"help: {rest[-1]!r}: no such command"
+            raise CommandError(f"help: {quote(rest[-1])}: no such command"
                                f"{_close(rest[-1], COMMANDS)}")
         return Parsed(verb, text, args={"topic": rest[0] if rest else None})
     if verb == "set":
@@ -296,14 +297,14 @@ def parse(line: str, tables: Mapping[str, Any] | None = None) -> Parsed:
                 args[k] = _id("net: agent", v)
             elif k == "path":
                 if v not in ("sense", "command", "all"):
-                    raise CommandError(f"net: path: {v!r}; known: all, command, sense")
+                    raise CommandError(f"net: path: {quote(v)}; known: all, command, sense")
                 args[k] = v
             elif k in _NET_KEYS:
                 x = number(k, v)
                 if k in ("latency", "jitter") and not 0 <= x < math.inf:
-                    raise CommandError(f"net: {k}: must be a time >= 0, got {v!r}")
+                    raise CommandError(f"net: {k}: must be a time >= 0, got {quote(v)}")
                 if k not in ("latency", "jitter") and not 0 <= x <= 1:
-                    raise CommandError(f"net: {k}: must be a probability in [0, 1], got {v!r}")
+                    raise CommandError(f"net: {k}: must be a probability in [0, 1], got {quote(v)}")
                 args[k] = x
             else:
                 raise CommandError(f"net: {k}: unknown{_close(k, (*_NET_KEYS, 'agent', 'path'))}")
@@ -324,7 +325,7 @@ def parse(line: str, tables: Mapping[str, Any] | None = None) -> Parsed:
                 raise CommandError("cont: for=: only hang takes a time")
             args["for"] = number("for", v)
             if not args["for"] > 0:
-                raise CommandError(f"for: {v!r}: must be > 0 [s sim]")
+                raise CommandError(f"for: {quote(v)}: must be > 0 [s sim]")
         return Parsed(verb, text, args=args)
     if verb == "crash":
         if rest != ["world"]:
@@ -339,7 +340,7 @@ def parse(line: str, tables: Mapping[str, Any] | None = None) -> Parsed:
                 raise CommandError(f"router restart: {k}=: unknown; known: down=")
             args["down"] = number("down", v)
             if not args["down"] >= 0:
-                raise CommandError(f"down: {v!r}: must be >= 0 [s wall]")
+                raise CommandError(f"down: {quote(v)}: must be >= 0 [s wall]")
         return Parsed(verb, text, args=args)
     if verb == "add":
         if len(rest) != 1:
@@ -364,7 +365,7 @@ def parse(line: str, tables: Mapping[str, Any] | None = None) -> Parsed:
 
 def _id(what: str, w: str) -> int:
     if not w.isdigit():
-        raise CommandError(f"{what}: {w!r} is not a whole number >= 0")
+        raise CommandError(f"{what}: {quote(w)} is not a whole number >= 0")
     return int(w)
 
 
@@ -382,7 +383,7 @@ def _setpoint(text: str, rest: list[str]) -> Parsed:
             raise CommandError(f"setpoint: {k}: given twice")
         got[k] = number(k, v)
         if not math.isfinite(got[k]):
-            raise CommandError(f"setpoint: {k}: must be finite, got {v!r}")
+            raise CommandError(f"setpoint: {k}: must be finite, got {quote(v)}")
     vel, pos = {"vx", "vy"} & got.keys(), {"x", "y"} & got.keys()
     if vel and pos:
         raise CommandError("setpoint: give a velocity (vx= vy=) or a position (x= y=), not both")
@@ -419,7 +420,7 @@ def _obstacle(text: str, rest: list[str], tables, force: bool) -> Parsed:
         raise CommandError("obstacle add: give the centre X,Y,Z")
     centre = _value("centre", rest[1])
     if not isinstance(centre, list) or len(centre) != 3:
-        raise CommandError(f"obstacle add: centre: {rest[1]!r} is not X,Y,Z")
+        raise CommandError(f"obstacle add: centre: {quote(rest[1])} is not X,Y,Z")
     pairs, at = _at(_pairs(rest[2:], "obstacle add"))
     ob = {"centre": centre, "C_ob": 2.0, "L_ob": 1.0}
     for k, v in pairs:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarm_protocol.scenario import ScenarioError
+from swarm_protocol.validate import quote
 
 __all__ = ["ORDER_VERBS", "Mission", "Step", "load_mission", "parse_mission"]
 
@@ -85,7 +86,7 @@ def parse_mission(text: str, source: str = "<string>") -> Mission:
                 fail(f"{key}.{k}", "unknown key; known: do, t")
         t = e.get("t")
         if isinstance(t, bool) or not isinstance(t, int | float) or not t >= 0:
-            fail(f"{key}.t", f"must be a time >= 0 [s], got {t!r}")
+            fail(f"{key}.t", f"must be a time >= 0 [s], got {quote(t)}")
         if not t > t_prev:
             fail(f"{key}.t", f"must be after the previous step's ({t_prev:g} s), got {t:g}")
         do = e.get("do")
@@ -93,7 +94,7 @@ def parse_mission(text: str, source: str = "<string>") -> Mission:
             fail(f"{key}.do", "missing (a console command)")
         verb = do.split()[0].lower()
         if verb not in ORDER_VERBS:
-            fail(f"{key}.do", f"{verb!r} is not a command a mission can send; use one of "
+            fail(f"{key}.do", f"{quote(verb)} is not a command a mission can send; use one of "
                  + ", ".join(ORDER_VERBS))
         if re.search(r"(^|\s)at=", do):
             fail(f"{key}.do", "no at= in a mission: the step's t is its time")

@@ -12,12 +12,21 @@
   ``hang_detect_vs_floor``), and a router restart with ``down`` = 0.5 s and how long the
   world's outage lasted (the launcher's restart, the router's start and every client's
   reconnection: ``router_outage_vs_down``), and how many agents it lost (0 is right).
+* ``launcher_kill``: ``swarm up`` with 30 agents, realtime, SIGKILLed once all have joined:
+  how long until every process it started has ended (``launcher_kill_vs_limit`` against
+  ``ORPHAN_LIMIT`` = 2 s; the kernel's parent-death signal, ``swarm.supervise``), and how
+  many were left at the limit (0 is right).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -86,15 +95,52 @@ def bench_faults() -> dict[str, Any]:
     return res
 
 
+#: [s wall] how soon every process of a run must end after its launcher's SIGKILL
+ORPHAN_LIMIT = 2.0
+
+
+def bench_launcher_kill(n: int = 12) -> dict[str, Any]:
+    """`swarm up` (its own process, realtime, n agents) SIGKILLed once every agent has
+    joined: how long until every process it started (router, world, agents) has ended
+    (``launcher_kill_ms``, against ORPHAN_LIMIT), and how many were left at the limit."""
+    from swarm.supervise import LAUNCHER_ENV, children, wait_gone
+    from swarm.up import free_endpoint
+
+    env = {k: v for k, v in os.environ.items() if k != LAUNCHER_ENV}
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "run" / "world.log"
+        up = subprocess.Popen([sys.executable, "-m", "swarm", "up", "fig4_14_ring", "--headless",
+                               "--set", f"agents.n={n}", "--set", "t_end=600", "--clock",
+                               "realtime", "--connect", free_endpoint(), "--run-dir",
+                               str(Path(tmp) / "run")], env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 300.0
+        while up.poll() is None and time.monotonic() < deadline and (
+                not log.exists() or log.read_text(errors="replace").count("joined") < n):
+            time.sleep(0.1)
+        kids = children(up.pid)
+        up.kill()
+        t0 = time.monotonic()
+        up.wait()
+        left = wait_gone(kids, ORPHAN_LIMIT)
+        gone_ms = 1e3 * (time.monotonic() - t0)
+        for p in wait_gone(left, 30.0):  # the benchmark leaves nothing behind either
+            os.kill(p, signal.SIGKILL)
+    return {"processes": len(kids), "launcher_kill_ms": None if left else gone_ms,
+            "launcher_kill_vs_limit": None if left else gone_ms / (1e3 * ORPHAN_LIMIT),
+            "orphans_at_limit": len(left)}
+
+
 def bench_launch(quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {"what": "launch"}
     out["demo"] = bench_demo(n=10 if quick else 30, t_end=5.0 if quick else 30.0)
     out["faults"] = bench_faults()
+    out["launcher_kill"] = bench_launcher_kill(n=4 if quick else 30)
     return out
 
 
 def table(result: dict) -> str:
-    d, f = result["demo"], result["faults"]
+    d, f, k = result["demo"], result["faults"], result["launcher_kill"]
     return "\n".join([
         f"demo, {d['agents']} agents, {d['clock']} 20 Hz, {d['t_end']:g} s: commands lost "
         f"{d['commands_lost']}, late {d['late_commands']}, unanswered "
@@ -105,4 +151,7 @@ def table(result: dict) -> str:
         f"collisions {d['collisions']}",
         f"hung agent seen after {f['hang_detect_ms']:.0f} ms (heartbeat_timeout 1 s: "
         f"{f['hang_detect_vs_floor']:.2f}x); router down 0.5 s: outage {f['router_outage_ms']:.0f}"
-        f" ms ({f['router_outage_vs_down']:.2f}x), agents lost {f['router_run_agents_lost']}"])
+        f" ms ({f['router_outage_vs_down']:.2f}x), agents lost {f['router_run_agents_lost']}",
+        f"swarm up SIGKILLed: {k['processes']} processes, "
+        + (f"all ended after {k['launcher_kill_ms']:.0f} ms" if k["launcher_kill_ms"]
+           is not None else f"{k['orphans_at_limit']} left after {ORPHAN_LIMIT:g} s")])
