@@ -66,6 +66,7 @@ from swarm_protocol.messages import (
     Formation,
     Heartbeat,
     Join,
+    Refusal,
     Sense,
     Tick,
     Welcome,
@@ -167,9 +168,13 @@ class Agent:
                 if item is None or item[0] != self.keys.welcome(self.nonce):
                     continue  # the old session's backlog is over
                 try:
-                    return decode(item[1], Welcome)
+                    answer = decode(item[1], (Welcome, Refusal))
                 except DecodeError as exc:
                     self._bad(exc)
+                    continue
+                if isinstance(answer, Refusal):  # its id flies in another process
+                    raise AgentError(f"the world refused the join: {answer.reason}")
+                return answer
             if self.clock() > deadline:
                 raise AgentError(f"no world answered on {self.cfg.connect} (swarm "
                                  f"{self.cfg.swarm!r}) within {self.cfg.join_timeout:g} s")

@@ -49,6 +49,7 @@ __all__ = [
     "Join",
     "Order",
     "OrderStatus",
+    "Refusal",
     "Restart",
     "Sense",
     "SenseTick",
@@ -481,6 +482,15 @@ class Welcome(_Message):
     router_timeout: float
 
 
+@_message("refusal", nonce=STR, reason=STR)
+class Refusal(_Message):
+    """The world's answer to a join it will not take (on the same key as a welcome): the
+    id it asks for is flying in another process, whose pid and host ``reason`` names."""
+
+    nonce: str
+    reason: str
+
+
 @_message("formation", seq=INT, apply_at=FLOAT, tables=TABLES)
 class Formation(_Message):
     """New law tables for every agent, applied at sim time ``apply_at`` [s] (the swarm
@@ -854,6 +864,7 @@ EXAMPLES: dict[str, _Message] = {
                        tables=_TABLES, formation=0, clock="lockstep", speed=1.0, watchdog=1.0,
                        heartbeat=0.1, world_lost="exit", world_timeout=3.0,
                        router_timeout=30.0),
+    "refusal": Refusal(nonce="3f2a9c", reason="agent 7 flies in pid 4242 on ground-1"),
     "formation": Formation(seq=1, apply_at=30.0, tables=_TABLES),
     "ack": Ack(id=7, seq=1, state="received", t=30.0),
     "order": Order(origin="a41c", seq=3, action="formation", apply_at=31.0,

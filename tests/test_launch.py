@@ -195,7 +195,8 @@ BOUNDED = ['steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}', "control.dt
 
 def test_a_hung_agent_is_removed_and_rejoins_after_sigcont(tmp_path):
     """faults: agent 2 SIGSTOPped at t = 2 s, SIGCONT 3 sim seconds later. Its heartbeat
-    stops (runtime.heartbeat_timeout = 1 s): it is removed and told to rejoin; once it runs
+    stops (runtime.heartbeat_timeout = 1 s): it is removed, within one control period of
+    the timeout, and told to rejoin; once it runs
     again it joins as agent 2, where it left the swarm, and flies to the end; a radio
     fault at t = 8 s (all of agent 1's sense messages lost) puts agent 1 in failsafe."""
     over = ["agents.n=6", "t_end=14.0", *BOUNDED,
@@ -206,6 +207,9 @@ def test_a_hung_agent_is_removed_and_rejoins_after_sigcont(tmp_path):
     ev = [(e.kind, e.agent, e.text) for _, e in driver.events]
     fail = [x for x in ev if x[0] == "fail"]
     assert len(fail) == 1 and fail[0][1] == 2 and "no heartbeat" in fail[0][2]
+    # seen within runtime.heartbeat_timeout (1 s) plus one control period (0.1 s)
+    silent = float(fail[0][2].split("no heartbeat for ")[1].split(" s")[0])
+    assert 1.0 <= silent <= 1.0 + 0.1, fail[0][2]
     assert ("join", 2) in [(k, a) for k, a, _ in ev if "rejoined" in _]
     assert any("SIGSTOP to agents [2]" in t for k, _, t in ev if k == "fault")
     assert any("SIGCONT to agents [2]" in t for k, _, t in ev if k == "fault")
@@ -303,3 +307,70 @@ def test_a_router_gone_for_good_stops_the_run_with_one_line_and_no_orphan(tmp_pa
     assert _orphans(endpoint) == ""
     log = (tmp_path / "run" / "agent-0.log").read_text()
     assert "router has been gone for 2 s" in log and "exiting" in log
+
+
+def test_a_second_process_claiming_a_flying_agents_id_is_refused(tmp_path):
+    """While the swarm flies (realtime, access control on), a second `swarm agent --id 2`
+    with agent 2's own credentials asks to join: the world refuses it (its join ends with
+    one line naming the flying agent's and its own pid; one event names the id and the
+    claimant), and the flying agent and the swarm are undisturbed: no agent removed or in
+    failsafe, every command answered, none late."""
+    over = ["agents.n=4", "t_end=10.0"]
+    driver = Driver(free_endpoint())
+    creds = tmp_path / "run" / "credentials" / "agent-2"
+    driver.at(2.0, lambda procs, d: d.start_agent("claimant", "--id", "2", "--auth",
+                                                   str(creds)))
+    got = swarm_up("fig4_14_ring", over, tmp_path, driver, clock="realtime")
+    claimant = driver.procs.procs["claimant"]
+    assert claimant.wait(60) == 1
+    log = (tmp_path / "run" / "claimant.log").read_text().strip().splitlines()
+    assert len(log) == 1 and "the world refused the join: agent 2 flies in pid" in log[0]
+    assert f"pid {claimant.pid} on" in log[0]
+    refused = [e for e in got["events"] if e["event"] == "claim_refused"]
+    assert len(refused) == 1 and refused[0]["agent"] == 2
+    assert f"pid {claimant.pid} on" in refused[0]["text"]
+    kinds = {e["event"] for e in got["events"]}
+    assert not kinds & {"fail", "state"}, kinds
+    rt = got["runtime"]
+    assert rt["commands_unanswered"] == 0 and rt["late_commands"] == 0
+    assert rt["failsafe_ticks"] == 0 and got["final"]["ids"] == [0, 1, 2, 3]
+
+
+def test_a_join_that_never_completes_costs_the_swarm_nothing(tmp_path):
+    """Realtime, access control on: the console adds an agent (id 4), and before the
+    launcher's process for it is up, a session with agent 4's credentials asks to join as
+    4 and then never says another word (no heartbeat: it never becomes ready). The swarm
+    flies on meanwhile, never waiting for it: every command answered, none late, no agent
+    in failsafe; the launcher's own agent 4 is refused (4 is taken); after
+    runtime.join_timeout the silent one is given up with one event, and it never joins."""
+    from swarm_protocol.access import read_credential
+    from swarm_protocol.keys import Keys
+    from swarm_protocol.messages import Join, Order, encode
+    from swarm_protocol.zenoh_bus import Auth, ZenohBus
+
+    over = ["agents.n=4", "t_end=12.0", "runtime.join_timeout=3.0"]
+    endpoint = free_endpoint()
+    driver = Driver(endpoint)
+    run = tmp_path / "run" / "credentials"
+    keys = Keys("default")
+
+    def stalled(procs, d):
+        with ZenohBus(endpoint, retry=20.0, auth=Auth(read_credential(run / "gs"))) as gs:
+            gs.put(keys.gs_cmd, encode(Order(origin="test", seq=1, action="add", apply_at=0.0,
+                                             args={"n": 1}, forced=False, text="add 1")))
+        with ZenohBus(endpoint, retry=20.0, auth=Auth(read_credential(run / "agent-4"))) as bus:
+            bus.put(keys.join_as(4), encode(Join(nonce="stalled", requested_id=4,
+                                                 pid=os.getpid(), host="test")))
+            time.sleep(0.5)
+
+    driver.at(2.0, stalled)
+    got = swarm_up("fig4_14_ring", over, tmp_path, driver, clock="realtime")
+    failed = [e for e in got["events"] if e["event"] == "join_failed"]
+    assert len(failed) == 1 and failed[0]["agent"] == 4, got["events"]
+    assert f"pid {os.getpid()}" in failed[0]["text"]
+    assert not [e for e in got["events"] if e["event"] == "join" and e.get("agent") == 4]
+    refused = [e for e in got["events"] if e["event"] == "claim_refused"]
+    assert len(refused) == 1 and refused[0]["agent"] == 4  # the launcher's agent 4
+    rt = got["runtime"]
+    assert rt["commands_unanswered"] == 0 and rt["late_commands"] == 0
+    assert rt["failsafe_ticks"] == 0 and got["final"]["ids"] == [0, 1, 2, 3]

@@ -73,6 +73,7 @@ from swarm_protocol.messages import (
     Join,
     Order,
     OrderStatus,
+    Refusal,
     Restart,
     SenseTick,
     Spawn,
@@ -277,6 +278,9 @@ class World:
         self.agents: dict[int, _Agent] = {}
         self.joins: list[Join] = []  # waiting for the next tick
         self.by_nonce: dict[str, int] = {}  # join requests answered (a resend is no new agent)
+        self.refused: set[str] = set()  # join requests refused (claims of a flown id)
+        #: newcomers welcomed mid-run, not yet ready: id -> [s wall] when they are given up
+        self.pending: dict[int, float] = {}
         self.failed: dict[int, str] = {}  # id -> reason, removed at the next tick
         self.hung: set[int] = set()  # failed by a silent heartbeat: told to rejoin
         self.token_lost: dict[int, float] = {}  # id -> wall time its token went
@@ -409,7 +413,9 @@ class World:
                 return
             a = self.by_nonce.get(j.nonce)
             if a is None:
-                if all(q.nonce != j.nonce for q in self.joins):
+                if self._flying(j.requested_id):
+                    self._refuse(j)
+                elif all(q.nonce != j.nonce for q in self.joins):
                     self.joins.append(j)
             elif self.agents[a].live and not self.agents[a].ready:
                 self._send_welcome(j.nonce, a)  # it asked again: the welcome was lost
@@ -483,7 +489,7 @@ class World:
         if not self._confirm_tokens():
             return
         for a, ag in self.agents.items():
-            if (ag.live and a not in self.failed
+            if (ag.live and a not in self.failed and a not in self.pending
                     and now - ag.last_seen > self.rt["heartbeat_timeout"]):
                 self.failed[a] = (f"no heartbeat for {now - ag.last_seen:.2f} s "
                                   f"(hung, runtime.heartbeat_timeout = "
@@ -540,6 +546,23 @@ class World:
 
     # ---------------------------------------------------------------- joining
 
+    def _flying(self, a: int) -> bool:
+        """Whether agent id ``a`` belongs to a live member (joined, or welcomed and not yet
+        ready): a second process's claim of it is refused."""
+        return a >= 0 and a in self.agents and self.agents[a].live
+
+    def _refuse(self, j: Join) -> None:
+        """A claim of a flown id: the claimant is told (its join ends with the reason), the
+        flying agent and the swarm are not touched; one event per claimant."""
+        a = self.agents[j.requested_id]
+        reason = (f"agent {j.requested_id} flies in pid {a.pid} on {quote(a.host)}; "
+                  f"pid {j.pid} on {quote(j.host)} asked for it")
+        self.bus.put(self.keys.welcome(j.nonce), encode(Refusal(nonce=j.nonce, reason=reason)))
+        if j.nonce not in self.refused:
+            self.refused.add(j.nonce)
+            self._event("claim_refused", j.requested_id, f"a claim of agent "
+                        f"{j.requested_id}'s id refused: {reason}")
+
     def _welcome(self, j: Join, agent_id: int) -> None:
         self.agents[agent_id] = _Agent(j.nonce, j.pid, j.host, self.clock(),
                                        formation=self.formation)
@@ -569,7 +592,8 @@ class World:
 
     def _admit(self, wanted: list[int], timeout: float, what: str) -> None:
         """Welcome joiners into the ids ``wanted`` (the requested id if free; one that
-        asked for no id, or for one taken, the lowest free one) and wait until each is
+        asked for no id, or for one not wanted, the lowest free one; a claim of a flying
+        agent's id is refused) and wait until each is
         ready (its first heartbeat: its subscriptions are declared, so the first sense
         message reaches it); WorldError after timeout [s wall]."""
         free = sorted(set(wanted))
@@ -581,6 +605,9 @@ class World:
             # (membership), not another's
             for j in sorted(self.joins, key=lambda j: j.requested_id not in free):
                 r = j.requested_id
+                if r not in free and self._flying(r):
+                    self._refuse(j)
+                    continue
                 if not free or (r >= 0 and r not in free and r not in self.agents):
                     rest.append(j)  # for a later tick
                     continue
@@ -1128,6 +1155,49 @@ class World:
             self.told[a] = (told[0], self.clock())
             self.bus.put(self.keys.ctl(a), told[0])
 
+    def _welcome_joins(self, next_id: int) -> int:
+        """Welcome the joins that came mid-run, without waiting for them: each joins the
+        swarm at the first tick after it is ready (:meth:`membership`). A removed agent
+        asking for its id back gets it; a new agent the id it asked for if no agent has had
+        it (with access control its credentials are for that id only: the launcher's
+        processes may join at different ticks, in any order); the others the lowest
+        unused ids from ``next_id``. Returns the next unused id."""
+        for j in self.joins:
+            r = j.requested_id
+            if self._flying(r) or r in self.pending:
+                self._refuse(j)
+                continue
+            if r >= 0 and (r in self.departed or r not in self.agents):
+                a = r
+            else:
+                a = next_id
+                while a in self.agents or a in self.pending:
+                    a += 1
+            self._welcome(j, a)
+            self.pending[a] = self.clock() + self.rt["join_timeout"]
+            if a not in self.departed:
+                next_id = max(next_id, a + 1)
+        self.joins = []
+        return next_id
+
+    def _newcomers_due(self) -> bool:
+        """A welcomed newcomer is ready to join the swarm, or is to be given up."""
+        if not self.pending:
+            return False
+        now = self.clock()
+        return any(self.agents[a].ready or now > due for a, due in self.pending.items())
+
+    def _drop_newcomer(self, a: int) -> None:
+        """A newcomer that never became ready: gone, and its id free again (a removed
+        agent's id stays its own)."""
+        self.by_nonce.pop(self.agents[a].nonce, None)
+        if self.autopilots is not None:
+            self.autopilots.remove(a)
+        if a in self.departed:
+            self.agents[a].live = False
+        else:
+            del self.agents[a]
+
     def membership(self, t, x, ids, u, next_id):
         events = []
         gone = sorted(a for a in self.failed if a in ids)
@@ -1141,25 +1211,23 @@ class World:
             x, ids, u = x[keep], ids[keep], u[keep]
         self.failed.clear()
         self.hung.clear()
-        if self.joins:
+        next_id = self._welcome_joins(next_id)
+        now = self.clock()
+        for a, due in sorted(self.pending.items()):
+            if not self.agents[a].ready and now > due:  # it never came: it costs nothing
+                del self.pending[a]
+                self._event("join_failed", a, f"agent {a} (pid {self.agents[a].pid}) was not "
+                            f"ready within runtime.join_timeout = "
+                            f"{self.rt['join_timeout']:g} s: not admitted")
+                self._drop_newcomer(a)
+        ready = sorted(a for a in self.pending if self.agents[a].ready)
+        if ready:
+            for a in ready:
+                del self.pending[a]
             # a removed agent that asks for its id back (it was hung, and runs again)
             # returns where it left the swarm, unless another has come that close since
-            back = [j.requested_id for j in self.joins if j.requested_id in self.departed
-                    and not self.agents[j.requested_id].live]
-            back = sorted(set(back))
-            k = len(self.joins) - len(back)
-            # a new agent gets the id it asked for if no agent has had it (with access
-            # control its credentials are for that id only: the launcher's processes may
-            # join at different ticks, in any order); the others the lowest unused ones
-            fresh = sorted({j.requested_id for j in self.joins if j.requested_id >= 0
-                            and j.requested_id not in self.agents})[:k]
-            c = next_id
-            while len(fresh) < k:
-                if c not in self.agents and c not in fresh:
-                    fresh.append(c)
-                c += 1
-            fresh.sort()
-            new_ids = back + fresh
+            back = [a for a in ready if a in self.departed]
+            fresh = [a for a in ready if a not in self.departed]
             rows = []
             pos = self.model.positions(x)
             spacing = max(self.sc["agents"]["min_spacing"],
@@ -1171,10 +1239,10 @@ class World:
                     row = initial_state(dict(self.sc["agents"]), self.model, 1,
                                         self.rng_join, self.mparams, avoid=pos)[0]
                 rows.append(row)
-            if k:
-                rows.extend(initial_state(dict(self.sc["agents"]), self.model, k,
+            if fresh:
+                rows.extend(initial_state(dict(self.sc["agents"]), self.model, len(fresh),
                                           self.rng_join, self.mparams, avoid=pos))
-            self._admit(new_ids, self.rt["join_timeout"], "join")
+            new_ids = back + fresh
             for a in new_ids:
                 self._event("join", a, f"agent {a} {'rejoined' if a in back else 'joined'} "
                             f"mid-run (pid {self.agents[a].pid})")
@@ -1184,7 +1252,6 @@ class World:
             u = np.concatenate([u, np.zeros((len(new_ids), u.shape[1]))])
             order = np.argsort(ids, kind="stable")  # rows by id (a rejoiner's is lower):
             x, ids, u = x[order], ids[order], u[order]  # neighbour ids go out ascending
-            next_id = max([next_id, *(a + 1 for a in fresh)])
         return x, ids, u, next_id, events
 
     # ---------------------------------------------------------------- ticks
@@ -1430,7 +1497,7 @@ class _Source:
         w.t = t
         w.pump(0.0)
         w._check_heartbeats()
-        return bool(w.failed or w.joins or w._order_due(t))
+        return bool(w.failed or w.joins or w._order_due(t) or w._newcomers_due())
 
     def end(self, t: float) -> None:
         """realtime: the segment ends at its wall time, the last tick's commands taken as
