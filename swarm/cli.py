@@ -253,6 +253,9 @@ def _world_parser(sub) -> None:
     p.add_argument("--paused", action="store_true",
                    help="start paused: sim time waits for a console's resume")
     add_sink_args(p)
+    p.add_argument("--launched", action="store_true",
+                   help="started by swarm up: its launcher signals the agents' processes "
+                   "(kill, hang); without it a kill tells an agent to leave")
     p.add_argument("--id-limit", type=int, default=None, metavar="N",
                    help="with --auth: agent ids below N have credentials (an add beyond is "
                    "refused)")

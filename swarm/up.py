@@ -45,7 +45,7 @@ from swarm_protocol.access import (
 )
 from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
-from swarm_protocol.messages import DecodeError, Restart, Spawn, Status, decode
+from swarm_protocol.messages import DecodeError, Restart, Signal, Spawn, Status, decode
 from swarm_protocol.scenario import Scenario
 from swarm_protocol.validate import RunFailure
 
@@ -106,6 +106,9 @@ class Launch:
     agent_args: tuple[str, ...] = ()  # more arguments of every `swarm agent` (a benchmark's)
 
 
+#: a Signal request's ``how`` as the signal the launcher sends
+_SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "cont": signal.SIGCONT}
+
 RECORD = "flight.rec"  # the world's flight record in the run folder (`swarm replay`)
 
 
@@ -154,6 +157,14 @@ class Processes:
         p = subprocess.Popen(argv, env=self.env)
         self.procs[name] = p
         return p
+
+    def signal(self, names: list[str], sig: int) -> None:
+        """A signal to those of ``names`` this launcher started that still run."""
+        for name in names:
+            p = self.procs.get(name)
+            if p is not None and p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    p.send_signal(sig)
 
     def kill(self, name: str) -> None:
         """SIGKILL (a crash, not a stop) and reap."""
@@ -234,10 +245,11 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
             keys = Keys(cfg.swarm)
             bus.subscribe(keys.spawn, inbox)
             bus.subscribe(keys.restart, inbox)
+            bus.subscribe(keys.signal, inbox)
             bus.subscribe(keys.status, inbox)  # the sim time, for a one-line report
             t_sim: float | None = None
             world_args = ["world", cfg.source, *sets, *common, "--json-out", str(result_path),
-                          "--record", str(cfg.run_dir / RECORD)]
+                          "--record", str(cfg.run_dir / RECORD), "--launched"]
             if cfg.clock:
                 world_args += ["--clock", cfg.clock]
             if cfg.speed is not None:
@@ -289,11 +301,14 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
                 if item is None:
                     continue
                 try:
-                    msg = decode(item[1], (Spawn, Restart, Status))
+                    msg = decode(item[1], (Spawn, Restart, Status, Signal))
                 except DecodeError:
                     continue
                 if isinstance(msg, Status):
                     t_sim = msg.t
+                    continue
+                if isinstance(msg, Signal):  # the processes it started, by their real PIDs
+                    procs.signal([f"agent-{a}" for a in msg.ids.tolist()], _SIGNALS[msg.how])
                     continue
                 if isinstance(msg, Restart):
                     if cfg.router and msg.role == "router":

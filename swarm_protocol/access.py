@@ -5,12 +5,12 @@ user/password authentication); the router denies by default and allows each user
 own keys (zenoh's access control, applied by the router to what enters it and what leaves
 it). The roles, and what each may put (each may also subscribe to what it listens to):
 
-* ``world``: the clock, welcomes, status, orders' states, spawn and restart requests, the
-  run's end (``world/**``), each agent's ``sense``, ``ctl`` and ``formation``, telemetry,
-  events, the UAVs' MAVLink ``up``; its liveliness token.
+* ``world``: the clock, welcomes, status, orders' states, spawn, restart and signal
+  requests, the run's end (``world/**``), each agent's ``sense``, ``ctl`` and
+  ``formation``, telemetry, events, the UAVs' MAVLink ``up``; its liveliness token.
 * ``gs`` (console, missions, the MAVLink bridge, viewers): orders (``gs/cmd``), MAVLink
   ``down`` frames and events (its refusals). Only the ground station commands the swarm.
-* ``launcher``: nothing (it listens for spawn and restart requests and the status).
+* ``launcher``: nothing (it listens for spawn, restart and signal requests and the status).
 * ``agent-K``: its join request (``agent/K/join``), its own ``cmd``, ``ack`` and
   ``heartbeat``, its liveliness token; it hears only its own ``sense``, ``ctl`` and
   ``formation``, the clock, welcomes and the run's end.
@@ -154,7 +154,7 @@ def acl(keys: Keys, agent_ids: range) -> dict[str, Any]:
             "watch": []},
         "launcher": {
             "put": [], "token": [],
-            "hear": [keys.spawn, keys.restart, keys.status],
+            "hear": [keys.spawn, keys.restart, keys.signal, keys.status],
             "watch": []},
     }
     for a in agent_ids:

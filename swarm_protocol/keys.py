@@ -9,6 +9,7 @@
     swarm/v1/<swarm>/world/order             world -> gs       a command's delivery state
     swarm/v1/<swarm>/world/spawn             world -> launcher start agent processes (faults)
     swarm/v1/<swarm>/world/restart           world -> launcher restart a process (router fault)
+    swarm/v1/<swarm>/world/signal            world -> launcher signal agent processes (faults)
     swarm/v1/<swarm>/world/done              world -> all      the run is over
     swarm/v1/<swarm>/agent/<id>/join         agent -> world    join request under its own id
     swarm/v1/<swarm>/agent/<id>/sense        world -> agent    own state + sensed neighbours
@@ -85,6 +86,10 @@ class Keys:
     @property
     def restart(self) -> str:
         return f"{self.root}/world/restart"
+
+    @property
+    def signal(self) -> str:
+        return f"{self.root}/world/signal"
 
     @property
     def done(self) -> str:

@@ -53,6 +53,7 @@ __all__ = [
     "Restart",
     "Sense",
     "SenseTick",
+    "Signal",
     "Spawn",
     "Status",
     "Telemetry",
@@ -444,7 +445,8 @@ class Tick(_Message):
 @_message("join", nonce=STR, requested_id=OPT_ID, pid=INT, host=STR)
 class Join(_Message):
     """An agent asks to join; ``requested_id`` -1 lets the world choose; ``pid`` and
-    ``host`` name its process (a console's ``kill`` signals it where the world runs)."""
+    ``host`` name its process in logs and events (nothing signals a PID an agent reports:
+    kills and hangs go through the launcher that started it)."""
 
     nonce: str
     requested_id: int
@@ -663,6 +665,18 @@ class Spawn(_Message):
     """The world asks the launcher for agent processes with these ids (a fault adds them)."""
 
     ids: NDArray[np.int64]
+    t: float
+
+
+@_message("signal", ids=_array("<i8", None), how=_choice("kill", "stop", "cont"), t=FLOAT)
+class Signal(_Message):
+    """The world asks the launcher to signal the agent processes it started with these
+    ids: SIGKILL (``kill``), SIGSTOP (``stop``: a hang) or SIGCONT (``cont``), at sim time
+    ``t``. Only the launcher knows its processes' PIDs; nothing signals a PID an agent
+    reported about itself."""
+
+    ids: NDArray[np.int64]
+    how: str
     t: float
 
 
@@ -885,6 +899,7 @@ EXAMPLES: dict[str, _Message] = {
     "control": Control(id=7, action="leave", reason="removed by faults[0]"),
     "spawn": Spawn(ids=np.array([30, 31]), t=40.0),
     "restart": Restart(role="router", down=2.0, t=40.0),
+    "signal": Signal(ids=np.array([3]), how="kill", t=40.0),
     "done": Done(t=100.0, reason="t_end"),
     "telemetry": Telemetry(tick=42, t=4.2, ids=np.array([0, 1]),
                            pos=np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),

@@ -374,3 +374,51 @@ def test_a_join_that_never_completes_costs_the_swarm_nothing(tmp_path):
     rt = got["runtime"]
     assert rt["commands_unanswered"] == 0 and rt["late_commands"] == 0
     assert rt["failsafe_ticks"] == 0 and got["final"]["ids"] == [0, 1, 2, 3]
+
+
+_LIAR = """
+import os, sys
+fake = int(sys.argv[2])
+os.getpid = lambda: fake  # what it reports at join: another process's PID
+from swarm.cli import main
+sys.exit(main(["agent", "--connect", sys.argv[1], "--id", "3"]))
+"""
+
+
+def test_a_kill_signals_the_launchers_process_never_a_pid_an_agent_reported(tmp_path):
+    """An agent that reports another process's PID at join (a decoy's) is admitted; the
+    console's `kill 3 1` then signals only what the launcher started: agent 1's process
+    dies (the positive control: the kill does work), the decoy lives, and the liar, which
+    the launcher did not start, is told to leave instead. Realtime, without access
+    control (so that a process the launcher did not start can join at all)."""
+    endpoint = free_endpoint()
+    decoy = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
+    driver = Driver(endpoint)
+    seen = {}
+
+    def liar(procs, d):
+        procs.start("liar", [sys.executable, "-c", _LIAR, endpoint, str(decoy.pid)])
+
+    def kill(procs, d):
+        r = subprocess.run([sys.executable, "-m", "swarm", "gs", "exec", "kill 3 1",
+                            "--connect", endpoint], capture_output=True, text=True,
+                           timeout=60)
+        seen["gs"] = r.returncode, r.stdout + r.stderr
+
+    try:
+        driver.at(1.0, liar).at(6.0, kill)
+        got = swarm_up("fig4_14_ring", ["agents.n=3", "t_end=10.0"], tmp_path, driver,
+                       clock="realtime", auth=False)
+        assert seen["gs"][0] == 0, seen["gs"]
+        joined = [e for e in got["events"] if e["event"] == "join" and e.get("agent") == 3]
+        assert joined and f"pid {decoy.pid}" in joined[0]["text"]  # it did lie
+        assert decoy.poll() is None  # not signalled
+        fault = [e["text"] for e in got["events"] if e["event"] == "fault"]
+        assert len(fault) == 1 and "SIGKILL to agents [1]" in fault[0], fault
+        assert "agents [3], whose processes no launcher of this world's started" in fault[0]
+        fails = {e["agent"] for e in got["events"] if e["event"] == "fail" and "agent" in e}
+        assert fails == {1, 3}
+        assert got["final"]["ids"] == [0, 2]
+    finally:
+        decoy.kill()
+        decoy.wait(30)

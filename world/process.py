@@ -76,6 +76,7 @@ from swarm_protocol.messages import (
     Refusal,
     Restart,
     SenseTick,
+    Signal,
     Spawn,
     Status,
     Telemetry,
@@ -161,6 +162,10 @@ class WorldConfig:
     #: on its own keys; ids below id_limit have credentials (None: no limit)
     expected_only: bool = False
     id_limit: int | None = None
+    #: a launcher on this host started the agents (swarm up): kills, hangs and continues
+    #: are asked of it (it alone knows their processes); without one, a kill tells the
+    #: agent to leave and a hang is refused
+    launcher: bool = False
     #: a process of its own (``swarm world``): what exists when the clock starts (the
     #: modules, the kernels, the agents' records) lives as long as the run, so it is frozen
     #: out of the garbage collector's sight (gc.freeze), and no full collection stops the
@@ -279,6 +284,8 @@ class World:
         self.joins: list[Join] = []  # waiting for the next tick
         self.by_nonce: dict[str, int] = {}  # join requests answered (a resend is no new agent)
         self.refused: set[str] = set()  # join requests refused (claims of a flown id)
+        #: the ids whose processes the launcher starts (its agents.n, those asked for)
+        self.launched: set[int] = set(range(cfg.scenario["agents"]["n"]))
         #: newcomers welcomed mid-run, not yet ready: id -> [s wall] when they are given up
         self.pending: dict[int, float] = {}
         self.failed: dict[int, str] = {}  # id -> reason, removed at the next tick
@@ -361,6 +368,7 @@ class World:
                                  f"for ids below {self.cfg.id_limit} only")
         for a in ids:
             self._listen(a)
+        self.launched.update(ids)
         self.bus.put(self.keys.spawn, encode(Spawn(ids=np.array(ids, dtype=np.int64),
                                                    t=self.t)))
 
@@ -950,9 +958,10 @@ class World:
             for i in ids:
                 if i not in self.agents or not self.agents[i].live:
                     raise ParameterError("ids", f"no live agent with id {i}")
-                if o.action != "kill" and self.agents[i].host != self.host:
-                    raise ParameterError("ids", f"agent {i} runs on {self.agents[i].host}: "
-                                         f"the world signals processes on {self.host} only")
+                if o.action != "kill" and not self._owned(i):
+                    raise ParameterError("ids", f"agent {i}'s process (on "
+                                         f"{quote(self.agents[i].host)}) was not started by "
+                                         f"this world's launcher: only it can {o.action} it")
             hang_for = a.get("for")  # [s sim]
             if o.action == "hang" and hang_for is not None:
                 hang_for = check_positive("for", hang_for)
@@ -1057,39 +1066,44 @@ class World:
     def _signal(self, how: str, ids: list[int], by: str, hang_for: float | None = None
                 ) -> str:
         """SIGKILL (kill), SIGSTOP (hang; SIGCONT after ``hang_for`` [s sim]) or SIGCONT
-        (cont) to agent processes on this host; an agent elsewhere is told to leave
-        instead of killed. The world finds out as it would about a real failure."""
+        (cont) to agent processes, asked of the launcher that started them (it knows their
+        PIDs; the world signals no PID an agent reported). An agent with no launcher of
+        this world's (another host, or started by hand) is told to leave instead of killed.
+        The world finds out as it would about a real failure."""
         sig = {"kill": signal.SIGKILL, "hang": signal.SIGSTOP, "cont": signal.SIGCONT}[how]
-        done, told = [], []
-        for i in ids:
-            ag = self.agents[i]
-            if ag.host == self.host:
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.kill(ag.pid, sig)
-                done.append(i)
-            else:
-                self._leave(i, f"killed by {by}")
-                told.append(i)
-        text = f"{sig.name} to agents {done}" if done else ""
+        owned = [i for i in ids if self._owned(i)]
+        told = [i for i in ids if i not in owned]
+        if owned:
+            self._ask_signal("stop" if how == "hang" else how, owned)
+        for i in told:  # removed at the next tick, and told to leave then (membership)
+            self.failed[i] = f"killed by {by}: told to leave"
+        text = f"{sig.name} to agents {owned}" if owned else ""
         if how == "hang" and hang_for is not None:
-            self.cont_at.append((self.t + hang_for, done))
+            self.cont_at.append((self.t + hang_for, owned))
             text += f", SIGCONT at t = {self.t + hang_for:g} s"
         if told:
-            text += ("; " if text else "") + f"agents {told} on other hosts told to leave"
+            text += ("; " if text else "") + (f"agents {told}, whose processes no launcher "
+                                              f"of this world's started, told to leave")
         self._event("fault", -1, f"{text} ({by})")
         return text
+
+    def _owned(self, a: int) -> bool:
+        """Whether agent ``a``'s process is this world's launcher's: an id the launcher was
+        started for or asked for (an agent that joined by itself is nobody's to signal)."""
+        return self.cfg.launcher and a in self.launched
+
+    def _ask_signal(self, how: str, ids: list[int]) -> None:
+        self.bus.put(self.keys.signal, encode(Signal(ids=np.array(ids, dtype=np.int64),
+                                                     how=how, t=self.t)))
 
     def _conts_due(self, t: float) -> None:
         due = [ids for t_c, ids in self.cont_at if t_c <= t + 1e-9]
         if due:
             self.cont_at = [c for c in self.cont_at if c[0] > t + 1e-9]
             for ids in due:
-                for i in ids:
-                    ag = self.agents.get(i)
-                    if ag is not None and ag.host == self.host:
-                        with contextlib.suppress(ProcessLookupError, PermissionError):
-                            os.kill(ag.pid, signal.SIGCONT)
-                self._event("fault", -1, f"SIGCONT to agents {ids} (hang_for over)")
+                if ids:
+                    self._ask_signal("cont", ids)
+                    self._event("fault", -1, f"SIGCONT to agents {ids} (hang_for over)")
 
     def _restart_router(self, down: float) -> str:
         self.bus.put(self.keys.restart, encode(Restart(role="router", down=down, t=self.t)))
@@ -1608,7 +1622,8 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
                       mavlink_key=key_file(getattr(args, "mavlink_key", None)),
                       record=getattr(args, "record", None), sinks=sinks_from_args(args),
                       expected_only=auth is not None and auth.credential is not None,
-                      id_limit=getattr(args, "id_limit", None), freeze_gc=True,
+                      id_limit=getattr(args, "id_limit", None),
+                      launcher=getattr(args, "launched", False), freeze_gc=True,
                       rt_priority=rt_priority)
     with ZenohBus(cfg.connect, auth=auth, direct=True) as bus:  # four subscriptions an agent
         cfg = dataclasses.replace(cfg, rt_threads=_later_threads_ordinary(rt_priority))
