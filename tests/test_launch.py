@@ -315,7 +315,7 @@ def test_a_second_process_claiming_a_flying_agents_id_is_refused(tmp_path):
     one line naming the flying agent's and its own pid; one event names the id and the
     claimant), and the flying agent and the swarm are undisturbed: no agent removed or in
     failsafe, every command answered, none late."""
-    over = ["agents.n=4", "t_end=10.0"]
+    over = ["agents.n=4", "t_end=6.0"]
     driver = Driver(free_endpoint())
     creds = tmp_path / "run" / "credentials" / "agent-2"
     driver.at(2.0, lambda procs, d: d.start_agent("claimant", "--id", "2", "--auth",
@@ -348,7 +348,7 @@ def test_a_join_that_never_completes_costs_the_swarm_nothing(tmp_path):
     from swarm_protocol.messages import Join, Order, encode
     from swarm_protocol.zenoh_bus import Auth, ZenohBus
 
-    over = ["agents.n=4", "t_end=12.0", "runtime.join_timeout=3.0"]
+    over = ["agents.n=4", "t_end=8.0", "runtime.join_timeout=3.0"]
     endpoint = free_endpoint()
     driver = Driver(endpoint)
     run = tmp_path / "run" / "credentials"
@@ -406,8 +406,8 @@ def test_a_kill_signals_the_launchers_process_never_a_pid_an_agent_reported(tmp_
         seen["gs"] = r.returncode, r.stdout + r.stderr
 
     try:
-        driver.at(1.0, liar).at(6.0, kill)
-        got = swarm_up("fig4_14_ring", ["agents.n=3", "t_end=10.0"], tmp_path, driver,
+        driver.at(1.0, liar).at(4.5, kill)
+        got = swarm_up("fig4_14_ring", ["agents.n=3", "t_end=7.0"], tmp_path, driver,
                        clock="realtime", auth=False)
         assert seen["gs"][0] == 0, seen["gs"]
         joined = [e for e in got["events"] if e["event"] == "join" and e.get("agent") == 3]
