@@ -31,14 +31,9 @@ def _scenario(rec: Record) -> Scenario:
     return Scenario(h["scenario"], h["source"], h["data"], {})
 
 
-def _stages(rec: Record) -> list:
-    """The schedule of the record's scenario; RecordError if its header's tables are not
-    a scenario's (a record this version did not write)."""
-    try:
-        return stages(_scenario(rec))
-    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
-        raise RecordError(f"{rec.path}: the header's tables are not a scenario's "
-                          f"({type(exc).__name__}: {str(exc)[:200]})") from None
+#: what drawing whole frames of the right kinds raises when their contents (the header's
+#: tables, the result's stages) are not what this version writes
+_FOREIGN = (KeyError, TypeError, ValueError, AttributeError, IndexError)
 
 
 def _jsonable(v: Any) -> Any:
@@ -81,7 +76,7 @@ def record_result(rec: Record, max_samples: int = 2000) -> RunResult:
     else:  # what the scenario's schedule says, up to where the record stops
         t_last = float(rec.ticks[-1]["t"])
         st = [{"t0": s.t0, "t1": min(s.t1, t_last), "steering": dict(s.tables["steering"]),
-               "pattern": None} for s in _stages(rec) if s.t0 <= t_last]
+               "pattern": None} for s in stages(sc) if s.t0 <= t_last]
     last = rec.ticks[-1]
     return RunResult(
         scenario=sc, t=[float(k["t"]) for k in ticks], positions=[k["pos"] for k in ticks],
@@ -94,7 +89,7 @@ def record_result(rec: Record, max_samples: int = 2000) -> RunResult:
 def replay_to(view, rec: Record) -> None:
     """The record into a rerun view (:class:`swarm.viewer.SwarmView`): every tick, the
     law of each stage, the events, the stages' certificates."""
-    st = _stages(rec)
+    st = stages(_scenario(rec))
     k = 0
     events = sorted(rec.events, key=lambda e: e["t"])
     e = 0
@@ -137,8 +132,7 @@ def replay_main(path: str, as_json: bool, plot: str | None, sinks: Sinks | None 
 
             plot_run(record_result(rec), plot)
             print(f"swarm replay: {plot}", file=sys.stderr)
-    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
-        # whole frames of the right kinds whose contents this version did not write
+    except _FOREIGN as exc:
         raise RecordError(f"{path}: a frame's contents cannot be drawn "
                           f"({type(exc).__name__}: {str(exc)[:200]})") from None
     if as_json:
