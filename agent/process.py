@@ -505,10 +505,12 @@ class Agent:
                 self._on_formation(decode(payload, Formation))
             elif key == k.ctl(self.id):
                 c = decode(payload, Control)
-                if c.id == self.id and c.action == "leave":
+                if c.id != self.id or c.nonce != self.nonce:  # an earlier membership's
+                    return None
+                if c.action == "leave":
                     self._log(f"leaving: {c.reason}")
                     return 0
-                if c.id == self.id and c.action == "rejoin":
+                if c.action == "rejoin":
                     self._log(f"removed ({c.reason}): joining again as agent {self.id}")
                     return _REJOIN
             elif key == k.done:

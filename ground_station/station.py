@@ -69,8 +69,11 @@ from swarm_protocol.validate import ParameterError, RunFailure
 
 __all__ = ["Outcome", "Station", "StationError"]
 
-FINAL = {"formation": ("delivered", "applied", "refused", "failed"),
+#: where a command's own answer ends (a formation's application report may come later)
+FINAL = {"formation": ("delivered", "applied", "late", "refused", "failed"),
          "other": ("applied", "refused", "failed")}
+#: a formation's application report: all at apply_at, some late, some never
+APPLIED = ("applied", "late", "failed")
 
 
 class StationError(RunFailure):
@@ -84,6 +87,7 @@ class Outcome:
     ok: bool
     text: str
     quit: bool = False
+    order: int | None = None  # the order it sent, if one
 
 
 @dataclass
@@ -255,7 +259,7 @@ class Station:
         if p.verb == "analyze":
             tables = merge_change(st.tables, p.change) if p.change else st.tables
             try:
-                rep = preflight(st.model, tables, st.context, self._v_measured())
+                rep = preflight(st.model, tables, st.context, self._v_measured(), self._positions())
             except ParameterError as exc:
                 return Outcome(False, f"error: {exc}")
             head = "with " + " ".join(p.text.split()[1:]) if p.change else "the law in force"
@@ -355,6 +359,11 @@ class Station:
         return Outcome(False, f"{text}: no COMMAND_ACK from UAV {a} after "
                        f"{self.retry.attempts} attempts, {self.retry.timeout:g} s apart")
 
+    def _positions(self):
+        """Where the agents are, as the freshest telemetry says (None: none yet)."""
+        tel = self.telemetry
+        return None if tel is None or tel.pos.shape[0] == 0 else tel.pos
+
     def _v_measured(self) -> float | None:
         tel = self.telemetry
         if tel is None or tel.vel.shape[0] == 0:
@@ -366,16 +375,14 @@ class Station:
         base = st.tables if tables is None else tables
         new = merge_change(base, p.change)
         try:
-            rep = preflight(st.model, new, st.context, self._v_measured())
+            rep = preflight(st.model, new, st.context, self._v_measured(), self._positions())
         except ParameterError as exc:
             return Outcome(False, f"error: {p.verb}: {exc}")
-        forced = False
-        if not rep.safe:
-            if not p.force:
-                text = f"refused {p.text!r}: {rep.reasons} (--force to send anyway)"
-                self._event("refusal", text)
-                return Outcome(False, text)
-            forced = True
+        if not rep.safe and not p.force:
+            text = f"refused {p.text!r}: {rep.reasons} (--force to send anyway)"
+            self._event("refusal", text)
+            return Outcome(False, text)
+        forced = p.force and not rep.safe  # sent past this station's check (said below)
         if at is None and p.at:
             at = p.at[1] if p.at[0] == "abs" else st.t + p.at[1]
         elif at is None:  # lead s from now, and after this console's formations in flight
@@ -384,7 +391,8 @@ class Station:
                            if tr.action == "formation" and tr.status is not None
                            and tr.status.state in ("accepted", "delivered")]
             at = max([st.t + self.lead] + [t + 1e-6 for t in pending])  # the next tick
-        out = self._send(p, "formation", at, p.change, forced)
+        out = self._send(p, "formation", at, p.change, p.force)  # --force: the world's
+        # check of the command path is skipped too
         if forced and out.ok:
             out.text += f"\n  FORCED past its pre-flight check: {rep.reasons}"
         return out
@@ -417,16 +425,45 @@ class Station:
             s = tr.status
         ok = s.state in ("delivered", "applied")
         text = f"order {tr.seq} {s.state}: {s.text}"
+        if action == "formation" and s.state == "delivered":
+            text += f", due at t = {s.apply_at:g} s"
         if action == "formation" and s.missing.size:
             text += f" (missing: {s.missing.tolist()})"
-        return Outcome(ok, text)
+        return Outcome(ok, text, order=tr.seq)
+
+    def applies_later(self, out: Outcome) -> float | None:
+        """For a formation the world has delivered but not yet applied, in a running world:
+        how long [s wall] to wait for its application report (its lead, twice over, plus
+        the deadline); None when there is nothing to wait for."""
+        with self.cond:
+            tr = self.tracks.get(out.order) if out.order is not None else None
+            st = self.status
+            if (not out.ok or tr is None or tr.action != "formation" or tr.status is None
+                    or tr.status.state != "delivered" or st is None or st.paused):
+                return None
+            return self.deadline + 2 * max(0.0, tr.status.apply_at - st.t)
+
+    def application(self, seq: int, timeout: float) -> Outcome:
+        """Until formation order ``seq``'s application report (every agent at its apply
+        time: ok; some late, or never: not ok) or timeout [s wall]."""
+        end = self.clock() + timeout
+        with self.cond:
+            tr = self.tracks[seq]
+            while tr.status is None or tr.status.state not in APPLIED:
+                left = end - self.clock()
+                if left <= 0:
+                    return Outcome(False, f"order {seq}: no application report within "
+                                   f"{timeout:g} s")
+                self.cond.wait(min(left, 0.1))
+            s = tr.status
+        return Outcome(s.state == "applied", f"order {seq} {s.state}: {s.text}", order=seq)
 
     def wait_applied(self, seqs: list[int], timeout: float) -> bool:
         """Until the orders ``seqs`` report applied (True) or timeout [s wall]."""
         end = self.clock() + timeout
         with self.cond:
-            while not all(self.tracks[s].status is not None and "applied" in
-                          self.tracks[s].history for s in seqs):
+            while not all(self.tracks[s].status is not None and
+                          set(APPLIED) & set(self.tracks[s].history) for s in seqs):
                 left = end - self.clock()
                 if left <= 0:
                     return False

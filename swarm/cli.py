@@ -461,8 +461,13 @@ def _gs_main(args: argparse.Namespace) -> int:
                 ok = True
                 for line in args.rest:
                     out = station.run(line)
-                    print(out.text)
+                    print(out.text, flush=True)
                     ok = ok and out.ok
+                    report = station.applies_later(out)
+                    if report is not None:  # a formation in a running world: when it
+                        rep = station.application(out.order, report)  # applied, and who
+                        print(rep.text, flush=True)  # was late
+                        ok = ok and rep.ok
                 return 0 if ok else 1
             if mission is not None:
                 out = station.run_mission(mission, wait=args.wait)

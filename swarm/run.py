@@ -69,8 +69,8 @@ from world.core.neighbours import closest_pair, neighbours_within
 
 Array = NDArray[np.float64]
 
-__all__ = ["RunResult", "Runtime", "ScenarioError", "build_plan", "pattern_metrics",
-           "run_scenario"]
+__all__ = ["RunResult", "Runtime", "ScenarioError", "build_plan", "json_finite",
+           "pattern_metrics", "run_scenario"]
 
 
 # --------------------------------------------------------------------------------------
@@ -188,20 +188,20 @@ class RunResult:
                 "positions": self.positions[-1].tolist(),
                 "velocities": self.final_velocities.tolist(),
             },
-            "metrics": _finite(self.metrics()),
-            "stages": [_finite(s) for s in self.stages],
+            "metrics": json_finite(self.metrics()),
+            "stages": [json_finite(s) for s in self.stages],
             "events": self.events,
         }
 
 
-def _finite(obj):
-    """JSON has no inf: infinite figures become None."""
+def json_finite(obj):
+    """JSON has no inf or NaN: such figures become None (reported, not raised)."""
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
+        return {k: json_finite(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
+        return [json_finite(v) for v in obj]
     return obj
 
 
@@ -440,13 +440,13 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
             ended = replace(stage, t1=t)
             stage_out.append(_stage_metrics(sc, ended, law, model.name, pos_end, vel_end, acc))
             if telemetry is not None:
-                telemetry.stage(_finite(stage_out[-1]))
+                telemetry.stage(json_finite(stage_out[-1]))
             queue = _insert_stage(sc, model, Stage(-1, t, stage.t1, change[0], change[1]),
                                   queue)
             continue
         stage_out.append(_stage_metrics(sc, stage, law, model.name, pos_end, vel_end, acc))
         if telemetry is not None:
-            telemetry.stage(_finite(stage_out[-1]))
+            telemetry.stage(json_finite(stage_out[-1]))
 
     vel_final = model.velocity(x, u_prev)
     return RunResult(sc, t_s, pos_s, id_s, u_s, x, ids, stage_out, events, model.name,
@@ -527,7 +527,9 @@ def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng, distributed=Fal
 def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Array,
                    acc: _StageAcc) -> dict[str, Any]:
     pair = law.pair
-    V = acc.max_speed
+    # a non-finite figure (an agent that diverged before the world removed it) is
+    # reported as such, and the bounds that take it are not computed
+    V = acc.max_speed if math.isfinite(acc.max_speed) else 0.0
     x_head_on = None
     if model_name in SPEED_HEADING_MODELS:
         x_min = x_min_first_order(pair.Cr, pair.Lr, V) if pair.Cr > 0 and V > 0 else None
@@ -573,7 +575,7 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
         "x_min": x_min,
         "x_min_head_on": x_head_on,
         "x_min_static": x_static,
-        "max_speed": V,
+        "max_speed": acc.max_speed,
         "max_control_force": acc.max_force,
         "force_bound": fb_total,
         "steering_force_sup": steering_force_sup(law.steering),

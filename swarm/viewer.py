@@ -50,7 +50,7 @@ __all__ = ["STATE_COLOURS", "SwarmView"]
 Array = NDArray[np.float64]
 
 STATE_COLOURS = {"ok": (46, 160, 67), "failsafe": (255, 140, 0), "failed": (214, 39, 40),
-                 "joining": (31, 119, 180)}
+                 "joining": (31, 119, 180), "diverged": (148, 103, 189)}
 TRAIL = 100  # samples of trail per agent
 FLUSH_TICKS = 20  # samples buffered, then sent as columns (a viewer watching)
 FILE_FLUSH_TICKS = 200  # the same when the recording only goes to a file

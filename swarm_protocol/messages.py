@@ -78,7 +78,12 @@ Array = NDArray[np.float64]
 
 
 class DecodeError(ValueError):
-    """A message that does not meet the contract (the text names the type and field)."""
+    """A message that does not meet the contract (the text names the type and field;
+    ``message`` and ``field`` say them apart, where the decoder knew them)."""
+
+    def __init__(self, text: str, message: str | None = None, field: str | None = None):
+        super().__init__(text)
+        self.message, self.field = message, field
 
 
 # --------------------------------------------------------------------------------------
@@ -112,7 +117,7 @@ def _choice(*choices: str) -> _Kind:
 
 
 def _fail(msg: str, field: str, reason: str):
-    raise DecodeError(f"{msg}: {field}: {reason}")
+    raise DecodeError(f"{msg}: {field}: {reason}", msg, field)
 
 
 def _name(key: Any) -> str:
@@ -543,7 +548,7 @@ class Order(_Message):
     text: str
 
 
-ORDER_STATES = ("accepted", "refused", "delivered", "applied", "failed")
+ORDER_STATES = ("accepted", "refused", "delivered", "applied", "late", "failed")
 
 
 @_message("order_status", origin=STR, seq=INT, state=_choice(*ORDER_STATES), formation=INT,
@@ -551,8 +556,11 @@ ORDER_STATES = ("accepted", "refused", "delivered", "applied", "failed")
 class OrderStatus(_Message):
     """The world's answer to an order, re-published as its delivery progresses:
     ``accepted`` (formation seq assigned), ``refused`` (with the reason in ``text``),
-    ``delivered`` (every live agent acknowledged), ``applied`` (at ``apply_at``), or
-    ``failed`` (agents in ``missing`` had not acknowledged by the deadline)."""
+    ``delivered`` (every live agent acknowledged), then the application report: ``applied``
+    (every agent due applied it at ``apply_at``), ``late`` (every one applied it, some
+    after ``apply_at``: ``text`` says who and by how much), or ``failed`` (the agents in
+    ``missing`` had not acknowledged, or never applied it, by the deadline). Orders other
+    than formations end ``applied`` or ``refused``."""
 
     origin: str
     seq: int
@@ -650,14 +658,17 @@ class Heartbeat(_Message):
     t: float
 
 
-@_message("control", id=ID, action=_choice("leave", "rejoin"), reason=STR)
+@_message("control", id=ID, action=_choice("leave", "rejoin"), reason=STR, nonce=STR)
 class Control(_Message):
     """The world tells an agent it was removed: ``leave`` (exit), or ``rejoin`` (it was
-    taken for hung: join again, asking for the same id)."""
+    taken for hung: join again, asking for the same id). ``nonce`` is the join request of
+    the membership it ends: a copy that comes after the agent has joined again (the world
+    re-tells a removed agent that still talks) ends nothing."""
 
     id: int
     action: str
     reason: str
+    nonce: str
 
 
 @_message("spawn", ids=_array("<i8", None), t=FLOAT)
@@ -896,7 +907,8 @@ EXAMPLES: dict[str, _Message] = {
                    nbr_vel=np.zeros((2, 3)), formation=0),
     "command": Command(tick=42, id=7, u=np.array([0.5, -0.25, 0.0]), mode="law", formation=0),
     "heartbeat": Heartbeat(id=7, seq=120, state="ok", t=4.2),
-    "control": Control(id=7, action="leave", reason="removed by faults[0]"),
+    "control": Control(id=7, action="leave", reason="removed by faults[0]",
+                       nonce="3f2a9c"),
     "spawn": Spawn(ids=np.array([30, 31]), t=40.0),
     "restart": Restart(role="router", down=2.0, t=40.0),
     "signal": Signal(ids=np.array([3]), how="kill", t=40.0),

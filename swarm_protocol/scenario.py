@@ -28,7 +28,8 @@ Layout (see ``scenarios/README.md`` for the full key list)::
                    router = "restart" (down), net = sense|command|all (latency, loss, ...)
     [network]      latency, jitter, loss, ge_p, ge_r, ge_loss, uplink_*, seed (distributed)
     [[links]]      agent, direction, and any of network's impairment keys for that agent
-    [runtime]      clock, speed, deadline, watchdog, heartbeat, heartbeat_timeout, ...
+    [runtime]      clock, speed, deadline, watchdog, heartbeat, heartbeat_timeout, ...,
+                   u_max, command_timeout, diverge_window, diverge_speed
 """
 
 from __future__ import annotations
@@ -191,6 +192,18 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         # [s wall] a router gone this long is gone for good: the world stops with an
         # error, an agent takes its world for lost
         "router_timeout": (NUMBER, 30.0),
+        # the actuator limit a realtime run flies when the scenario sets none
+        # (actuator.u_max = inf): [N] (second order) or [m/s] (first order). A command
+        # applied a period late can make the loop unstable where an unbounded field is
+        # stiff; a bounded one cannot diverge (docs/operations.md)
+        "u_max": (NUMBER, 50.0),
+        # [s sim] the world flies a vehicle's failsafe when its latest command is older
+        # than this (counted and reported); default: 5 control periods
+        "command_timeout": (NUMBER, None),
+        # the divergence watchdog (world.core.watchdog): its window [s sim] and the speed
+        # [m/s] below which an agent's energy excess is never a divergence
+        "diverge_window": (NUMBER, 0.5),
+        "diverge_speed": (NUMBER, 5.0),
     },
 }
 #: tables whose contents a schedule entry may change (the law, not the vehicles)
@@ -475,7 +488,10 @@ def _check_values(fail, data: dict[str, Any]) -> None:
         fail("runtime.world_lost", f"unknown value {quote(rt['world_lost'])}; known: exit, wait")
     for key in ("speed", "deadline", "watchdog", "heartbeat", "heartbeat_timeout",
                 "join_timeout", "telemetry_dt", "order_deadline", "world_timeout",
-                "router_timeout"):
+                "router_timeout", "u_max", "diverge_window", "diverge_speed",
+                "command_timeout"):
+        if key == "command_timeout" and rt[key] is None:
+            continue
         if not rt[key] > 0:
             fail(f"runtime.{key}", f"must be > 0, got {quote(rt[key])}")
     if not rt["heartbeat_timeout"] >= 2 * rt["heartbeat"]:  # beats come <= 1.5 periods apart

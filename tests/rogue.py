@@ -5,6 +5,8 @@ credential file it is given and tries what it can, as its own OS process.
                                                       the world's clock; prints a JSON line
     python tests/rogue.py ENDPOINT CREDENTIAL flood S every key it may use, at full rate,
                                                       for S seconds; prints the put count
+    python tests/rogue.py ENDPOINT CREDENTIAL nan S   commands with a NaN on its own key,
+                                                      50 a second for S seconds; the same
 """
 
 import json
@@ -38,6 +40,16 @@ with ZenohBus(endpoint, auth=Auth(cred)) as bus:
                 bus.put(key, payload)
             time.sleep(0.05)
         print(json.dumps({"tried": sorted(tries)}), flush=True)
+    elif mode == "nan":  # its own key, commands whose u is NaN, 50 a second
+        good = encode(Command(tick=1, id=me, u=np.array([12345.0, 0.0, 0.0]), mode="law",
+                              formation=0))
+        bad = good.replace(np.float64(12345.0).tobytes(), np.float64(np.nan).tobytes())
+        until, n = time.monotonic() + float(sys.argv[4]), 0
+        while time.monotonic() < until:
+            bus.put(k.cmd(me), bad)
+            n += 1
+            time.sleep(0.02)
+        print(json.dumps({"puts": n}), flush=True)
     else:
         until, n, seq = time.monotonic() + float(sys.argv[4]), 0, 0
         cmd = encode(Command(tick=1, id=me, u=np.zeros(3), mode="law", formation=0))

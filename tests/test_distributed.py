@@ -253,12 +253,13 @@ def test_garbage_on_the_real_bus_is_counted_and_changes_nothing(tmp_path):
 
     k = Keys()
     wrong_version = EXAMPLES["command"].to_wire() | {"v": 9}
-    nan_cmd = EXAMPLES["command"].to_wire() | {"id": 0, "u": {
+    nan_cmd = EXAMPLES["command"].to_wire() | {"id": 9, "u": {
         "shape": [3], "data": np.array([np.nan, 0.0, 0.0]).tobytes()}}
     # the oversized payload goes last: zenoh drops what queues behind 8 MB (its default
     # congestion control for a put), so only the six before it are sure to be counted
     junk = [(k.cmd(0), b"\xc1\xc1"), (k.cmd(1), msgpack.packb(wrong_version)),
-            (k.cmd(0), msgpack.packb(nan_cmd)),
+            (k.cmd(9), msgpack.packb(nan_cmd)),  # (on a flying agent's key its vehicle
+            # flies its failsafe: tests/test_divergence.py)
             (k.cmd(3), encode(EXAMPLES["command"])),  # id 7 on agent 3's key
             (k.heartbeat(42), encode(EXAMPLES["heartbeat"])), (k.join, b"junk"),
             (k.sense(0), b"\xff"), (k.formation(0), b"\x01"), (k.tick, b""),

@@ -53,9 +53,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.core.build import build_law
+from agent.core.build import FORCE_MODELS, build_law
 from agent.core.guarantees import energy
-from swarm.run import RunResult, build_plan, run_scenario
+from swarm.run import RunResult, build_plan, json_finite, run_scenario
 from swarm.sim import SimConfig, actuator_limit
 from swarm.sinks import Sinks, sinks_from_args
 from swarm_protocol.bus import Bus, Inbox
@@ -100,7 +100,8 @@ from world.core.build import initial_state
 from world.core.dynamics import failsafe_input
 from world.core.impairment import CMD_DOWN, CMD_UP, DOWN, UP, DelayLine, LinkSpec, Network
 from world.core.neighbours import closest_pair, neighbours_within
-from world.core.orders import plan_formation
+from world.core.orders import delivery_lead, link_loss, plan_formation
+from world.core.watchdog import Watchdog, agent_energy
 
 Array = NDArray[np.float64]
 _SAMPLES = 200_000  # latency samples kept per run
@@ -113,6 +114,8 @@ CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
 #: tick and waits up to REHEARSAL_WAIT [s wall] for its command, which it drops
 #: (World._rehearse)
 REHEARSAL_TICK = -1
+#: [N or m/s] a command component beyond this is no vehicle's: not flown (its failsafe)
+ABSURD_U = 1e9
 REHEARSAL_WAIT = 2.0
 #: [s wall] realtime: the start's clock message goes out this long before tick 0's sense
 #: messages, its time that much before the start (an agent's watchdog runs from when the
@@ -231,6 +234,12 @@ class _Formation:
     copies: int = 0
     lost: int = 0
     acks_lost: int = 0
+    #: the live agents when it fell due (those that must apply it), and the wall time by
+    #: which each has, or the report says which never did
+    due: set | None = None
+    due_by: float = math.inf
+    late: dict = field(default_factory=dict)  # agent -> [s sim] applied after apply_at
+    reported: bool = False  # the application report (every agent applied, or the deadline)
 
 
 @dataclass
@@ -253,6 +262,8 @@ class _Stats:
     cmd_received: int = 0
     cmd_lost: int = 0
     failsafe: int = 0
+    stale: int = 0  # vehicle-ticks flown in failsafe: its command older than command_timeout
+    stale_episodes: int = 0  # times a vehicle went over it
     unanswered: int = 0  # sense messages delivered whose command never came
     from_removed: int = 0  # messages from agents already removed (a hung one's backlog)
     outages: list = field(default_factory=list)  # [s wall] each router outage
@@ -299,6 +310,17 @@ class World:
         self.resend_sense = False  # after an outage: re-send this tick's sense messages
         self.last_sense: dict[int, tuple[int, bytes]] = {}  # agent -> (tick, payload)
         self.failsafe: set[int] = set()  # agents whose vehicle is in failsafe
+        #: [s sim] the time each agent's command in force arrived (or it joined); older
+        #: than command_timeout, its vehicle flies its failsafe (stale)
+        self.command_timeout = (self.rt["command_timeout"] if self.rt["command_timeout"]
+                                is not None else 5 * self.period)
+        self.cmd_at: dict[int, float] = {}
+        self.started: dict[int, float] = {}  # [s sim] each agent's first tick in the swarm
+        self.stale: set[int] = set()
+        self.garbled: set[int] = set()  # sent what cannot be flown since the last tick
+        #: agents whose oscillation grew (world.core.watchdog): failsafe for the run
+        self.diverged: dict[int, float] = {}
+        self.watchdog = self._new_watchdog(self.law)
         self.collided: set[tuple[int, int]] = set()
         #: (agent, tick) -> wall time its sense message went out, until the command comes
         self.sent_at: dict[tuple[int, int], float] = {}
@@ -351,6 +373,12 @@ class World:
         for key in (k.tick, k.spawn, k.restart, k.done, k.telemetry, k.event, k.status,
                     k.order):
             bus.declare(key)  # ahead of the first put (zenoh: routes settle first)
+
+    def _new_watchdog(self, law) -> Watchdog:
+        m = self.sc["dynamics"]["m"]
+        return Watchdog(self.rt["diverge_window"], 0.5 * m * self.rt["diverge_speed"] ** 2,
+                        full=(self.model.name in FORCE_MODELS and law.steering.is_gradient
+                              and getattr(law, "sigma", 0.0) > 0))
 
     def _listen(self, a: int) -> None:
         """Access control on: hear agent a (its join, commands, heartbeats, acks), once.
@@ -450,9 +478,15 @@ class World:
             if isinstance(msg, Command) and msg.u.shape[0] != self.law.n_input:
                 raise DecodeError(f"command: u: {msg.u.shape[0]} components, the model takes "
                                   f"{self.law.n_input}")
+            if isinstance(msg, Command) and float(np.abs(msg.u).max(initial=0.0)) > ABSURD_U:
+                raise DecodeError(f"command: u: {quote(msg.u.tolist())} is absurd (a component "
+                                  f"beyond {ABSURD_U:g})", "command", "u")
         except DecodeError as exc:
             self._bad(f"agent/{sender}", exc)
-            return
+            if (exc.message == "command" and exc.field == "u" and sender.isdigit()
+                    and int(sender) in self.agents and self.agents[int(sender)].live):
+                self.garbled.add(int(sender))  # a command that cannot be flown (NaN, inf,
+            return  # absurd): its vehicle's failsafe at the next tick
         agent = self.agents[msg.id]
         agent.last_seen = self.clock()
         agent.ready = True
@@ -720,6 +754,7 @@ class World:
         console's order's (sent ahead). lockstep: the tick waits until every live agent
         has acknowledged it, so all apply it at this tick."""
         self.law, self.tables = law, stage.tables
+        self.watchdog = self._new_watchdog(law)  # a new law: a new energy
         f = next((f for f in self.formations.values() if f.order and not f.applied
                   and f.tables is stage.tables), None)
         if f is None:
@@ -729,9 +764,9 @@ class World:
         self._event("formation", -1, f"formation {f.seq} at t = {stage.t0:g} s")
         if self.cfg.clock == "lockstep":
             self._gate(f)
-        if f.order is not None:
-            self._order_state(f.order, "applied", f"formation {f.seq} applied at t = "
-                              f"{stage.t0:g} s")
+        # which agents applied it when: each agent's commands say (_check_applied)
+        f.due = set(self._live())
+        f.due_by = self.clock() + self.rt["order_deadline"]
 
     def reconfigure(self, t: float) -> tuple[dict, str] | None:
         f = self._order_due(t)
@@ -828,18 +863,61 @@ class World:
                 continue
             if not missing:
                 f.done = True
-                if f.order is not None:
+                if f.order is not None and not f.reported:
                     self._order_state(f.order, "delivered", f"every live agent ({len(live)})"
                                       f" has formation {f.seq}", acked=sorted(f.acked))
             elif now > f.deadline:
                 f.done = True
-                if f.order is not None:
+                if f.order is not None and not f.reported:
                     self._order_state(f.order, "failed", f"{len(missing)} live agents had not "
                                       f"acknowledged formation {f.seq} within "
                                       f"runtime.order_deadline = {self.rt['order_deadline']:g}"
                                       " s", acked=sorted(f.acked), missing=missing)
                 self._event("formation_late", -1, f"formation {f.seq}: agents {missing} had "
                             "not acknowledged it by the deadline")
+
+    def _check_applied(self) -> None:
+        """Each formation that fell due: an event for each agent that applied it late (its
+        first command under it computed from a tick after apply_at), and once every agent
+        due has applied it (or runtime.order_deadline after it fell due) the report: the
+        order is ``applied`` only if every one did at apply_at, else ``late`` (how many on
+        time, who was late and by how much) or ``failed`` (who never did)."""
+        for f in self.formations.values():
+            if f.due is None or f.reported:
+                continue
+            due = sorted(a for a in f.due if a in self.agents and self.agents[a].live
+                         and a not in self.failed)
+            for a in due:
+                ts = f.switched.get(a)
+                if ts is not None and ts > f.apply_at + 1e-9 and a not in f.late:
+                    f.late[a] = ts
+                    self._event("late", a, f"agent {a} applied formation {f.seq} at t = "
+                                f"{ts:g} s, {ts - f.apply_at:.3g} s after t = "
+                                f"{f.apply_at:g} s", formation=f.seq, applied_at=ts)
+            never = [a for a in due if a not in f.switched]
+            if never and self.clock() <= f.due_by:
+                continue
+            f.reported = True
+            on_time = len(due) - len(never) - len(f.late)
+            late = ", ".join(f"{a} at {ts:g} s (+{ts - f.apply_at:.3g} s)"
+                             for a, ts in sorted(f.late.items()))
+            if never:
+                state = "failed"
+                text = (f"formation {f.seq}: {on_time} of {len(due)} agents applied it at t = "
+                        f"{f.apply_at:g} s; never within runtime.order_deadline: {never}"
+                        + (f"; late: {late}" if late else ""))
+            elif f.late:
+                state = "late"
+                text = (f"formation {f.seq}: {on_time} of {len(due)} agents applied it at t = "
+                        f"{f.apply_at:g} s; late: {late}")
+            else:
+                state = "applied"
+                text = f"formation {f.seq} applied at t = {f.apply_at:g} s by all {len(due)}"
+            if f.order is not None:
+                self._order_state(f.order, state, text, missing=never)
+            self._event("formation_applied" if state == "applied" else "formation_late", -1,
+                        (f"order {f.order[1]}: " if f.order else "") + text,
+                        formation=f.seq, state=state)
 
     def _gate(self, f: _Formation) -> None:
         """lockstep: hold this tick until every live agent has formation f (re-sent every
@@ -946,6 +1024,8 @@ class World:
             t_apply, tables = plan_formation(self.t, self.period, o.apply_at, a, self.tables,
                                              pending, self.sc["schedule"])
             build_law(self.model.name, tables)  # a value the law refuses: ParameterError
+            if not o.forced:
+                self._reachable(t_apply)
             f = self._new_formation(t_apply, tables, (o.origin, o.seq))
             return _Order(o, "accepted", f.seq, t_apply, f"formation {f.seq} at t = "
                           f"{t_apply:g} s")
@@ -985,6 +1065,34 @@ class World:
             return _Order(o, "applied", text=f"{'paused' if self.paused else 'running'} at "
                           f"t = {self.t:g} s")
         raise ParameterError("action", f"unknown action {quote(o.action)}")  # pragma: no cover
+
+    def _reachable(self, t_apply: float) -> None:
+        """realtime pre-flight: ParameterError (key ``at``) when the command path cannot
+        bring a formation to every live agent by t_apply [s sim] with DELIVERY_P: its
+        worst link's loss (as configured, or as measured if worse over 50 copies or more)
+        and delay (latency + 3 jitter), one copy a control period
+        (world.core.orders.delivery_lead). Lockstep holds the tick until every agent has
+        it, and a paused world's time stands: any tick is reachable there."""
+        live = self._live()
+        if self.cfg.clock != "realtime" or self.paused or not live:
+            return
+        loss, delay = 0.0, 0.0
+        for a in live:
+            link = self.net.link(CMD_DOWN, a)
+            sp = link.spec
+            measured = link.lost / link.sent if link.sent >= 50 else 0.0
+            loss = max(loss, link_loss(sp.loss, sp.ge_p, sp.ge_r, sp.ge_loss), measured)
+            delay = max(delay, sp.latency + 3 * sp.jitter)
+        need = delivery_lead(len(live), loss, delay, self.period)
+        lead = t_apply - self.t
+        if lead + 1e-9 < need.lead:
+            copies = f"{need.copies:g} copies" if math.isfinite(need.copies) else "no copy"
+            raise ParameterError("at", f"t = {t_apply:g} s is {lead:.3g} s ahead; the command "
+                                 f"path (loss {loss:.0%}, delay {delay * 1e3:.0f} ms, a copy "
+                                 f"every {self.period:g} s) reaches all {len(live)} agents "
+                                 f"with 99 % probability only after {copies}, "
+                                 f"{need.lead:.3g} s: give at=+{math.ceil(need.lead * 10) / 10:g}s"
+                                 " or more, or --force")
 
     def _set_net(self, a: dict) -> str:
         path = a.get("path", "all")
@@ -1036,7 +1144,9 @@ class World:
         fleet = []
         for a, ag in sorted(self.agents.items()):
             state = ("failed" if not ag.live or a in self.failed else
-                     "joining" if not ag.ready else ag.state)
+                     "joining" if not ag.ready else
+                     "diverged" if a in self.diverged else
+                     "failsafe" if a in self.stale else ag.state)
             fleet.append([a, state, round(now - ag.last_seen, 3), ag.formation])
         sc = self.sc
         self.bus.put(self.keys.status, encode(Status(
@@ -1157,7 +1267,9 @@ class World:
             self.agents[a].live = False
         if self.autopilots is not None:
             self.autopilots.remove(a)
-        payload = encode(Control(id=a, action="rejoin" if rejoin else "leave", reason=reason))
+        nonce = self.agents[a].nonce if a in self.agents else ""
+        payload = encode(Control(id=a, action="rejoin" if rejoin else "leave", reason=reason,
+                                 nonce=nonce))
         self.told[a] = (payload, self.clock())
         self.bus.put(self.keys.ctl(a), payload)
 
@@ -1257,7 +1369,11 @@ class World:
                 rows.extend(initial_state(dict(self.sc["agents"]), self.model, len(fresh),
                                           self.rng_join, self.mparams, avoid=pos))
             new_ids = back + fresh
+            self.watchdog.restart(new_ids)
             for a in new_ids:
+                self.diverged.pop(a, None)
+                self.cmd_at.pop(a, None)
+                self.started[a] = t
                 self._event("join", a, f"agent {a} {'rejoined' if a in back else 'joined'} "
                             f"mid-run (pid {self.agents[a].pid})")
             events.append({"t": t, "event": "join", "ids": new_ids})
@@ -1284,6 +1400,7 @@ class World:
                              else 0.0)
             if s.loop:
                 self.view.scalar(t, "link/loop_ms", 1e3 * float(np.median(s.loop[-200:])))
+        self._watch(t, x, u, ids)
         for pair in close:
             if pair not in self.collided:
                 self.collided.add(pair)
@@ -1297,9 +1414,56 @@ class World:
             vel=self.model.velocity(x, u), u=u,
             min_separation=min_sep if math.isfinite(min_sep) else 0.0)))
 
+    def held_too_long(self, a: int, t: float) -> bool:
+        """Whether agent a's command in force is older than command_timeout at t [s sim]:
+        its vehicle then flies its failsafe (counted; an event when it starts)."""
+        at = self.cmd_at.get(a, self.started.get(a, t))
+        self.started.setdefault(a, t)
+        if t - at <= self.command_timeout + 1e-9:
+            self.stale.discard(a)
+            return False
+        self.stats.stale += 1
+        if a not in self.stale:
+            self.stale.add(a)
+            self.stats.stale_episodes += 1
+            self._event("command_timeout", a, f"agent {a}: no command for {t - at:.3g} s "
+                        f"(runtime.command_timeout = {self.command_timeout:g} s): its vehicle "
+                        f"flies its failsafe until one comes")
+        return True
+
+    def _watch(self, t: float, x: Array, u: Array, ids: NDArray[np.int64]) -> None:
+        """The divergence watchdog on the true states: an agent whose oscillation grows
+        flies its failsafe for the rest of the run (one event); one whose state is no
+        longer finite is removed (it cannot be flown, nor sensed by its neighbours)."""
+        finite = np.isfinite(x).all(axis=1)
+        pos, vel = self.model.positions(x), self.model.velocity(x, u)
+        if not finite.all():
+            pos, vel = np.where(finite[:, None], pos, 0.0), np.where(finite[:, None], vel, 0.0)
+        e = agent_energy(t, pos, vel, self.sc["dynamics"]["m"], self.law.steering,
+                         self.watchdog.full)
+        power = (self.law.sigma * np.einsum("ij,ij->i", vel, vel) if self.watchdog.full
+                 else np.zeros(ids.size))
+        flown = np.array([a in self.cmd_at and a not in self.stale and a not in self.failsafe
+                          and a not in self.garbled for a in ids.tolist()], dtype=bool)
+        u_max = self.sc["actuator"]["u_max"]
+        if u.shape[1] == 3 and math.isfinite(u_max):
+            flown &= np.einsum("ij,ij->i", u, u) < (u_max * (1 - 1e-9)) ** 2
+        for a in self.watchdog.update(t, ids, e, power, finite, flown):
+            i = int(np.flatnonzero(ids == a)[0])
+            if not finite[i]:
+                self.failed[a] = "its state is no longer finite (it diverged)"
+                self.departed.pop(a, None)
+                continue
+            self.diverged[a] = t
+            speed = float(np.sqrt(vel[i] @ vel[i]))
+            self._event("diverged", a, f"agent {a}: its oscillation grows (speed "
+                        f"{speed:.3g} m/s, energy {e[i]:.3g} J): its vehicle flies its "
+                        f"failsafe for the rest of the run", speed=speed)
+
     def agent_states(self) -> dict[int, str]:
         """ok, failsafe, failed or joining (welcomed, not yet heard), per agent."""
-        return {a: ("failed" if a in self.failed else "failsafe" if a in self.failsafe
+        return {a: ("failed" if a in self.failed else "diverged" if a in self.diverged
+                    else "failsafe" if a in self.failsafe or a in self.stale
                     else ag.state if ag.ready else "joining")
                 for a, ag in self.agents.items() if ag.live}
 
@@ -1310,6 +1474,9 @@ class World:
         self.t = t
         self.wall_run = self.clock() - self.wall0 if self.wall0 is not None else 0.0
         self.pump(0.0)  # the last commands in
+        for f in self.formations.values():  # the run ends: what has not applied, never did
+            f.due_by = -math.inf
+        self._check_applied()
         # unanswered: delivered before the last tick and never answered
         self.stats.unanswered += sum(1 for (_, k) in self.sent_at if k < self.tick)
         done = encode(Done(t=t, reason=reason))
@@ -1325,6 +1492,9 @@ class World:
                 "commands_received": s.cmd_received, "commands_lost": s.cmd_lost,
                 "commands_unanswered": s.unanswered,
                 "failsafe_ticks": s.failsafe, "ticks": self.tick,
+                "stale_ticks": s.stale, "command_timeouts": s.stale_episodes,
+                "command_timeout_s": self.command_timeout,
+                "diverged": sorted(self.diverged),
                 "from_removed": s.from_removed, "outages": list(s.outages),
                 "wall_s": getattr(self, "wall_run", 0.0),
                 "loop_ms": _percentiles(s.loop), "delivery_error_ms":
@@ -1437,6 +1607,7 @@ class _Source:
             i = row.get(cmd.id)
             if i is None:
                 continue
+            w.cmd_at[cmd.id] = t
             if cmd.mode == "failsafe":
                 w.failsafe.add(cmd.id)
             else:
@@ -1489,8 +1660,11 @@ class _Source:
         if w.autopilots is not None:  # the frames due now may change a UAV's mode
             w._mavlink(t, x, ids, pos, vel)
         u = self._apply(t, u)
-        fs = [i for i, a in enumerate(ids.tolist()) if a in w.failsafe and (
-            w.autopilots is None or w.autopilots.mode(a, True) == "failsafe")]
+        w._check_applied()
+        fs = [i for i, a in enumerate(ids.tolist()) if (
+            a in w.failsafe or a in w.diverged or a in w.garbled or w.held_too_long(a, t))
+            and (w.autopilots is None or w.autopilots.mode(a, True) == "failsafe")]
+        w.garbled.clear()
         if fs:
             w.stats.failsafe += len(fs)
             u = u.copy()
@@ -1528,10 +1702,22 @@ class _Source:
 
 def run(cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic
         ) -> tuple[RunResult, World]:
-    """Run the scenario as the world of a distributed swarm."""
+    """Run the scenario as the world of a distributed swarm. A realtime run flies a
+    finite actuator limit (:func:`realtime_limit`). A run that fails (a RunFailure) still
+    leaves its result, what is known of it, in the flight record: ``exc.result``."""
+    scenario, note = realtime_limit(cfg.scenario, cfg.clock)
+    if note:
+        print(f"world: {note}", file=sys.stderr)
+        cfg = dataclasses.replace(cfg, scenario=scenario)
     world = World(cfg, bus, clock)
     try:
         result = run_scenario(cfg.scenario, runtime=world, telemetry=world.view)
+    except RunFailure as exc:
+        exc.result = failure_json(exc, world)
+        if world.recorder is not None:
+            world.recorder.append("result", json=exc.result)
+            world.recorder.close()
+        raise
     except BaseException:
         if world.recorder is not None:  # what was recorded stays readable
             world.recorder.close()
@@ -1542,6 +1728,28 @@ def run(cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic
             world.view.close()
     world.t = cfg.scenario.t_end
     return result, world
+
+
+def realtime_limit(sc: Scenario, clock: str) -> tuple[Scenario, str | None]:
+    """The scenario a run flies, and a line saying what changed: realtime, a scenario
+    without an actuator limit (actuator.u_max = inf) flies runtime.u_max. Its commands are
+    applied when they arrive, a control period or more after the state they were
+    computed from, and where an unbounded field is stiff that delayed loop is unstable;
+    saturated, it cannot diverge (the chapter 4 potentials are unbounded, a vehicle is
+    not)."""
+    if clock != "realtime" or math.isfinite(sc["actuator"]["u_max"]):
+        return sc, None
+    u_max = sc["runtime"]["u_max"]
+    data = {**sc.data, "actuator": {**sc["actuator"], "u_max": u_max}}
+    return dataclasses.replace(sc, data=data), (
+        f"realtime: the actuator limit is runtime.u_max = {u_max:g} (the scenario sets no "
+        "actuator.u_max)")
+
+
+def failure_json(exc: Exception, world: World) -> dict[str, Any]:
+    """What a failed run leaves: the error, the events and the runtime's figures."""
+    return json_finite({"scenario": world.sc.name, "error": str(exc), "t": world.t,
+                    "events": world.events, "runtime": world.stats_json()})
 
 
 def _plain(v: Any) -> Any:
@@ -1559,7 +1767,7 @@ def result_json(result: RunResult, world: World) -> dict[str, Any]:
     out["events"] = [e for e in out["events"]] + [
         e for e in world.events if e["event"] not in ("formation",)]
     out["runtime"] = world.stats_json()
-    return out
+    return json_finite(out)
 
 
 def realtime_priority(priority: int) -> tuple[int, str]:
@@ -1627,7 +1835,13 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
                       rt_priority=rt_priority)
     with ZenohBus(cfg.connect, auth=auth, direct=True) as bus:  # four subscriptions an agent
         cfg = dataclasses.replace(cfg, rt_threads=_later_threads_ordinary(rt_priority))
-        result, world = run(cfg, bus)
+        try:
+            result, world = run(cfg, bus)
+        except RunFailure as exc:  # what is known of the run is written, then the line
+            if cfg.json_out and getattr(exc, "result", None) is not None:
+                with open(cfg.json_out, "w", encoding="utf-8") as f:
+                    json.dump(exc.result, f)
+            raise
         out = result_json(result, world)
     if world.recorder is not None:
         world.recorder.append("result", json=out)

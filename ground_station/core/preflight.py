@@ -3,7 +3,11 @@
 For the law's tables a command would put in force (and the scenario's vehicles):
 
 * **force bound**, Eq. 5.16: sup|grad U^S| (5.9) + (C_r/L_r) e^(-X_min/L_r) (5.10) +
-  sigma V_m (5.14) must not exceed the actuator limit ``actuator.u_max`` [N];
+  sigma V_m (5.14) must not exceed the actuator limit ``actuator.u_max`` [N]. An unbounded
+  potential (Eq. 3.29) has no sup: with the agents' positions known, the largest
+  |grad U^S| the new law asks of them where they are stands for it (the force the change
+  commands; a swarm that has formed its pattern is where the force is least), and the
+  report says so;
 * **collision condition**, Eq. 5.13 (second-order agents): 2 C_r > m V_m^2, and then
   X_min = L_r ln(2 C_r / (m V_m^2)) must exceed ``safety.d_collision``;
 * **speed/heading vehicles**, Eq. 5.26 with 5.24: X_min = L_r ln(C_r / (V_max L_r)) must be
@@ -18,10 +22,13 @@ and the report says so. A speed/heading vehicle flies at most V_max.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from agent.core.build import (
     SECOND_ORDER_MODELS,
@@ -78,11 +85,11 @@ def _g(x: float) -> str:
 
 
 def preflight(model: str, tables: Mapping[str, Any], context: Mapping[str, Any],
-              v_measured: float | None = None) -> Report:
+              v_measured: float | None = None, positions: Any = None) -> Report:
     """The checks of the module docstring for ``tables`` (a stage's, with ``dynamics``)
     on vehicles ``model`` with the scenario's ``context`` (dynamics, actuator, safety);
-    ``v_measured`` the fastest agent now [m/s]. ParameterError if the tables do not
-    make a law."""
+    ``v_measured`` the fastest agent now [m/s], ``positions`` (N, 3) [m] where the agents
+    are (None: unknown). ParameterError if the tables do not make a law."""
     law = build_law(model, dict(tables))
     pair = law.pair
     dyn = {**context.get("dynamics", {}), **tables.get("dynamics", {})}
@@ -158,6 +165,13 @@ def preflight(model: str, tables: Mapping[str, Any], context: Mapping[str, Any],
     if model in SECOND_ORDER_MODELS:
         fb = force_bound(law.steering, pair, sigma if model == "point_mass" else 0.0,
                          V if math.isfinite(V) else 0.0, max(x_min, 0.0))
+        where = ""
+        if math.isinf(fb.steering) and positions is not None and len(positions):
+            pos = np.asarray(positions, dtype=np.float64)
+            here = float(np.sqrt((law.steering.force(0.0, pos) ** 2).sum(1)).max())
+            fb = dataclasses.replace(fb, steering=here)
+            where = (f" (the potential is unbounded: the largest |grad U^S| at the "
+                     f"{pos.shape[0]} agents' positions now)")
         numbers["force_bound"] = fb.total
         if math.isinf(u_max):
             checks.append(Check("Eq. 5.16", True, f"bound {_g(fb.total)} N; no actuator "
@@ -166,5 +180,6 @@ def preflight(model: str, tables: Mapping[str, Any], context: Mapping[str, Any],
             ok = fb.total <= u_max
             checks.append(Check("Eq. 5.16", ok, f"force bound {_g(fb.steering)} + "
                                 f"{_g(fb.repulsion)} + {_g(fb.damping)} = {_g(fb.total)} N "
-                                f"{'<=' if ok else '>'} actuator limit u_max = {_g(u_max)} N"))
+                                f"{'<=' if ok else '>'} actuator limit u_max = {_g(u_max)} N"
+                                + where))
     return Report(checks, numbers, eq)

@@ -11,12 +11,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from swarm_protocol.scenario import check_change, merge_change
 from swarm_protocol.validate import ParameterError
 
-__all__ = ["plan_formation", "tick_time"]
+__all__ = ["DELIVERY_P", "Delivery", "delivery_lead", "link_loss", "plan_formation",
+           "tick_time"]
+
+#: the probability with which a realtime formation must reach every agent before its tick
+DELIVERY_P = 0.99
 
 
 def tick_time(t: float, period: float) -> float:
@@ -57,3 +62,36 @@ def plan_formation(
     for _, kind, data in sorted(steps, key=lambda s: s[0]):
         tables = dict(data) if kind == 0 else merge_change(tables, data)
     return t_apply, merge_change(tables, change)
+
+
+def link_loss(loss: float, ge_p: float = 0.0, ge_r: float = 1.0, ge_loss: float = 1.0) -> float:
+    """A link's long-run loss probability: Bernoulli ``loss``, and the Gilbert-Elliott
+    chain's bad state (stationary probability ge_p / (ge_p + ge_r)) losing ``ge_loss``."""
+    bad = ge_p / (ge_p + ge_r) if ge_p > 0 else 0.0
+    return 1.0 - (1.0 - loss) * (1.0 - bad * ge_loss)
+
+
+@dataclass(frozen=True)
+class Delivery:
+    """What a realtime formation needs: ``copies`` sent to each agent (one per control
+    period until it acknowledges), and the ``lead`` [s sim] before its tick they take."""
+
+    copies: float
+    lead: float
+
+
+def delivery_lead(n: int, loss: float, delay: float, period: float,
+                  p: float = DELIVERY_P) -> Delivery:
+    """The copies and the lead a formation needs to reach each of ``n`` agents before its
+    tick with probability ``p``, re-sent every control ``period`` [s sim] over links that
+    lose a copy with probability ``loss`` and deliver it within ``delay`` [s sim]: the
+    smallest k with (1 - loss^k)^n >= p, and lead = k period + delay (the k-th copy goes
+    out (k - 1) periods after the first and must land a period before the tick's sense
+    message). Losses taken as independent; bursts (Gilbert-Elliott) need more. Loss 1:
+    infinite."""
+    if n <= 0 or loss <= 0.0:
+        return Delivery(1, period + delay)
+    if loss >= 1.0:
+        return Delivery(math.inf, math.inf)
+    k = max(1, math.ceil(math.log1p(-p ** (1.0 / n)) / math.log(loss) - 1e-9))
+    return Delivery(k, k * period + delay)

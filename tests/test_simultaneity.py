@@ -1,0 +1,143 @@
+"""Honest simultaneity (issue 27's item 6): in realtime the world knows when each agent
+applied a formation, and says so.
+
+* the delivery lead (world.core.orders.delivery_lead): the fewest copies that reach every
+  agent with 99 % probability, and not one fewer;
+* realtime, 50 % and 90 % loss on the command path, real processes, access control on: a
+  console's order forced past its pre-flight check with a lead shorter than the link needs.
+  Every agent's own log says when it applied the formation; the world's report agrees with
+  each of them: the agents late in the logs are the ones reported late, each at its log's
+  time, the on-time count is the rest, and the order ends ``applied`` only if none was late
+  (before, the console said "applied at t" and the order ended "delivered");
+* the same order not forced is refused by the pre-flight check, which names the loss, the
+  copies and the lead the link needs; given that lead it is accepted.
+"""
+
+import re
+import threading
+import time
+
+import pytest
+
+from ground_station.station import Station
+from swarm.up import free_endpoint
+from swarm_protocol.access import read_credential
+from swarm_protocol.zenoh_bus import Auth, ZenohBus
+from tests.runtime_util import swarm_up
+from world.core.orders import DELIVERY_P, delivery_lead
+
+RING = "fig4_14_ring"
+N = 10
+
+
+@pytest.mark.parametrize("n, loss", [(1, 0.5), (10, 0.5), (10, 0.9), (100, 0.3)])
+def test_the_delivery_lead_is_the_fewest_copies_that_reach_every_agent(n, loss):
+    need = delivery_lead(n, loss, delay=0.05, period=0.02)
+    k = need.copies
+    assert (1 - loss**k) ** n >= DELIVERY_P > (1 - loss ** (k - 1)) ** n
+    assert need.lead == pytest.approx(k * 0.02 + 0.05)
+    assert delivery_lead(n, 0.0, 0.05, 0.02).copies == 1
+    assert delivery_lead(n, 1.0, 0.05, 0.02).lead == float("inf")
+
+
+def _console(endpoint, lines, seen):
+    """on_start: a ground station in this process (the run's gs credentials) that waits for
+    sim time 3 s, then sends each line (``(command, lead)``: the command at= the freshest
+    sim time it has heard plus lead) and, for each delivered formation, waits for its
+    application report. An apply time the world's clock passed meanwhile (a busy machine)
+    is asked again, later."""
+
+    def go(procs):
+        try:
+            auth = Auth(read_credential(procs.run_dir / "credentials" / "gs"))
+            with ZenohBus(endpoint, retry=20.0, auth=auth) as bus:
+                st = Station(bus)
+                try:
+                    st.wait_world(60.0)
+                    while st.telemetry is None or st.telemetry.t < 3.0:
+                        time.sleep(0.01)
+                    for command, lead in lines:
+                        for _ in range(5):
+                            at = st.telemetry.t + lead
+                            out = st.run(_with_at(command, at))
+                            if "is not after the world's time" not in out.text:
+                                break
+                        seen.append(out.text)
+                        later = st.applies_later(out)
+                        if later is not None:
+                            seen.append(st.application(out.order, later).text)
+                finally:
+                    st.close()
+        except Exception as exc:  # shown by the test
+            seen.append(f"error: {exc!r}")
+
+    return lambda procs: threading.Thread(target=go, args=(procs,), daemon=True).start()
+
+
+def _with_at(command, at):
+    """``set mu=-4 --force`` -> ``set mu=-4 at=12.345 --force``."""
+    words = command.split()
+    flags = [w for w in words if w.startswith("--")]
+    return " ".join([w for w in words if not w.startswith("--")] + [f"at={at:.3f}", *flags])
+
+
+def _applied_in_logs(run_dir, seq):
+    """{agent: the sim time its own log says it applied formation seq}."""
+    out = {}
+    for a in range(N):
+        m = re.search(rf"formation {seq} applied at t = ([0-9.e+-]+) s",
+                      (run_dir / f"agent-{a}.log").read_text())
+        if m:
+            out[a] = float(m.group(1))
+    return out
+
+
+@pytest.mark.timeout(400)
+@pytest.mark.parametrize("loss, lead", [(0.5, 0.06), (0.9, 0.2)])
+def test_realtime_lossy_command_path_reports_each_agents_apply_time_as_its_log_does(
+        tmp_path, loss, lead):
+    """Realtime, 10 agents, ``loss`` on the command path both ways, an order forced with
+    ``lead`` [s] (the link needs more): the report against the agents' logs."""
+    endpoint, seen = free_endpoint(), []
+    over = [f"agents.n={N}", "t_end=9.0", f"network.command_loss={loss}", "network.seed=3",
+            "runtime.telemetry_dt=0.02"]
+    got = swarm_up(RING, over, tmp_path, connect=endpoint, clock="realtime",
+                   on_start=_console(endpoint, [("set mu=-4 --force", lead)], seen))
+    assert not [s for s in seen if s.startswith("error")], seen
+    order = got["runtime"]["orders"][0]
+    assert got["runtime"]["formations"], (seen, order)
+    f = got["runtime"]["formations"][0]
+    apply_at, seq = f["apply_at"], f["seq"]
+    logs = _applied_in_logs(tmp_path / "run", seq)
+    assert sorted(logs) == list(range(N)), logs  # every agent applied it, once
+    late_logs = {a: t for a, t in logs.items() if t > apply_at + 1e-6}
+    late_events = {e["agent"]: e["applied_at"] for e in got["events"] if e["event"] == "late"}
+    assert sorted(late_events) == sorted(late_logs), (late_events, late_logs)
+    for a, t in late_logs.items():
+        assert late_events[a] == pytest.approx(t, abs=1e-6)
+    on_time = N - len(late_logs)
+    if late_logs:
+        assert order["state"] == "late", order
+        assert f"{on_time} of {N} agents applied it at t = {apply_at:g} s" in order["text"]
+        assert "applied at" not in seen[-1].split(":")[0]
+    else:
+        assert order["state"] == "applied" and f"by all {N}" in order["text"], order
+    assert seen[-1].startswith(f"order 1 {order['state']}: "), seen
+
+
+@pytest.mark.timeout(400)
+def test_realtime_preflight_refuses_a_lead_the_lossy_link_cannot_meet(tmp_path):
+    """Realtime, 10 agents, 90 % loss on the command path: `set mu=-4` 0.3 s ahead is
+    refused (the link needs 66 copies, 1.32 s at 50 Hz); 2 s ahead it is accepted."""
+    endpoint, seen = free_endpoint(), []
+    over = [f"agents.n={N}", "t_end=9.0", "network.command_loss=0.9", "network.seed=3",
+            "runtime.telemetry_dt=0.02"]
+    need = delivery_lead(N, 0.9, 0.0, 0.02)
+    swarm_up(RING, over, tmp_path, connect=endpoint, clock="realtime",
+             on_start=_console(endpoint, [("set mu=-4", 0.3), ("set mu=-4", 2.0)], seen))
+    assert not [s for s in seen if s.startswith("error")], seen
+    refused = seen[0]
+    assert "refused" in refused and "at: " in refused, seen
+    assert "loss 90%" in refused and f"after {need.copies} copies" in refused, refused
+    assert "99 %" in refused and "--force" in refused, refused
+    assert "order 2 delivered" in seen[1] or "order 2 applied" in seen[1], seen
