@@ -321,6 +321,30 @@ def _agent_main(args: argparse.Namespace) -> int:
     return main(args)
 
 
+def _supervise_parser(sub) -> None:
+    p = sub.add_parser("supervise", help="a host's agents, started and owned by one process",
+                       description="Start one agent process per id on this host and own "
+                       "them: the world asks this supervisor for their kills, hangs and "
+                       "continues (it signals only its own children); they die with it. "
+                       "Runs until they have all ended.")
+    _bus_args(p)
+    p.add_argument("--ids", required=True, metavar="IDS",
+                   help="the agent ids to start: 0-9, 3,5,7 or a mix")
+    p.add_argument("--credentials", metavar="DIR", default=None,
+                   help="a run's credentials folder: agent I uses DIR/agent-I (its own --auth "
+                   "is, for instance, DIR/launcher)")
+    p.add_argument("--run-dir", metavar="DIR", default=None,
+                   help="the agents' logs (default runs/supervise-HOST-PID)")
+    p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
+    p.set_defaults(func=_supervise_main)
+
+
+def _supervise_main(args: argparse.Namespace) -> int:
+    from swarm.host import main
+
+    return main(args)
+
+
 def _up_parser(sub) -> None:
     from swarm_protocol.keys import DEFAULT_ENDPOINT
 
@@ -569,6 +593,7 @@ def build_parser() -> argparse.ArgumentParser:
     _router_parser(sub)
     _world_parser(sub)
     _agent_parser(sub)
+    _supervise_parser(sub)
     _gs_parser(sub)
     _replay_parser(sub)
     _bench_parser(sub)

@@ -144,7 +144,7 @@ def acl(keys: Keys, agent_ids: range) -> dict[str, Any]:
             "token": [f"{r}/alive/world/*"],
             "hear": [f"{r}/world/join", f"{r}/agent/*/join", f"{r}/agent/*/cmd",
                      f"{r}/agent/*/heartbeat", f"{r}/agent/*/ack", keys.gs_cmd,
-                     f"{r}/mavlink/*/down"],
+                     f"{r}/mavlink/*/down", f"{r}/supervisor/*"],
             "watch": [f"{r}/alive/agent/*"]},
         "gs": {
             "put": [keys.gs_cmd, f"{r}/mavlink/*/down", keys.event],
@@ -152,8 +152,8 @@ def acl(keys: Keys, agent_ids: range) -> dict[str, Any]:
             "hear": [keys.status, keys.order, keys.event, keys.telemetry,
                      f"{r}/mavlink/*/up", keys.done],
             "watch": []},
-        "launcher": {
-            "put": [], "token": [],
+        "launcher": {  # swarm up, or a host's swarm supervise
+            "put": [f"{r}/supervisor/*"], "token": [],
             "hear": [keys.spawn, keys.restart, keys.signal, keys.status],
             "watch": []},
     }

@@ -10,6 +10,8 @@
     swarm/v1/<swarm>/world/spawn             world -> launcher start agent processes (faults)
     swarm/v1/<swarm>/world/restart           world -> launcher restart a process (router fault)
     swarm/v1/<swarm>/world/signal            world -> launcher signal agent processes (faults)
+    swarm/v1/<swarm>/supervisor/<name>       supervisor -> world  the agents a host's
+                                                       supervisor started (swarm supervise)
     swarm/v1/<swarm>/world/done              world -> all      the run is over
     swarm/v1/<swarm>/agent/<id>/join         agent -> world    join request under its own id
     swarm/v1/<swarm>/agent/<id>/sense        world -> agent    own state + sensed neighbours
@@ -90,6 +92,9 @@ class Keys:
     @property
     def signal(self) -> str:
         return f"{self.root}/world/signal"
+
+    def supervisor(self, name: str) -> str:
+        return f"{self.root}/supervisor/{name}"
 
     @property
     def done(self) -> str:

@@ -56,6 +56,7 @@ __all__ = [
     "Signal",
     "Spawn",
     "Status",
+    "Supervising",
     "Telemetry",
     "Tick",
     "Welcome",
@@ -498,6 +499,18 @@ class Refusal(_Message):
     reason: str
 
 
+@_message("supervising", host=STR, pid=INT, ids=_array("<i8", None))
+class Supervising(_Message):
+    """A per-host supervisor (``swarm supervise``, process ``pid`` on ``host``) started the
+    processes of these agent ids, and says so about once a second: the world asks it, as
+    it asks its launcher (world/signal), for their kills, hangs and continues. It signals
+    only processes it started itself."""
+
+    host: str
+    pid: int
+    ids: NDArray[np.int64]
+
+
 @_message("formation", seq=INT, apply_at=FLOAT, tables=TABLES)
 class Formation(_Message):
     """New law tables for every agent, applied at sim time ``apply_at`` [s] (the swarm
@@ -890,6 +903,7 @@ EXAMPLES: dict[str, _Message] = {
                        heartbeat=0.1, world_lost="exit", world_timeout=3.0,
                        router_timeout=30.0),
     "refusal": Refusal(nonce="3f2a9c", reason="agent 7 flies in pid 4242 on ground-1"),
+    "supervising": Supervising(host="ground-2", pid=5150, ids=np.array([10, 11, 12])),
     "formation": Formation(seq=1, apply_at=30.0, tables=_TABLES),
     "ack": Ack(id=7, seq=1, state="received", t=30.0),
     "order": Order(origin="a41c", seq=3, action="formation", apply_at=31.0,

@@ -13,6 +13,7 @@ router on 127.0.0.1, lockstep unless said.
 * the console of `swarm up` in a pseudo-terminal: status, hang, quit stops everything.
 """
 
+import json
 import math
 import os
 import subprocess
@@ -220,6 +221,29 @@ def test_a_hung_agent_is_removed_and_rejoins_after_sigcont(tmp_path):
     assert got["metrics"]["collisions"] == 0
 
 
+def test_a_stale_rejoin_ends_no_later_membership():
+    """After SIGCONT a hung agent's backlog reaches the world, which re-tells a removed
+    agent that still talks to rejoin. A copy that comes after the agent has joined again
+    names the earlier membership's join request and changes nothing (it made the agent
+    join a third time while its id flew: refused, the agent exited, and the hung-agent
+    test above failed about one run in five); the current membership's ends it."""
+    from agent.process import _REJOIN, Agent, AgentConfig
+    from swarm_protocol.bus import MemoryBus
+    from swarm_protocol.keys import Keys
+    from swarm_protocol.messages import Control, encode
+
+    agent = Agent(AgentConfig(requested_id=2, quiet=True), MemoryBus().peer())
+    agent.id, agent.nonce = 2, "second"
+    ctl = Keys().ctl(2)
+    for action in ("rejoin", "leave"):
+        old = encode(Control(id=2, action=action, reason="hung", nonce="first"))
+        assert agent._dispatch((ctl, old)) is None
+    now = encode(Control(id=2, action="rejoin", reason="hung", nonce="second"))
+    assert agent._dispatch((ctl, now)) == _REJOIN
+    assert agent._dispatch((ctl, encode(Control(id=2, action="leave", reason="removed",
+                                                nonce="second")))) == 0
+
+
 def test_the_world_crashes_agents_go_failsafe_and_exit_no_orphan_remains(tmp_path):
     """faults: crash = "world" at t = 2 s (the world flushes its record and SIGKILLs
     itself). Each agent sees the world's liveliness token go, asks for failsafe at once
@@ -422,3 +446,74 @@ def test_a_kill_signals_the_launchers_process_never_a_pid_an_agent_reported(tmp_
     finally:
         decoy.kill()
         decoy.wait(30)
+
+
+def _recipe(tmp_path, supervised: bool, orders: list[str]):
+    """The several-hosts recipe (docs/operations.md) on one machine, without access
+    control: a router, a world (no launcher), and four agents started by `swarm supervise
+    --ids 0-3` or one by one by hand; at sim time 2 s of 12 (realtime) the console's
+    ``orders``. Returns (the world's JSON, [(exit code, output) per order], the processes)."""
+    from swarm.up import Processes, _cmd
+
+    endpoint, seen = free_endpoint(), []
+    tmp_path.mkdir()
+    procs = Processes(tmp_path, {})
+    driver = Driver(endpoint)
+
+    def console(procs, d):
+        for line in orders:
+            r = subprocess.run(_cmd("gs", "exec", line, "--connect", endpoint),
+                               capture_output=True, text=True, timeout=60)
+            seen.append((r.returncode, r.stdout + r.stderr))
+
+    try:
+        procs.start("router", _cmd("router", "--listen", endpoint))
+        procs.start("world", _cmd("world", "fig4_14_ring", "--connect", endpoint, "--clock",
+                                  "realtime", "--set", "agents.n=4", "--set", "t_end=12.0",
+                                  "--json-out", str(tmp_path / "result.json")))
+        if supervised:
+            procs.start("supervisor", _cmd("supervise", "--ids", "0-3", "--connect", endpoint,
+                                           "--run-dir", str(tmp_path)))
+        else:
+            for a in range(4):
+                procs.start(f"agent-{a}", _cmd("agent", "--id", str(a), "--connect", endpoint))
+        driver.at(2.0, console).on_start(procs)
+        assert procs.procs["world"].wait(120) == 0, procs.tail("world", 5)
+        for name in [n for n in procs.procs if n not in ("router", "world")]:
+            procs.procs[name].wait(30)
+    finally:
+        driver.done()
+        procs.stop()
+    return json.loads((tmp_path / "result.json").read_text()), seen, procs
+
+
+def test_a_hosts_supervisor_owns_its_agents_kills_and_hangs_go_through_it(tmp_path):
+    """A host's agents started by `swarm supervise`: the console's `hang 2 for=3s` and
+    `kill 1` are asked of it, and it signals its own children: agent 1's process ends by
+    SIGKILL (its exit status, as the supervisor saw it), agent 2 is removed as hung and
+    rejoins after SIGCONT; every agent process ends with the run. The control, agents
+    started by hand: no launcher owns them, so the hang is refused and the kill tells
+    agent 1 to leave (it exits 0)."""
+    got, seen, procs = _recipe(tmp_path / "sup", True, ["hang 2 for=3s", "kill 1"])
+    assert [code for code, _ in seen] == [0, 0], seen
+    ev = got["events"]
+    assert any(e["event"] == "supervisor" and "agents [0, 1, 2, 3]" in e["text"] for e in ev)
+    faults = [e["text"] for e in ev if e["event"] == "fault"]
+    assert any("SIGSTOP to agents [2]" in t for t in faults), faults
+    assert any("SIGKILL to agents [1]" in t for t in faults), faults
+    assert any("SIGCONT to agents [2]" in t for t in faults), faults
+    assert any(e["event"] == "join" and e.get("agent") == 2 and "rejoined" in e["text"]
+               for e in ev), ev
+    assert got["final"]["ids"] == [0, 2, 3]
+    log = (tmp_path / "sup" / "supervisor.log").read_text()
+    assert "SIGSTOP to agents [2]" in log and "SIGKILL to agents [1]" in log
+    assert "agent 1 (pid" in log and "ended by SIGKILL" in log, log
+    assert all(p.poll() is not None for p in procs.procs.values())
+
+    got, seen, procs = _recipe(tmp_path / "hand", False, ["hang 2 for=3s", "kill 1"])
+    assert seen[0][0] == 1 and "was not started by this world's launcher" in seen[0][1], seen
+    assert seen[1][0] == 0 and "told to leave" in seen[1][1], seen
+    assert procs.procs["agent-1"].returncode == 0
+    assert "leaving: killed by the console: told to leave" in (
+        tmp_path / "hand" / "agent-1.log").read_text()
+    assert got["final"]["ids"] == [0, 2, 3]

@@ -155,7 +155,8 @@ def test_the_access_list_gives_each_role_only_its_own_keys():
     assert k.gs_cmd in rules["gs:put"]["key_exprs"]
     puts = {u: rules[f"{u}:put"]["key_exprs"] for u in ("world", "agent-0", "agent-2")}
     assert all(k.gs_cmd not in v for v in puts.values())  # only the ground station orders
-    assert "launcher:put" not in rules  # the launcher puts nothing
+    # the launcher (or a host's supervisor) puts only which agents it started
+    assert rules["launcher:put"]["key_exprs"] == [k.supervisor("*")]
     assert all(r["permission"] == "allow" for r in table["rules"])
     assert {p["subjects"][0] for p in table["policies"]} == {
         "world", "gs", "launcher", "agent-0", "agent-1", "agent-2"}

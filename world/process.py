@@ -79,6 +79,7 @@ from swarm_protocol.messages import (
     Signal,
     Spawn,
     Status,
+    Supervising,
     Telemetry,
     Tick,
     Welcome,
@@ -114,6 +115,7 @@ CLOCK_DT = 0.1  # [s sim] the clock (world/tick) goes out at most this often
 #: tick and waits up to REHEARSAL_WAIT [s wall] for its command, which it drops
 #: (World._rehearse)
 REHEARSAL_TICK = -1
+KILL_GRACE = 2.0  # [s wall] a kill asked of a launcher: the process gone by then, or told
 #: [N or m/s] a command component beyond this is no vehicle's: not flown (its failsafe)
 ABSURD_U = 1e9
 REHEARSAL_WAIT = 2.0
@@ -297,6 +299,10 @@ class World:
         self.refused: set[str] = set()  # join requests refused (claims of a flown id)
         #: the ids whose processes the launcher starts (its agents.n, those asked for)
         self.launched: set[int] = set(range(cfg.scenario["agents"]["n"]))
+        #: ids whose processes a host's supervisor (swarm supervise) started: id -> its host
+        self.supervised: dict[int, str] = {}
+        #: kills asked of a launcher or supervisor: id -> [s wall] by when the process is gone
+        self.kills: dict[int, float] = {}
         #: newcomers welcomed mid-run, not yet ready: id -> [s wall] when they are given up
         self.pending: dict[int, float] = {}
         self.failed: dict[int, str] = {}  # id -> reason, removed at the next tick
@@ -360,7 +366,7 @@ class World:
             self.autopilots = Autopilots(k, self.mparams, self._bad, self.log, cfg.mavlink_key)
             bus.subscribe(k.mavlink("*", "down"), self.inbox)
         self.listening: set[int] = set()
-        for expr in (k.join, k.gs_cmd):
+        for expr in (k.join, k.gs_cmd, k.supervisor("*")):
             bus.subscribe(expr, self.inbox)
         if cfg.expected_only:
             for a in range(self.sc["agents"]["n"]):
@@ -430,6 +436,9 @@ class World:
             return
         if key == self.keys.gs_cmd:
             self._on_order(payload)
+            return
+        if "/supervisor/" in key:
+            self._on_supervising(key, payload)
             return
         if key.endswith("/ack"):
             self._on_ack(key, payload)
@@ -537,6 +546,14 @@ class World:
                                   f"(hung, runtime.heartbeat_timeout = "
                                   f"{self.rt['heartbeat_timeout']:g} s)")
                 self.hung.add(a)
+        for a, due in list(self.kills.items()):
+            ag = self.agents.get(a)
+            if ag is None or not ag.live or a in self.failed:
+                del self.kills[a]
+            elif now > due:  # whoever said it started this process did not end it
+                del self.kills[a]
+                self.failed[a] = (f"a kill asked of its launcher did not end it within "
+                                  f"{KILL_GRACE:g} s: told to leave")
 
     def _confirm_tokens(self) -> bool:
         """Tokens gone for TOKEN_CONFIRM with the router there: those agents failed. False
@@ -1185,6 +1202,8 @@ class World:
         told = [i for i in ids if i not in owned]
         if owned:
             self._ask_signal("stop" if how == "hang" else how, owned)
+            if how == "kill":  # a process still there then was not its asker's to kill
+                self.kills.update({i: self.clock() + KILL_GRACE for i in owned})
         for i in told:  # removed at the next tick, and told to leave then (membership)
             self.failed[i] = f"killed by {by}: told to leave"
         text = f"{sig.name} to agents {owned}" if owned else ""
@@ -1198,9 +1217,26 @@ class World:
         return text
 
     def _owned(self, a: int) -> bool:
-        """Whether agent ``a``'s process is this world's launcher's: an id the launcher was
-        started for or asked for (an agent that joined by itself is nobody's to signal)."""
-        return self.cfg.launcher and a in self.launched
+        """Whether agent ``a``'s process has a launcher to ask: this world's (an id it was
+        started for or asked for) or a supervisor on the host the agent joined from (an
+        agent started by hand is nobody's to signal)."""
+        if self.cfg.launcher and a in self.launched:
+            return True
+        return a in self.supervised and a in self.agents and (
+            self.agents[a].host == self.supervised[a])
+
+    def _on_supervising(self, key: str, payload: bytes) -> None:
+        try:
+            msg = decode(payload, Supervising)
+        except DecodeError as exc:
+            self._bad(key, exc)
+            return
+        new = sorted(a for a in msg.ids.tolist() if self.supervised.get(a) != msg.host)
+        if new:
+            self.supervised.update({a: msg.host for a in new})
+            self._event("supervisor", -1, f"the supervisor on {quote(msg.host)} (pid "
+                        f"{msg.pid}) started agents {new}: their kills, hangs and continues "
+                        "are asked of it")
 
     def _ask_signal(self, how: str, ids: list[int]) -> None:
         self.bus.put(self.keys.signal, encode(Signal(ids=np.array(ids, dtype=np.int64),
