@@ -154,10 +154,10 @@ def test_a_non_finite_command_puts_its_vehicle_in_failsafe_and_is_reported_once(
 
 
 def test_real_processes_late_commands_unbounded_flagged_once_result_written(tmp_path):
-    """`swarm up`, lockstep, the case for 8 s, access control on: the world flags each
+    """`swarm up`, lockstep, the case for 4 s, access control on: the world flags each
     diverging agent once, exits 0 with its result, and the flight record ends with the
     result frame. No bad message (no agent computed from a non-finite state), no removal."""
-    got = swarm_up(RING, [*CASE, "t_end=8.0"], tmp_path)
+    got = swarm_up(RING, [*CASE, "t_end=4.0"], tmp_path)
     kinds = [e["event"] for e in got["events"]]
     flagged = [e["agent"] for e in got["events"] if e["event"] == "diverged"]
     assert 3 in flagged and len(flagged) == len(set(flagged))
@@ -193,15 +193,15 @@ def _stop(p):
 
 @pytest.mark.timeout(600)
 def test_realtime_under_load_the_default_actuator_limit_keeps_the_ring_stable(tmp_path):
-    """Realtime, 20 s, the case's 40 ms uplink latency, with a 30-agent lockstep swarm
+    """Realtime, 12 s, the case's 40 ms uplink latency, with a 30-agent lockstep swarm
     running alongside: the world flies runtime.u_max (the scenario sets no limit), no agent
     diverges, and the ring forms (every agent within 5 cm of r = 10 m). The control: the
     same run with runtime.u_max = inf flags agent 3."""
     load = _load(tmp_path)
     try:
-        time.sleep(5.0)  # its agents flying
-        got = swarm_up(RING, [*CASE, "t_end=20.0"], tmp_path / "a", clock="realtime")
-        off = swarm_up(RING, [*CASE, "t_end=6.0", "runtime.u_max=inf"], tmp_path / "b",
+        time.sleep(3.0)  # its agents flying
+        got = swarm_up(RING, [*CASE, "t_end=12.0"], tmp_path / "a", clock="realtime")
+        off = swarm_up(RING, [*CASE, "t_end=4.0", "runtime.u_max=inf"], tmp_path / "b",
                        clock="realtime")
         assert load.poll() is None  # the load ran throughout
     finally:

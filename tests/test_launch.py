@@ -451,7 +451,7 @@ def test_a_kill_signals_the_launchers_process_never_a_pid_an_agent_reported(tmp_
 def _recipe(tmp_path, supervised: bool, orders: list[str]):
     """The several-hosts recipe (docs/operations.md) on one machine, without access
     control: a router, a world (no launcher), and four agents started by `swarm supervise
-    --ids 0-3` or one by one by hand; at sim time 2 s of 12 (realtime) the console's
+    --ids 0-3` or one by one by hand; at sim time 2 s of 8 (realtime) the console's
     ``orders``. Returns (the world's JSON, [(exit code, output) per order], the processes)."""
     from swarm.up import Processes, _cmd
 
@@ -469,7 +469,7 @@ def _recipe(tmp_path, supervised: bool, orders: list[str]):
     try:
         procs.start("router", _cmd("router", "--listen", endpoint))
         procs.start("world", _cmd("world", "fig4_14_ring", "--connect", endpoint, "--clock",
-                                  "realtime", "--set", "agents.n=4", "--set", "t_end=12.0",
+                                  "realtime", "--set", "agents.n=4", "--set", "t_end=8.0",
                                   "--json-out", str(tmp_path / "result.json")))
         if supervised:
             procs.start("supervisor", _cmd("supervise", "--ids", "0-3", "--connect", endpoint,

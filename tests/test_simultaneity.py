@@ -99,7 +99,7 @@ def test_realtime_lossy_command_path_reports_each_agents_apply_time_as_its_log_d
     """Realtime, 10 agents, ``loss`` on the command path both ways, an order forced with
     ``lead`` [s] (the link needs more): the report against the agents' logs."""
     endpoint, seen = free_endpoint(), []
-    over = [f"agents.n={N}", "t_end=9.0", f"network.command_loss={loss}", "network.seed=3",
+    over = [f"agents.n={N}", "t_end=6.0", f"network.command_loss={loss}", "network.seed=3",
             "runtime.telemetry_dt=0.02"]
     got = swarm_up(RING, over, tmp_path, connect=endpoint, clock="realtime",
                    on_start=_console(endpoint, [("set mu=-4 --force", lead)], seen))
@@ -130,7 +130,7 @@ def test_realtime_preflight_refuses_a_lead_the_lossy_link_cannot_meet(tmp_path):
     """Realtime, 10 agents, 90 % loss on the command path: `set mu=-4` 0.3 s ahead is
     refused (the link needs 66 copies, 1.32 s at 50 Hz); 2 s ahead it is accepted."""
     endpoint, seen = free_endpoint(), []
-    over = [f"agents.n={N}", "t_end=9.0", "network.command_loss=0.9", "network.seed=3",
+    over = [f"agents.n={N}", "t_end=6.5", "network.command_loss=0.9", "network.seed=3",
             "runtime.telemetry_dt=0.02"]
     need = delivery_lead(N, 0.9, 0.0, 0.02)
     swarm_up(RING, over, tmp_path, connect=endpoint, clock="realtime",
