@@ -193,15 +193,15 @@ def _stop(p):
 
 @pytest.mark.timeout(600)
 def test_realtime_under_load_the_default_actuator_limit_keeps_the_ring_stable(tmp_path):
-    """Realtime, 12 s, the case's 40 ms uplink latency, with a 30-agent lockstep swarm
+    """Realtime, 10 s, the case's 40 ms uplink latency, with a 30-agent lockstep swarm
     running alongside: the world flies runtime.u_max (the scenario sets no limit), no agent
     diverges, and the ring forms (every agent within 5 cm of r = 10 m). The control: the
     same run with runtime.u_max = inf flags agent 3."""
     load = _load(tmp_path)
     try:
-        time.sleep(3.0)  # its agents flying
-        got = swarm_up(RING, [*CASE, "t_end=12.0"], tmp_path / "a", clock="realtime")
-        off = swarm_up(RING, [*CASE, "t_end=4.0", "runtime.u_max=inf"], tmp_path / "b",
+        time.sleep(2.0)  # its agents flying
+        got = swarm_up(RING, [*CASE, "t_end=10.0"], tmp_path / "a", clock="realtime")
+        off = swarm_up(RING, [*CASE, "t_end=3.0", "runtime.u_max=inf"], tmp_path / "b",
                        clock="realtime")
         assert load.poll() is None  # the load ran throughout
     finally:

@@ -9,8 +9,8 @@ applied a formation, and says so.
   each of them: the agents late in the logs are the ones reported late, each at its log's
   time, the on-time count is the rest, and the order ends ``applied`` only if none was late
   (before, the console said "applied at t" and the order ended "delivered");
-* the same order not forced is refused by the pre-flight check, which names the loss, the
-  copies and the lead the link needs; given that lead it is accepted.
+* at 90 %, the same order not forced is refused by the pre-flight check, which names the
+  loss, the copies and the lead the link needs; given that lead it is accepted.
 """
 
 import re
@@ -97,13 +97,26 @@ def _applied_in_logs(run_dir, seq):
 def test_realtime_lossy_command_path_reports_each_agents_apply_time_as_its_log_does(
         tmp_path, loss, lead):
     """Realtime, 10 agents, ``loss`` on the command path both ways, an order forced with
-    ``lead`` [s] (the link needs more): the report against the agents' logs."""
+    ``lead`` [s] (the link needs more): the report against the agents' logs. At 90 %, then,
+    the same change not forced: refused 0.3 s ahead (the link needs 66 copies, 1.32 s at
+    50 Hz), accepted 2 s ahead."""
     endpoint, seen = free_endpoint(), []
-    over = [f"agents.n={N}", "t_end=6.0", f"network.command_loss={loss}", "network.seed=3",
-            "runtime.telemetry_dt=0.02"]
+    lines = [("set mu=-4 --force", lead)]
+    if loss == 0.9:
+        lines += [("set mu=-3", 0.3), ("set mu=-3", 2.0)]
+    over = [f"agents.n={N}", f"t_end={6.0 if loss == 0.5 else 7.0}",
+            f"network.command_loss={loss}", "network.seed=3", "runtime.telemetry_dt=0.02"]
     got = swarm_up(RING, over, tmp_path, connect=endpoint, clock="realtime",
-                   on_start=_console(endpoint, [("set mu=-4 --force", lead)], seen))
+                   on_start=_console(endpoint, lines, seen))
     assert not [s for s in seen if s.startswith("error")], seen
+    if loss == 0.9:
+        refused = next(s for s in seen if s.startswith("order 2 "))
+        accepted = next(s for s in seen if s.startswith("order 3 "))
+        need = delivery_lead(N, 0.9, 0.0, 0.02)
+        assert "refused" in refused and "at: " in refused, seen
+        assert "loss 90%" in refused and f"after {need.copies} copies" in refused, refused
+        assert "99 %" in refused and "--force" in refused, refused
+        assert "order 3 delivered" in accepted or "order 3 applied" in accepted, seen
     order = got["runtime"]["orders"][0]
     assert got["runtime"]["formations"], (seen, order)
     f = got["runtime"]["formations"][0]
@@ -111,7 +124,8 @@ def test_realtime_lossy_command_path_reports_each_agents_apply_time_as_its_log_d
     logs = _applied_in_logs(tmp_path / "run", seq)
     assert sorted(logs) == list(range(N)), logs  # every agent applied it, once
     late_logs = {a: t for a, t in logs.items() if t > apply_at + 1e-6}
-    late_events = {e["agent"]: e["applied_at"] for e in got["events"] if e["event"] == "late"}
+    late_events = {e["agent"]: e["applied_at"] for e in got["events"]
+                   if e["event"] == "late" and e["formation"] == seq}
     assert sorted(late_events) == sorted(late_logs), (late_events, late_logs)
     for a, t in late_logs.items():
         assert late_events[a] == pytest.approx(t, abs=1e-6)
@@ -119,25 +133,8 @@ def test_realtime_lossy_command_path_reports_each_agents_apply_time_as_its_log_d
     if late_logs:
         assert order["state"] == "late", order
         assert f"{on_time} of {N} agents applied it at t = {apply_at:g} s" in order["text"]
-        assert "applied at" not in seen[-1].split(":")[0]
     else:
         assert order["state"] == "applied" and f"by all {N}" in order["text"], order
-    assert seen[-1].startswith(f"order 1 {order['state']}: "), seen
-
-
-@pytest.mark.timeout(400)
-def test_realtime_preflight_refuses_a_lead_the_lossy_link_cannot_meet(tmp_path):
-    """Realtime, 10 agents, 90 % loss on the command path: `set mu=-4` 0.3 s ahead is
-    refused (the link needs 66 copies, 1.32 s at 50 Hz); 2 s ahead it is accepted."""
-    endpoint, seen = free_endpoint(), []
-    over = [f"agents.n={N}", "t_end=6.5", "network.command_loss=0.9", "network.seed=3",
-            "runtime.telemetry_dt=0.02"]
-    need = delivery_lead(N, 0.9, 0.0, 0.02)
-    swarm_up(RING, over, tmp_path, connect=endpoint, clock="realtime",
-             on_start=_console(endpoint, [("set mu=-4", 0.3), ("set mu=-4", 2.0)], seen))
-    assert not [s for s in seen if s.startswith("error")], seen
-    refused = seen[0]
-    assert "refused" in refused and "at: " in refused, seen
-    assert "loss 90%" in refused and f"after {need.copies} copies" in refused, refused
-    assert "99 %" in refused and "--force" in refused, refused
-    assert "order 2 delivered" in seen[1] or "order 2 applied" in seen[1], seen
+    # what the console printed: delivered (no claim), then the world's report
+    assert seen[0].startswith("order 1 delivered") or seen[0].startswith("order 1 late"), seen
+    assert f"order 1 {order['state']}: {order['text']}" in seen[:2], seen

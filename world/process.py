@@ -1145,7 +1145,8 @@ class World:
         rec = self.orders[key]
         f = self.formations.get(rec.formation)
         acked = sorted(f.acked) if f is not None else (rec.acked or [])
-        missing = ([a for a in self._live() if a not in f.acked] if f is not None
+        missing = ([a for a in self._live() if a not in f.acked]  # not yet acknowledged,
+                   if f is not None and not f.reported  # or, once applied: never applied
                    else (rec.missing or []))
         self.bus.put(self.keys.order, encode(OrderStatus(
             origin=key[0], seq=key[1], state=rec.state, formation=rec.formation,
