@@ -531,7 +531,9 @@ def main(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _exit)
     cfg = AgentConfig(args.connect, args.swarm, args.id, args.join_timeout, args.quiet,
                       args.floor)
-    with ZenohBus(cfg.connect, auth=auth_from_args(args)) as bus:
+    say = (lambda line: None) if args.quiet else (
+        lambda line: print(f"agent: {line}", file=sys.stderr, flush=True))
+    with ZenohBus(cfg.connect, auth=auth_from_args(args, confine=say)) as bus:
         return run(cfg, bus)
 
 

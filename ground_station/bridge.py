@@ -8,8 +8,15 @@ LOCAL_POSITION_NED, VFR_HUD and SYS_STATUS, and the swarm itself as system 251
 * **Out** (bus -> UDP): every frame the UAVs send (``mavlink/<sysid>/up``) goes to the link,
   as it is (signed by the vehicle when signing is on). ``udpout:HOST:PORT`` (the default,
   ``udpout:127.0.0.1:14550``, where MAVProxy's and QGroundControl's default listeners are)
-  sends there and takes replies on the same socket; ``udpin:HOST:PORT`` listens and
-  answers whoever sent last.
+  sends there and takes replies on the same socket; ``udpin:HOST:PORT`` listens there.
+* **Who may command**: only the configured ground station. With ``udpout`` that is the
+  HOST:PORT sent to; with ``udpin``, the first peer whose datagram holds a MAVLink 2
+  frame. A datagram from any other address is dropped unread and counted
+  (:attr:`Bridge.refused`), with one line and one ``mavlink_refused`` event per new
+  sender. With signing on (a key), any peer whose frames are signed with the key is
+  taken, and answers go to the last one heard. The bridge's socket is bound to
+  127.0.0.1 when the ground station is on this machine (udpout to a loopback address),
+  to HOST for udpin; ``udpin:0.0.0.0:PORT`` opens it to the network.
 * **In** (UDP -> bus): each frame is parsed (CRC, length, MAVLink 2, and with a key its
   signature: unsigned or wrongly signed frames are refused) and routed by its
   ``target_system``: a UAV's goes to ``mavlink/<sysid>/down`` (its autopilot answers
@@ -45,6 +52,7 @@ Pattern numbers (:data:`PATTERN_CODES`): 1 ring, 2 double_ring, 3 sphere, 4 doub
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import queue
 import socket
@@ -56,7 +64,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from ground_station.station import Station
+from ground_station.station import Station, StationError
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.mavlink import SWARM_SYSID, Endpoint, MavlinkError, agent_of, mav2
 from swarm_protocol.validate import ParameterError
@@ -143,6 +151,13 @@ class BridgeConfig:
     key: bytes | None = None
 
 
+def _loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
+
+
 class Bridge:
     """See the module docstring. Threads: bus -> UDP, UDP -> bus, formation commands, the
     swarm's heartbeat; ``close()`` stops them."""
@@ -155,12 +170,18 @@ class Bridge:
         self.mode, host, port = parse_url(cfg.url)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.settimeout(0.1)
-        if self.mode == "udpin":
-            self.sock.bind((host, port))
-            self.peer: tuple[str, int] | None = None
-        else:
-            self.sock.bind(("0.0.0.0", 0))
-            self.peer = (host, port)
+        try:
+            if self.mode == "udpin":
+                self.sock.bind((host, port))
+                self.peer: tuple[str, int] | None = None
+            else:
+                self.peer = (socket.gethostbyname(host), port)
+                self.sock.bind(("127.0.0.1" if _loopback(host) else "0.0.0.0", 0))
+        except OSError as exc:
+            self.sock.close()
+            raise ParameterError("--mavlink", f"{cfg.url!r}: {exc.strerror or exc}") from None
+        self.gcs = self.peer  # the configured ground station (udpin: its first peer)
+        self.refused: Counter = Counter()  # datagrams from anyone else, per sender
         self.ep = Endpoint(SWARM_SYSID, _R.MAV_COMP_ID_AUTOPILOT1, cfg.key,
                            signed_only=cfg.key is not None)
         self.inbox = Inbox(capacity=100_000)
@@ -177,8 +198,9 @@ class Bridge:
                          for f in (self._out, self._in, self._commands, self._heartbeat)]
         for th in self._threads:
             th.start()
-        self.log(f"MAVLink 2 on {cfg.url}{' (signed)' if cfg.key else ''}; the swarm is "
-                 f"system {SWARM_SYSID}")
+        here = "{}:{}".format(*self.sock.getsockname())
+        self.log(f"MAVLink 2 on {cfg.url} (this end {here}){' (signed)' if cfg.key else ''};"
+                 f" the swarm is system {SWARM_SYSID}")
 
     def close(self) -> None:
         self._stop.set()
@@ -229,15 +251,38 @@ class Bridge:
                 if self._stop.is_set():
                     return
                 continue
-            if self.mode == "udpin":
-                self.peer = addr
-            self.received += 1
             sender = f"{addr[0]}:{addr[1]}"
+            signed = self.cfg.key is not None
+            if self.gcs is not None and addr != self.gcs and not signed:
+                self._refuse(sender)
+                continue
             msgs, bad = self.ep.parse(data)
+            if self.gcs is None and msgs:  # udpin: the first MAVLink 2 peer is the GCS
+                self.gcs = addr
+                self.log(f"ground station {sender}: only its datagrams are taken")
+            if addr != self.gcs and not (signed and msgs):
+                self._refuse(sender)
+                continue
+            if self.mode == "udpin":
+                self.peer = addr  # answers go to it (with signing, to the last signer)
+            self.received += 1
             for reason in bad:
                 self._bad(sender, reason)
             for m in msgs:
                 self._route(m, sender)
+
+    def _refuse(self, sender: str) -> None:
+        with self.lock:
+            self.refused[sender] += 1
+            first = self.refused[sender] == 1
+        if first:  # once per sender: a line and an event
+            text = (f"refused MAVLink from {sender}: not the ground station "
+                    f"{self._gcs_name()}; its datagrams are dropped")
+            self.log(text)
+            self.station.event("mavlink_refused", text)
+
+    def _gcs_name(self) -> str:
+        return f"{self.gcs[0]}:{self.gcs[1]}" if self.gcs else "(none yet)"
 
     def _route(self, m: Any, sender: str) -> None:
         target = getattr(m, "target_system", None)
@@ -295,19 +340,24 @@ class Bridge:
                 k, m, line = self.work.get(timeout=0.1)
             except queue.Empty:
                 continue
-            out = self.station.run(line)
-            first = out.text.splitlines()[0] if out.text else ""
-            if out.ok:
-                result = _R.MAV_RESULT_ACCEPTED
-            elif first.startswith(("refused", "error")):
-                result = _R.MAV_RESULT_DENIED
+            try:
+                out = self.station.run(line)
+            except StationError as exc:  # no world (yet, or any more): not delivered
+                ok, first, result = False, str(exc), _R.MAV_RESULT_FAILED
             else:
-                result = _R.MAV_RESULT_FAILED
+                ok = out.ok
+                first = out.text.splitlines()[0] if out.text else ""
+                if out.ok:
+                    result = _R.MAV_RESULT_ACCEPTED
+                elif first.startswith(("refused", "error")):
+                    result = _R.MAV_RESULT_DENIED
+                else:
+                    result = _R.MAV_RESULT_FAILED
             self.log(f"COMMAND_LONG {m.command} from {m.get_srcSystem()}: {line!r}: {first}")
             with self.lock:
                 self.inflight.discard(k)
                 self.done[k] = (time.monotonic(), result)
-            self._send(self.ep.statustext(first, _R.MAV_SEVERITY_INFO if out.ok
+            self._send(self.ep.statustext(first, _R.MAV_SEVERITY_INFO if ok
                                           else _R.MAV_SEVERITY_WARNING))  # why, then the ACK
             self._ack(m, result)
 

@@ -224,7 +224,8 @@ class Station:
                 self.cond.wait(min(left, 0.1))
             return self.status
 
-    def _event(self, kind: str, text: str) -> None:
+    def event(self, kind: str, text: str) -> None:
+        """An event from the ground station on the bus (a refusal, a refused MAVLink peer)."""
         t = self.status.t if self.status is not None else 0.0
         self.bus.put(self.keys.event, encode(Event(t=t, kind=kind, agent=-1, text=text)))
 
@@ -380,7 +381,7 @@ class Station:
             return Outcome(False, f"error: {p.verb}: {exc}")
         if not rep.safe and not p.force:
             text = f"refused {p.text!r}: {rep.reasons} (--force to send anyway)"
-            self._event("refusal", text)
+            self.event("refusal", text)
             return Outcome(False, text)
         forced = p.force and not rep.safe  # sent past this station's check (said below)
         if at is None and p.at:

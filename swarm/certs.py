@@ -1,7 +1,9 @@
 """Certificates for ``swarm up --tls``: a certificate authority made for the run,
 the router's certificate (valid for 127.0.0.1, localhost and this host's name), and, for
 mutual TLS, one client certificate the run's processes present. ECDSA P-256, valid for a
-week, keys 0600 in RUN_DIR/tls. The ``cryptography`` package does the work (x509 and key
+week, keys 0600 in RUN_DIR/tls. The CA's private key never reaches the disk: it signs the
+two certificates in memory and is dropped, so nothing on the machine can issue another
+certificate the run trusts. The ``cryptography`` package does the work (x509 and key
 handling we would not write ourselves)."""
 
 from __future__ import annotations
@@ -22,8 +24,11 @@ __all__ = ["make_certs"]
 VALID = dt.timedelta(days=7)
 
 
-def _key(path: Path) -> ec.EllipticCurvePrivateKey:
+def _key(path: Path | None) -> ec.EllipticCurvePrivateKey:
+    """A fresh key, written 0600 to ``path`` (None: kept in memory only)."""
     key = ec.generate_private_key(ec.SECP256R1())
+    if path is None:
+        return key
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "wb") as f:
         f.write(key.private_bytes(serialization.Encoding.PEM,
@@ -55,10 +60,11 @@ def _write(path: Path, cert: x509.Certificate) -> Path:
 
 
 def make_certs(folder: Path, hosts: list[str] | None = None) -> dict[str, Path]:
-    """ca.pem, router.pem/router.key, client.pem/client.key in ``folder``; returns them."""
+    """ca.pem, router.pem/router.key, client.pem/client.key in ``folder`` (no ca.key);
+    returns them."""
     folder.mkdir(parents=True, exist_ok=True)
     os.chmod(folder, 0o700)
-    ca_key = _key(folder / "ca.key")
+    ca_key = _key(None)
     ca = _cert("bifurcating-swarm run CA", ca_key, _name("bifurcating-swarm run CA"), ca_key,
                ca=True)
     names = hosts or ["127.0.0.1", "localhost", socket.gethostname()]

@@ -166,6 +166,9 @@ def _router_parser(sub) -> None:
                    help="require user/password authentication: one user:password per line")
     p.add_argument("--acl", metavar="FILE.json", default=None,
                    help="zenoh access control (swarm up writes RUN_DIR/credentials/acl.json)")
+    p.add_argument("--credentials", metavar="DIR", default=None,
+                   help="a credentials folder (swarm credentials make): --users DIR/users "
+                   "and --acl DIR/acl.json")
     p.add_argument("--tls-ca", metavar="FILE", default=None, help="TLS: the CA certificate")
     p.add_argument("--tls-cert", metavar="FILE", default=None, help="TLS: the router's")
     p.add_argument("--tls-key", metavar="FILE", default=None, help="TLS: the router's key")
@@ -200,6 +203,12 @@ def _router_main(args: argparse.Namespace) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     auth = None
+    if args.credentials:
+        from swarm_protocol.access import ACL_FILE, USERS_FILE, own_credential
+
+        folder = Path(args.credentials)
+        args.users = args.users or str(own_credential(folder, USERS_FILE))
+        args.acl = args.acl or str(own_credential(folder, ACL_FILE))
     if args.users or args.acl or args.tls_ca:
         acl = None
         if args.acl:
@@ -218,18 +227,27 @@ def _router_main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bus_args(p) -> None:
+def _bus_args(p, user: str) -> None:
+    """--connect, --swarm and the credentials of a process that authenticates as ``user``
+    (``agent``: agent-ID)."""
     from swarm_protocol.keys import DEFAULT_ENDPOINT
 
     p.add_argument("--connect", default=DEFAULT_ENDPOINT, help="the router's endpoint")
     p.add_argument("--swarm", default="default", help="swarm name (key prefix)")
-    _auth_args(p)
+    _auth_args(p, user)
 
 
-def _auth_args(p) -> None:
+def _auth_args(p, user: str) -> None:
     p.add_argument("--auth", metavar="FILE", default=None,
                    help="this process's credential file (user:password; default $SWARM_AUTH; "
                    "swarm up writes them to RUN_DIR/credentials)")
+    own = "agent-ID" if user == "agent" else user
+    p.add_argument("--credentials", metavar="DIR", default=None,
+                   help=f"a credentials folder (swarm credentials make, or a run's "
+                   f"RUN_DIR/credentials): this process uses DIR/{own}, its own file, and "
+                   f"needs no other" + ("; the agents started get DIR/agent-I each"
+                                        if user == "launcher" else ""))
+    p.set_defaults(auth_user=user)
     p.add_argument("--tls-ca", metavar="FILE", default=None,
                    help="TLS: the certificate authority to trust (endpoints tls/HOST:PORT)")
     p.add_argument("--tls-cert", metavar="FILE", default=None,
@@ -244,7 +262,7 @@ def _world_parser(sub) -> None:
                        "JSON result (as swarm sim --json).")
     p.add_argument("scenario", metavar="SCENARIO")
     _scenario_args(p)
-    _bus_args(p)
+    _bus_args(p, "world")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default=None,
                    help="clock mode (default: the scenario's runtime.clock)")
     p.add_argument("--speed", type=float, default=None, help="realtime: sim s per wall s")
@@ -304,7 +322,7 @@ def _agent_parser(sub) -> None:
     p = sub.add_parser("agent", help="one agent process",
                        description="One agent: joins the world, computes its own command "
                        "from what it senses, until the run ends or it is removed.")
-    _bus_args(p)
+    _bus_args(p, "agent")
     p.add_argument("--id", type=int, default=-1, help="requested agent id (default: any)")
     p.add_argument("--join-timeout", type=float, default=60.0,
                    help="give up when no world answers within this [s]")
@@ -327,12 +345,9 @@ def _supervise_parser(sub) -> None:
                        "them: the world asks this supervisor for their kills, hangs and "
                        "continues (it signals only its own children); they die with it. "
                        "Runs until they have all ended.")
-    _bus_args(p)
+    _bus_args(p, "launcher")
     p.add_argument("--ids", required=True, metavar="IDS",
                    help="the agent ids to start: 0-9, 3,5,7 or a mix")
-    p.add_argument("--credentials", metavar="DIR", default=None,
-                   help="a run's credentials folder: agent I uses DIR/agent-I (its own --auth "
-                   "is, for instance, DIR/launcher)")
     p.add_argument("--run-dir", metavar="DIR", default=None,
                    help="the agents' logs (default runs/supervise-HOST-PID)")
     p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
@@ -343,6 +358,39 @@ def _supervise_main(args: argparse.Namespace) -> int:
     from swarm.host import main
 
     return main(args)
+
+
+def _credentials_parser(sub) -> None:
+    p = sub.add_parser("credentials", help="credentials for a swarm across hosts or in compose",
+                       description="make DIR --agents N: a fresh password for the world, the "
+                       "ground station, the launcher and agents 0..N-1, one file each (0600, "
+                       "in a 0700 folder), the router's users dictionary and access-control "
+                       "list. Give each host only the files its processes use: the router "
+                       "DIR/users and DIR/acl.json, the world DIR/world, agent K DIR/agent-K.")
+    p.add_argument("action", choices=("make",))
+    p.add_argument("folder", metavar="DIR")
+    p.add_argument("--agents", type=int, required=True, metavar="N",
+                   help="agent ids 0..N-1 get credentials")
+    p.add_argument("--swarm", default="default", help="swarm name (key prefix)")
+    p.add_argument("--force", action="store_true", help="replace credentials already in DIR")
+    p.set_defaults(func=_credentials_main)
+
+
+def _credentials_main(args: argparse.Namespace) -> int:
+    from swarm_protocol.access import USERS_FILE, make_credentials
+    from swarm_protocol.keys import Keys
+
+    folder = Path(args.folder)
+    if args.agents < 1:
+        raise ParameterError("--agents", f"{args.agents}: at least 1")
+    if (folder / USERS_FILE).exists() and not args.force:
+        raise ParameterError(args.folder, "already holds credentials (--force replaces "
+                             "them, and every process must then be given the new ones)")
+    made = make_credentials(folder, Keys(args.swarm), range(args.agents))
+    print(f"swarm credentials: {len(made) - 2} users for swarm {args.swarm!r} in {folder}: "
+          f"router --credentials (users, acl.json), world, gs, launcher, "
+          f"agent-0..agent-{args.agents - 1}", file=sys.stderr)
+    return 0
 
 
 def _up_parser(sub) -> None:
@@ -424,7 +472,7 @@ def _gs_parser(sub) -> None:
     p.add_argument("action", nargs="?", choices=("exec", "mission", "bridge", "view"),
                    default=None)
     p.add_argument("rest", nargs="*", metavar="CMD|FILE")
-    _bus_args(p)
+    _bus_args(p, "gs")
     p.add_argument("--wait", type=float, default=None, metavar="S",
                    help="mission: wait up to S wall seconds until every step has applied")
     p.add_argument("--lead", type=float, default=1.0, metavar="S",
@@ -594,6 +642,7 @@ def build_parser() -> argparse.ArgumentParser:
     _world_parser(sub)
     _agent_parser(sub)
     _supervise_parser(sub)
+    _credentials_parser(sub)
     _gs_parser(sub)
     _replay_parser(sub)
     _bench_parser(sub)

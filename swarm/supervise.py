@@ -7,6 +7,10 @@ SIGKILLed launcher), and elsewhere a daemon thread checks its parent every
 ``POLL`` seconds. A launcher that died before the request is seen at once (the parent is
 then no longer that PID), so no process of a run outlives its launcher, however the
 launcher ends.
+
+``python -m swarm.supervise PROGRAM ARGS...`` runs a program that is not ours (the rerun
+viewer's server) the same way: the signal is asked for, then PROGRAM replaces this
+process (the request survives ``execv``), so it dies with the process that started it.
 """
 
 from __future__ import annotations
@@ -91,3 +95,14 @@ def wait_gone(pids: list[int], wait: float) -> list[int]:
     while (left := [p for p in pids if alive(p)]) and time.monotonic() < deadline:
         time.sleep(0.02)
     return left
+
+
+def _exec_dying_with_parent(argv: list[str]) -> None:
+    parent = os.getppid()
+    if not _parent_death_signal(signal.SIGKILL) or os.getppid() != parent:
+        os._exit(1)
+    os.execv(argv[0], argv)
+
+
+if __name__ == "__main__":
+    _exec_dying_with_parent(sys.argv[1:])

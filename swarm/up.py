@@ -36,12 +36,13 @@ from typing import Any
 from swarm.sinks import Sinks
 from swarm.supervise import LAUNCHER_ENV
 from swarm_protocol.access import (
+    ACL_FILE,
     USERS_FILE,
     acl,
     agent_user,
     existing_credentials,
+    make_credentials,
     read_credential,
-    write_credentials,
 )
 from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
@@ -390,11 +391,16 @@ def _credentials(cfg: Launch) -> dict[str, Any]:
                           f"agents; the run needs {n + added}")
         out: dict[str, Any] = dict(files)
         limit = len(ids)
+        out["acl"] = cfg.run_dir / ACL_FILE  # the list for this run's swarm name
+        out["acl"].write_text(json.dumps(acl(Keys(cfg.swarm), range(limit))))
     else:
+        if not cfg.router:
+            raise UpError("--no-router: the router has its own credentials; give them "
+                          "(--credentials DIR, as made by `swarm credentials make`) or "
+                          "--no-auth if it has none")
         limit = n + added + max(32, n)
-        out = dict(write_credentials(cfg.run_dir / "credentials", range(limit)))
-    out["acl"] = cfg.run_dir / "acl.json"
-    out["acl"].write_text(json.dumps(acl(Keys(cfg.swarm), range(limit))))
+        out = dict(make_credentials(cfg.run_dir / "credentials", Keys(cfg.swarm),
+                                    range(limit)))
     out["limit"] = limit
     return out
 

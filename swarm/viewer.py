@@ -28,21 +28,25 @@ A blueprint lays out the 3D view, the time series and the log. Sinks
 from __future__ import annotations
 
 import math
+import socket
+import subprocess
 import sys
 import time
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun_cli
 from numpy.typing import NDArray
 
 from agent.core.build import build_steering, pattern_term
 from agent.core.guarantees import equilibria
 from agent.core.steering import dcm
-from swarm.sinks import Sinks
+from swarm.sinks import LOOPBACK, Sinks
 from swarm_protocol.validate import ParameterError
 
 __all__ = ["STATE_COLOURS", "SwarmView"]
@@ -56,6 +60,8 @@ FLUSH_TICKS = 20  # samples buffered, then sent as columns (a viewer watching)
 FILE_FLUSH_TICKS = 200  # the same when the recording only goes to a file
 FLUSH_WALL = 0.5  # [s wall] or after this long (a live view lags at most this much)
 TRAIL_FLUSHES = 4  # the trails go out with every this many flushes
+SPAWN_PORT = 9876  # a native viewer's gRPC port (rerun's default)
+SERVER_MEMORY = "1GiB"  # the web viewer's server keeps this much for late viewers
 _OK = np.array(STATE_COLOURS["ok"], dtype=np.uint8)
 
 
@@ -84,6 +90,54 @@ def _circle(r: float, n: int = 96) -> Array:
     return np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(n)])
 
 
+def _rerun(args: list[str], detach: bool) -> subprocess.Popen:
+    """The rerun viewer binary (rerun_cli's) with these arguments: a native viewer that
+    outlives the run (``detach``), or the web viewer's server, a child of this process."""
+    exe = [str(Path(rerun_cli.__file__).with_name("rerun")), *args]
+    if not detach:  # it dies with this process, SIGKILL included (swarm.supervise)
+        exe = [sys.executable, "-m", "swarm.supervise", *exe]
+    return subprocess.Popen(exe, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=detach)
+
+
+def _is_any(addr: str) -> bool:
+    return addr in ("0.0.0.0", "::")
+
+
+def _proxy(bind: str, port: int) -> str:
+    host = LOOPBACK if _is_any(bind) else bind
+    return f"rerun+http://{host if ':' not in host else '[' + host + ']'}:{port}/proxy"
+
+
+def _free_port(bind: str) -> int:
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.bind((bind, 0))
+        return int(s.getsockname()[1])
+
+
+def _listening(bind: str, port: int) -> bool:
+    host = LOOPBACK if _is_any(bind) else bind
+    try:
+        socket.create_connection((host, port), timeout=0.2).close()
+        return True
+    except OSError:
+        return False
+
+
+def _wait_listening(bind: str, port: int, proc: subprocess.Popen, timeout: float = 20.0
+                    ) -> None:
+    """Until the viewer listens on ``port`` (ParameterError naming the port if it exits
+    first: the port is taken, say)."""
+    end = time.monotonic() + timeout
+    while not _listening(bind, port):
+        if proc.poll() is not None or time.monotonic() > end:
+            proc.kill()
+            raise ParameterError("--rerun", f"the rerun viewer could not listen on "
+                                 f"{bind}:{port} (is the port taken?)")
+        time.sleep(0.05)
+
+
 class SwarmView:
     """One run in rerun (see the module docstring)."""
 
@@ -97,18 +151,28 @@ class SwarmView:
             out.append(rr.FileSink(sinks.rrd))
         if sinks.connect:
             out.append(rr.GrpcSink(sinks.connect))
+        self.server: subprocess.Popen | None = None  # the web viewer's server
+        self.web_url = None
+        if sinks.spawn:  # a native viewer on SPAWN_PORT (or the one already there)
+            if not _listening(sinks.bind, SPAWN_PORT):
+                _rerun(["--bind", sinks.bind, "--port", str(SPAWN_PORT)], detach=True)
+            out.append(rr.GrpcSink(_proxy(sinks.bind, SPAWN_PORT)))
+        if sinks.web:
+            grpc = _free_port(sinks.bind)
+            self.server = _rerun(["--serve-web", "--bind", sinks.bind, "--port", str(grpc),
+                                  "--web-viewer-port", str(sinks.web),
+                                  "--server-memory-limit", SERVER_MEMORY], detach=False)
+            for port in (grpc, sinks.web):
+                _wait_listening(sinks.bind, port, self.server)
+            url = _proxy(sinks.bind, grpc)
+            out.append(rr.GrpcSink(url))
+            host = LOOPBACK if _is_any(sinks.bind) else sinks.bind
+            self.web_url = f"http://{host}:{sinks.web}/?url={quote(url, safe='')}"
+            print(f"rerun web viewer: {self.web_url}"
+                  f"{' (open to the network: ' + sinks.bind + ')' if sinks.open else ''}",
+                  file=sys.stderr, flush=True)
         if out:
             self.rec.set_sinks(*out, default_blueprint=bp)
-        if sinks.spawn:
-            self.rec.spawn(default_blueprint=bp, connect=not out)
-            if out:
-                self.rec.set_sinks(*out, rr.GrpcSink(), default_blueprint=bp)
-        self.web_url = None
-        if sinks.web:
-            url = self.rec.serve_grpc(default_blueprint=bp)
-            rr.serve_web_viewer(web_port=sinks.web, open_browser=False, connect_to=url)
-            self.web_url = f"http://127.0.0.1:{sinks.web}/?url={quote(url, safe='')}"
-            print(f"rerun web viewer: {self.web_url}", file=sys.stderr, flush=True)
         self.buf: dict[str, list] = {k: [] for k in ("t", "pos", "vec", "col", "sep", "cmd")}
         self.trail: Array | None = None  # (TRAIL, N, 3) the last positions, by row
         self.trail_ids: NDArray[np.int64] | None = None
@@ -137,6 +201,13 @@ class SwarmView:
         self._flush()
         self.rec.flush()
         self.rec.disconnect()
+        if self.server is not None:  # the web viewer's server ends with the run
+            self.server.terminate()
+            try:
+                self.server.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self.server.kill()
+                self.server.wait()
 
     def _at(self, t: float) -> None:
         self.rec.set_time("sim", duration=float(t))

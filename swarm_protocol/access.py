@@ -30,12 +30,13 @@ from typing import Any
 from swarm_protocol.keys import Keys
 from swarm_protocol.validate import RunFailure
 
-__all__ = ["USERS_FILE", "AccessError", "Credential", "acl", "agent_user",
-           "existing_credentials", "read_credential",
-           "write_credentials"]
+__all__ = ["ACL_FILE", "USERS_FILE", "AccessError", "Credential", "acl", "agent_user",
+           "agents_in", "existing_credentials", "make_credentials", "own_credential",
+           "read_credential", "write_credentials"]
 
 ROLES = ("world", "gs", "launcher")
 USERS_FILE = "users"  # the router's dictionary, in the credentials folder
+ACL_FILE = "acl.json"  # the router's access-control list, beside it
 
 
 class AccessError(RunFailure):
@@ -90,6 +91,42 @@ def write_credentials(folder: Path, agent_ids: range) -> dict[str, Path]:
     out[USERS_FILE] = folder / USERS_FILE
     _write(out[USERS_FILE], "\n".join(lines) + "\n")
     return out
+
+
+def make_credentials(folder: Path, keys: Keys, agent_ids: range) -> dict[str, Path]:
+    """A credentials folder for a swarm (``swarm credentials make``, ``swarm up``): a
+    fresh password per user (:func:`write_credentials`) and the router's access-control
+    list for ``keys``' swarm (``acl.json``, 0600); user -> file, plus ``users`` and
+    ``acl``."""
+    import json
+
+    out = write_credentials(folder, agent_ids)
+    out["acl"] = folder / ACL_FILE
+    _write(out["acl"], json.dumps(acl(keys, agent_ids)))
+    return out
+
+
+def own_credential(folder: Path, user: str) -> Path:
+    """A process's own file in a credentials folder (it needs no other); AccessError
+    naming the file when it is not there."""
+    path = folder / user
+    if not path.is_file():
+        raise AccessError(f"--credentials {folder}: no file {user!r} (`swarm credentials "
+                          "make DIR --agents N` writes one per user, and the router's)")
+    return path
+
+
+def agents_in(folder: str | Path | None) -> int | None:
+    """How many agent ids a credentials folder holds files for (0..K-1: K), from the
+    names alone (no secret is read); None for no folder or none there."""
+    if not folder:
+        return None
+    ids = {int(p.name.split("-", 1)[1]) for p in Path(folder).glob("agent-*")
+           if p.name.split("-", 1)[1].isdigit()}
+    k = 0
+    while k in ids:
+        k += 1
+    return k or None
 
 
 def existing_credentials(folder: Path) -> tuple[dict[str, Path], range]:

@@ -12,6 +12,7 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -120,19 +121,53 @@ def open_router(endpoint: str, peers: list[str] | None = None, auth: Auth | None
         raise BusError(f"router on {endpoint}: {_reason(exc)}") from None
 
 
-def auth_from_args(args: Any) -> Auth | None:
-    """A process's --auth (a credential file; default $SWARM_AUTH) and --tls-* flags."""
+def _user(args: Any) -> str:
+    """The user a process authenticates as (``args.auth_user``; an agent: agent-ID)."""
+    from swarm_protocol.access import agent_user
+    from swarm_protocol.validate import ParameterError
+
+    user = getattr(args, "auth_user", None)
+    if user == "agent":
+        if getattr(args, "id", -1) < 0:
+            raise ParameterError("--credentials", "an agent with --credentials needs --id "
+                                 "(it uses DIR/agent-ID, its own credential)")
+        return agent_user(args.id)
+    if user is None:
+        raise ParameterError("--credentials", "this command takes --auth FILE")
+    return user
+
+
+def _credential_path(args: Any) -> Path | None:
     import os
 
-    from swarm_protocol.access import read_credential
+    from swarm_protocol.access import own_credential
 
     path = getattr(args, "auth", None) or os.environ.get("SWARM_AUTH") or None
+    folder = getattr(args, "credentials", None)
+    if path is None and folder:
+        return own_credential(Path(folder), _user(args))
+    return Path(path) if path else None
+
+
+def auth_from_args(args: Any, confine: Callable[[str], None] | None = None) -> Auth | None:
+    """A process's --auth (a credential file; default $SWARM_AUTH) or its own file in
+    --credentials DIR, and its --tls-* flags. With ``confine`` (a log function), once the
+    file is read its folder, which holds the other users' files, is hidden from this
+    process (:func:`swarm_protocol.confine.hide`) and ``confine`` gets the line saying so."""
+    from swarm_protocol.access import read_credential
+
+    path = _credential_path(args)
     ca = getattr(args, "tls_ca", None)
     if path is None and ca is None:
         return None
-    return Auth(credential=read_credential(path) if path else None, ca=ca,
+    auth = Auth(credential=read_credential(path) if path else None, ca=ca,
                 cert=getattr(args, "tls_cert", None), key=getattr(args, "tls_key", None),
                 mtls=bool(getattr(args, "tls_cert", None)))
+    if confine is not None and path is not None:
+        from swarm_protocol.confine import hide
+
+        confine(f"credentials: {hide(path.resolve().parent)}")
+    return auth
 
 
 class _ZenohChannel:

@@ -58,8 +58,8 @@ class Driver:
     """Watches a running swarm's telemetry and events from the test (its own zenoh client)
     and runs actions when sim time passes given marks: ``at(t, fn(procs, driver))``."""
 
-    def __init__(self, endpoint: str, swarm: str = "default"):
-        self.endpoint, self.keys = endpoint, Keys(swarm)
+    def __init__(self, endpoint: str, swarm: str = "default", gs: Path | None = None):
+        self.endpoint, self.keys, self.gs = endpoint, Keys(swarm), gs
         self.actions: list[tuple[float, object]] = []
         self.events: list[tuple[float, Event]] = []  # (wall time received, event)
         self.t = 0.0
@@ -79,7 +79,8 @@ class Driver:
         from swarm_protocol.access import read_credential
         from swarm_protocol.zenoh_bus import Auth
 
-        path = self.procs.run_dir / "credentials" / "gs" if self.procs is not None else None
+        path = self.gs or (self.procs.run_dir / "credentials" / "gs" if self.procs is not None
+                           else None)
         if path is not None and path.exists():
             return Auth(read_credential(path))
         return None

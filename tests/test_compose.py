@@ -45,19 +45,30 @@ def test_compose_yaml_meets_the_compose_specification():
 
 def test_every_swarm_command_in_compose_is_the_native_cli():
     services = _compose()["services"]
-    assert {"router", "world", "agent", "gs", "viewer"} <= set(services)
-    assert re.fullmatch(r"eclipse/zenoh:\d+\.\d+\.\d+", services["router"]["image"])
+    assert {"credentials", "router", "world", "agents", "gs", "viewer"} <= set(services)
     parser = build_parser()
-    swarm = [s for s in services.values() if s.get("command", [""])[0] == "swarm"]
-    assert len(swarm) == 3
-    for s in swarm:
+    swarm = {n: s for n, s in services.items() if s.get("command", [""])[0] == "swarm"}
+    assert set(swarm) == {"credentials", "router", "world", "agents", "gs"}
+    for name, s in swarm.items():
         argv = [_expand(w) for w in s["command"][1:]]
         args = parser.parse_args(argv)  # SystemExit on a flag the CLI does not have
-        assert getattr(args, "connect", None) == "tcp/router:7447", argv
+        if name not in ("credentials", "router"):
+            assert getattr(args, "connect", None) == "tcp/router:7447", argv
+        # access control: every process has the credentials volume, read-only but where
+        # they are made, and uses its own file in it
+        mounts = s.get("volumes", [])
+        assert ("credentials:/credentials" if name == "credentials"
+                else "credentials:/credentials:ro") in mounts, name
+        assert (args.folder if name == "credentials" else args.credentials) == "/credentials"
     world = parser.parse_args([_expand(w) for w in services["world"]["command"][1:]])
-    # the world runs swarm up's default, the demo, with as many agents as there are replicas
-    replicas = _expand(str(services["agent"]["deploy"]["replicas"]))
-    assert world.record == "/runs/flight.rec" and world.overrides == [f"agents.n={replicas}"]
+    agents = parser.parse_args([_expand(w) for w in services["agents"]["command"][1:]])
+    made = parser.parse_args([_expand(w) for w in services["credentials"]["command"][1:]])
+    # the world runs swarm up's default, the demo, with as many agents as are supervised
+    from swarm.host import parse_ids
+
+    n = len(parse_ids(agents.ids))
+    assert world.record == "/runs/flight.rec" and world.overrides == [f"agents.n={n}"]
+    assert made.agents == n
     assert world.scenario == "demo" and (ROOT / "scenarios" / "demo.toml").exists()
     viewer = services["viewer"]["command"]
     help_text = subprocess.run([sys.executable, "-m", "rerun", "--help"], capture_output=True,

@@ -9,6 +9,10 @@ Three agent "hosts" 10.231.K.2 (agent K - 1 on host K) reach the router at 10.23
 (``ip link set ... down`` on the world's side) makes agent 1 fail safe (no data within its
 watchdog) and the world drop it (its heartbeat silent for runtime.heartbeat_timeout);
 restoring the link brings it back: it hears that it was removed and joins again as agent 1.
+
+Access control is on, as the operations guide's recipe runs it: `swarm credentials make`,
+the router and the world given the folder, each host only its own agent's file; a
+session without credentials is refused by the router.
 """
 
 import json
@@ -21,6 +25,7 @@ import time
 
 import pytest
 
+from swarm_protocol.zenoh_bus import BusError, ZenohBus
 from tests.runtime_util import Driver
 
 HOSTS = 3
@@ -88,19 +93,30 @@ def test_agents_on_other_hosts_join_and_a_cut_link_fails_safe_and_comes_back(hos
             marks[state] = driver.t
         return act
 
+    creds = tmp_path / "credentials"
+    subprocess.run(_swarm("credentials", "make", str(creds), "--agents", str(HOSTS)),
+                   check=True, capture_output=True, timeout=60)
+    for k in range(HOSTS):  # what each host is given: its own agent's credential only
+        (tmp_path / f"host{k}").mkdir(mode=0o700)
+        shutil.copy2(creds / f"agent-{k}", tmp_path / f"host{k}" / f"agent-{k}")
     marks: dict[str, float] = {}
     over = ["--set", 'steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}',
             "--set", "control.dt=0.1", "--set", f"agents.n={HOSTS}", "--set", "t_end=26.0",
             "--set", "agents.spread=6.0"]
     try:
-        start("router", _swarm("router", "--listen", f"tcp/0.0.0.0:{port}"))
+        start("router", _swarm("router", "--listen", f"tcp/0.0.0.0:{port}",
+                               "--credentials", str(creds)))
         time.sleep(1.0)
+        with pytest.raises(BusError, match="Unable to connect"):
+            ZenohBus(f"tcp/10.231.1.1:{port}", retry=1.0).close()  # no credentials
         start("world", _swarm("world", "fig4_14_ring", *over, "--connect", local,
-                              "--clock", "realtime", "--json-out", str(out)))
+                              "--clock", "realtime", "--json-out", str(out),
+                              "--credentials", str(creds)))
         for k, ns in enumerate(hosts):
             start(f"agent-{k}", ["ip", "netns", "exec", ns, *_swarm(
-                "agent", "--connect", f"tcp/10.231.{k + 1}.1:{port}", "--id", str(k))])
-        driver = Driver(local).at(8.0, link("down")).at(12.0, link("up"))
+                "agent", "--connect", f"tcp/10.231.{k + 1}.1:{port}", "--id", str(k),
+                "--credentials", str(tmp_path / f"host{k}"))])
+        driver = Driver(local, gs=creds / "gs").at(8.0, link("down")).at(12.0, link("up"))
         driver.on_start(None)
         world = procs[1]
         world.wait(timeout=120)

@@ -107,6 +107,8 @@ def test_the_batch_simulator_notes_process_faults_and_removes_killed_agents():
 @pytest.mark.parametrize(("given", "headless", "env", "want", "says"), [
     (Sinks(), False, {"DISPLAY": ":0"}, Sinks(spawn=True), "a display is there"),
     (Sinks(), False, {}, Sinks(web=9090), "no display: the web viewer"),
+    (Sinks(bind="0.0.0.0"), False, {}, Sinks(web=9090, bind="0.0.0.0"),
+     "viewer is OPEN TO THE NETWORK on 0.0.0.0"),
     (Sinks(), True, {"DISPLAY": ":0"}, Sinks(), "telemetry: none (headless)"),
     (Sinks(rrd="x.rrd"), False, {}, Sinks(rrd="x.rrd"), "the recording x.rrd (as asked)"),
 ])
@@ -449,46 +451,41 @@ def test_a_kill_signals_the_launchers_process_never_a_pid_an_agent_reported(tmp_
 
 
 def _recipe(tmp_path, supervised: bool, orders: list[str]):
-    """The several-hosts recipe (docs/operations.md) on one machine, with access control
-    (each process its own credentials, the router's access list): a router, a world (no
-    launcher), and four agents started by `swarm supervise --ids 0-3` (with the run's
-    launcher credential) or one by one by hand; at sim time 2 s of 7 (realtime) the
+    """The several-hosts recipe (docs/operations.md) on one machine, with access control:
+    `swarm credentials make`, then every process given the folder (each uses its own
+    file, the router the users and the access list): a router, a world (no launcher), and
+    four agents started by `swarm supervise --ids 0-3` (as the launcher user) or one by
+    one by hand; at sim time 2 s of 7 (realtime) the
     console's ``orders``. Returns (the world's JSON, [(exit code, output) per order], the
     processes)."""
     from swarm.up import Processes, _cmd
-    from swarm_protocol.access import USERS_FILE, acl, write_credentials
-    from swarm_protocol.keys import Keys
 
     endpoint, seen = free_endpoint(), []
     tmp_path.mkdir()
-    creds = write_credentials(tmp_path / "credentials", range(4))
-    (tmp_path / "acl.json").write_text(json.dumps(acl(Keys(), range(4))))
+    creds = tmp_path / "credentials"
+    subprocess.run(_cmd("credentials", "make", str(creds), "--agents", "4"), check=True,
+                   capture_output=True, timeout=60)
     procs = Processes(tmp_path, {})
-    driver = Driver(endpoint)
+    driver = Driver(endpoint, gs=creds / "gs")
+    own = ["--connect", endpoint, "--credentials", str(creds)]
 
     def console(procs, d):
         for line in orders:
-            r = subprocess.run(_cmd("gs", "exec", line, "--connect", endpoint, "--auth",
-                                    str(creds["gs"])), capture_output=True, text=True,
+            r = subprocess.run(_cmd("gs", "exec", line, *own), capture_output=True, text=True,
                                timeout=60)
             seen.append((r.returncode, r.stdout + r.stderr))
 
     try:
-        procs.start("router", _cmd("router", "--listen", endpoint, "--users",
-                                   str(creds[USERS_FILE]), "--acl", str(tmp_path / "acl.json")))
-        procs.start("world", _cmd("world", "fig4_14_ring", "--connect", endpoint, "--clock",
-                                  "realtime", "--set", "agents.n=4", "--set", "t_end=7.0",
-                                  "--json-out", str(tmp_path / "result.json"), "--auth",
-                                  str(creds["world"])))
+        procs.start("router", _cmd("router", "--listen", endpoint, "--credentials", str(creds)))
+        procs.start("world", _cmd("world", "fig4_14_ring", "--clock", "realtime", "--set",
+                                  "agents.n=4", "--set", "t_end=7.0", "--json-out",
+                                  str(tmp_path / "result.json"), *own))
         if supervised:
-            procs.start("supervisor", _cmd("supervise", "--ids", "0-3", "--connect", endpoint,
-                                           "--run-dir", str(tmp_path), "--auth",
-                                           str(creds["launcher"]), "--credentials",
-                                           str(tmp_path / "credentials")))
+            procs.start("supervisor", _cmd("supervise", "--ids", "0-3", "--run-dir",
+                                           str(tmp_path), *own))
         else:
             for a in range(4):
-                procs.start(f"agent-{a}", _cmd("agent", "--id", str(a), "--connect", endpoint,
-                                               "--auth", str(creds[f"agent-{a}"])))
+                procs.start(f"agent-{a}", _cmd("agent", "--id", str(a), *own))
         driver.at(2.0, console).on_start(procs)
         assert procs.procs["world"].wait(120) == 0, procs.tail("world", 5)
         for name in [n for n in procs.procs if n not in ("router", "world")]:

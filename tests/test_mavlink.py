@@ -27,6 +27,7 @@ from swarm_protocol.mavlink import (
     AUTOPILOT,
     COMPANION,
     POSITION_XY,
+    SWARM_SYSID,
     VELOCITY,
     VELOCITY_YAW,
     Endpoint,
@@ -323,6 +324,107 @@ def test_bridge_relays_both_ways_on_real_udp_and_drops_bad_frames():
         station.close()
 
 
+def _bridge_on(url, key=None):
+    hub = MemoryBus()
+    station = Station(hub.peer())
+    logs: list[str] = []
+    events = Inbox()
+    hub.peer().subscribe(Keys().event, events)
+    bridge = Bridge(hub.peer(), station, BridgeConfig(url, key), logs.append)
+    down = Inbox()
+    hub.peer().subscribe(Keys().mavlink("*", "down"), down)
+    bridge.uavs.add(3)  # UAV 3 heard
+    return bridge, station, logs, events, down
+
+
+def _attack(sock, to, gcs_ep):
+    """A setpoint for UAV 3 and a pause of the swarm: what a stranger would send."""
+    sock.sendto(gcs_ep.setpoint(0.0, 3, [0.0, 9.0, 0.0, 0.0]), to)
+    sock.sendto(gcs_ep.command_long(SWARM_SYSID, 1, mav2.MAV_CMD_DO_PAUSE_CONTINUE, [0]), to)
+
+
+def _answers(sock, timeout=1.0, want=None):
+    """The COMMAND_ACK results the bridge sent this socket within ``timeout`` (or until
+    ``want`` is among them)."""
+    sock.settimeout(0.1)
+    out, end = [], time.monotonic() + timeout
+    while time.monotonic() < end and want not in out:
+        try:
+            data = sock.recv(4096)
+        except TimeoutError:
+            continue
+        out += [m.result for m in Endpoint(255, 190).parse(data)[0]
+                if m.get_type() == "COMMAND_ACK"]
+    return out
+
+
+@pytest.mark.parametrize("mode", ["udpin", "udpout"])
+def test_the_bridge_takes_commands_only_from_its_ground_station(mode):
+    """From an unrelated socket on this machine a stranger sends UAV 3 a setpoint and the
+    swarm a pause: both are dropped unread (no down frame, no ACK), counted, with one line
+    and one `mavlink_refused` event for that sender however many it sends. The positive
+    control: the same two frames from the configured ground station (udpout: the HOST:PORT
+    sent to; udpin: the first MAVLink peer) are taken: the setpoint comes onto UAV 3's down
+    key and the pause is answered IN_PROGRESS. The socket is bound to 127.0.0.1. Checked
+    against the mutation "bridge filter off" (the sender test in Bridge._in removed): the
+    stranger's setpoint reaches the down key and the test fails."""
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    stranger.bind(("127.0.0.1", 0))
+    port = gcs.getsockname()[1] if mode == "udpout" else _udp_port()
+    bridge, station, logs, events, down = _bridge_on(f"{mode}:127.0.0.1:{port}")
+    ep = Endpoint(255, 190)
+    to = ("127.0.0.1", port) if mode == "udpin" else bridge.sock.getsockname()
+    try:
+        assert bridge.sock.getsockname()[0] == "127.0.0.1"
+        if mode == "udpin":  # the ground station speaks first
+            gcs.sendto(ep.heartbeat("formation", vehicle=False), to)
+            end = time.monotonic() + 5.0
+            while bridge.gcs is None and time.monotonic() < end:
+                time.sleep(0.01)
+        for _ in range(3):
+            _attack(stranger, to, ep)
+        assert _answers(stranger) == [] and down.get(0.3) is None
+        assert bridge.refused[f"127.0.0.1:{stranger.getsockname()[1]}"] == 6
+        refused = [e for _, p in events.drain() if (e := decode(p)).kind == "mavlink_refused"]
+        assert len(refused) == 1 and str(stranger.getsockname()[1]) in refused[0].text
+        assert sum("refused MAVLink from" in s for s in logs) == 1
+        _attack(gcs, to, ep)  # the positive control
+        assert down.get(5.0)[0] == Keys().mavlink(3, "down")
+        assert mav2.MAV_RESULT_IN_PROGRESS in _answers(gcs, 5.0, mav2.MAV_RESULT_IN_PROGRESS)
+    finally:
+        gcs.close()
+        stranger.close()
+        bridge.close()
+        station.close()
+
+
+def test_with_signing_the_bridge_takes_any_peer_that_signs():
+    """With a signing key the bridge takes a signed frame from any peer (answers go to the
+    last one heard) and refuses an unsigned one from a second peer (mutation: signing off
+    lets the unsigned setpoint through: checked with the bridge parsing unsigned frames,
+    signed_only=False)."""
+    key = b"k" * 32
+    port = _udp_port()
+    bridge, station, _, _, down = _bridge_on(f"udpin:127.0.0.1:{port}", key)
+    signer, other, plain = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3))
+    to = ("127.0.0.1", port)
+    try:
+        signer.sendto(Endpoint(255, 190, key).setpoint(0.0, 3, [1.0, 0, 0, 0]), to)
+        assert down.get(5.0) is not None
+        plain.sendto(Endpoint(255, 190).setpoint(0.0, 3, [9.0, 0, 0, 0]), to)
+        other.sendto(Endpoint(254, 190, key).setpoint(0.0, 3, [2.0, 0, 0, 0]), to)
+        assert down.get(5.0) is not None  # the second signer's
+        assert down.get(0.3) is None  # not the unsigned one
+        assert sum(bridge.refused.values()) == 1
+    finally:
+        for s in (signer, other, plain):
+            s.close()
+        bridge.close()
+        station.close()
+
+
 # ---------------------------------------------------------------- the whole swarm
 
 
@@ -345,7 +447,10 @@ def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
     wing) and LOCAL_POSITION_NED; it sends UAV 2 a SET_POSITION_TARGET_LOCAL_NED (east at
     14 m/s) and 30 sim seconds later that UAV flies it (0.1 m/s) in mode GUIDED; a
     COMMAND_LONG back to formation guidance is ACCEPTED at the first attempt and the mode
-    is FORMATION again; an unsupported command gets UNSUPPORTED; the swarm's formation
+    is FORMATION again; a stranger's socket on this machine sending the bridge a pause and
+    a setpoint for UAV 3 is refused (no order, UAV 3 never GUIDED, one line: checked
+    against the bridge filter off, which puts UAV 3 in GUIDED); an unsupported command
+    gets UNSUPPORTED; the swarm's formation
     commands are answered IN_PROGRESS then DENIED (Table 7.3's parameters fail Eq. 5.26:
     the pre-flight check's reason comes as a STATUSTEXT) or ACCEPTED (pause, resume); a
     malformed frame is dropped and the link goes on. Meanwhile `swarm gs exec` flies UAV 0
@@ -369,6 +474,8 @@ def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
                 capture_output=True, text=True, timeout=120)
 
         threading.Thread(target=go, daemon=True).start()
+        threading.Thread(target=_stranger, args=(procs.run_dir / "bridge.log", console),
+                         daemon=True).start()
 
     try:
         got = up_scenario("table7_3_uav", ["t_end=400.0", "schedule=[]"], tmp_path / "run",
@@ -413,6 +520,31 @@ def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
     assert row.rstrip().endswith("hold"), r.stdout  # status: UAV 0's MAVLink mode
     world_log = (tmp_path / "run" / "world.log").read_text()
     assert "UAV 2: GUIDED" in world_log and "UAV 2: GUIDED -> FORMATION" in world_log
+    # the stranger's pause and setpoint were dropped: no third order, UAV 3 never GUIDED
+    assert console["stranger"] == 11 and "UAV 3: GUIDED" not in world_log
+    assert bridge_log.count("refused MAVLink from") == 1
+
+
+def _stranger(bridge_log: Path, out: dict) -> None:
+    """Another socket on this machine sends the bridge (its port read from its log) a
+    pause of the swarm and a setpoint for UAV 3, five times each, then a resume."""
+    end = time.monotonic() + 60.0
+    while time.monotonic() < end:
+        text = bridge_log.read_text() if bridge_log.exists() else ""
+        if "this end " in text:
+            host, port = text.split("this end ", 1)[1].split(")", 1)[0].rsplit(":", 1)
+            break
+        time.sleep(0.1)
+    else:
+        return
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        ep = Endpoint(255, 190)
+        for _ in range(5):
+            _attack(s, (host, int(port)), ep)
+            time.sleep(0.2)
+        s.sendto(ep.command_long(SWARM_SYSID, 1, mav2.MAV_CMD_DO_PAUSE_CONTINUE, [1]),
+                 (host, int(port)))  # and a resume (a paused lockstep run waits for one)
+    out["stranger"] = 11
 
 
 def test_a_signed_swarm_answers_only_signed_commands(tmp_path):

@@ -4,10 +4,12 @@ distributed run, the batch simulator and a replay, read back with rerun's own re
 from __future__ import annotations
 
 import argparse
+import socket
 import subprocess
 import sys
 import threading
 from collections import Counter
+from pathlib import Path
 
 import pytest
 from rerun.chunk import RrdReader
@@ -98,6 +100,7 @@ def test_the_batch_simulator_logs_the_same_way_and_replay_too(tmp_path):
     (["--rerun", "sapwn"], "--rerun: 'sapwn'"),
     (["--rerun", "web=99999"], "--rerun: web=99999"),
     (["--rrd", "out.txt"], "--rrd: 'out.txt'"),
+    (["--rerun", "web", "--rerun-bind", "everywhere"], "--rerun-bind: 'everywhere'"),
 ])
 def test_a_bad_sink_flag_is_one_line(flags, word):
     p = argparse.ArgumentParser()
@@ -113,7 +116,73 @@ def test_sinks_round_trip_as_flags():
     add_sink_args(p)
     s = Sinks(spawn=True, connect="rerun+http://10.0.0.2:9876/proxy", rrd="a.rrd", web=9091)
     assert sinks_from_args(p.parse_args(s.argv())) == s
+    s = Sinks(web=9091, bind="0.0.0.0")
+    assert sinks_from_args(p.parse_args(s.argv())) == s and s.open and not Sinks(web=1).open
     assert not Sinks().active and Sinks(rrd="x.rrd").active
+
+
+def _outward_address() -> str | None:
+    """This machine's address on its way out (not loopback), if it has one."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("192.0.2.255", 9))  # no datagram is sent: only the route is chosen
+            addr = s.getsockname()[0]
+        except OSError:
+            return None
+    return None if addr.startswith("127.") else addr
+
+
+def _listeners(ports) -> dict[int, str]:
+    """port -> the IPv4 address a socket listens on it with (from /proc/net/tcp)."""
+    out = {}
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        addr, port = local.split(":")
+        if state == "0A" and int(port, 16) in ports:
+            out[int(port, 16)] = socket.inet_ntoa(bytes.fromhex(addr)[::-1])
+    return out
+
+
+def _reaches(host: str, port: int) -> bool:
+    try:
+        socket.create_connection((host, port), timeout=2.0).close()
+        return True
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("bind", ["127.0.0.1", "0.0.0.0"])
+def test_the_web_viewer_listens_on_this_machine_only_unless_opened(bind):
+    """The web viewer (rerun's server, a child of the process showing the swarm) listens
+    on 127.0.0.1 by default: from this machine's own outward address its ports refuse a
+    connection, from 127.0.0.1 the page loads. The positive control, `--rerun-bind
+    0.0.0.0`: the same probe from the outward address connects. Checked against the
+    mutation "bind 0.0.0.0 by default", which makes the first case fail. The server ends
+    with the view."""
+    from urllib.request import urlopen
+
+    from swarm.viewer import SwarmView
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        web = s.getsockname()[1]
+    flags = ["--rerun", f"web={web}"] + (["--rerun-bind", bind] if bind != "127.0.0.1"
+                                         else [])  # the default: no flag
+    p = argparse.ArgumentParser()
+    add_sink_args(p)
+    view = SwarmView(sinks_from_args(p.parse_args(flags)), "listeners")
+    try:
+        grpc = int(view.web_url.rsplit("%3A", 1)[1].split("%2F", 1)[0])
+        assert _listeners({web, grpc}) == {web: bind, grpc: bind}
+        with urlopen(f"http://127.0.0.1:{web}/", timeout=10) as r:
+            assert r.status == 200
+        outward = _outward_address()
+        if outward is not None:
+            assert _reaches(outward, web) == (bind == "0.0.0.0")
+            assert _reaches(outward, grpc) == (bind == "0.0.0.0")
+    finally:
+        view.close()
+    assert _listeners({web, grpc}) == {}
 
 
 def test_a_ground_station_shows_a_running_swarm_from_the_bus(tmp_path):

@@ -1848,12 +1848,14 @@ def _later_threads_ordinary(priority: int) -> int:
 
 def main(args: argparse.Namespace, scenario: Scenario) -> int:
     """`swarm world` (the CLI has parsed and loaded the scenario)."""
+    from swarm_protocol.access import agents_in
     from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
 
     clock = args.clock or scenario["runtime"]["clock"]
     speed = args.speed if args.speed is not None else scenario["runtime"]["speed"]
     if not speed > 0:
         raise ScenarioError("--speed", "speed", f"must be > 0, got {speed}")
+    id_limit = getattr(args, "id_limit", None) or agents_in(getattr(args, "credentials", None))
     auth = auth_from_args(args)
     rt_priority = 0
     if clock == "realtime":
@@ -1867,7 +1869,7 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
                       mavlink_key=key_file(getattr(args, "mavlink_key", None)),
                       record=getattr(args, "record", None), sinks=sinks_from_args(args),
                       expected_only=auth is not None and auth.credential is not None,
-                      id_limit=getattr(args, "id_limit", None),
+                      id_limit=id_limit,
                       launcher=getattr(args, "launched", False), freeze_gc=True,
                       rt_priority=rt_priority)
     with ZenohBus(cfg.connect, auth=auth, direct=True) as bus:  # four subscriptions an agent
