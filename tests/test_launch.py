@@ -349,7 +349,8 @@ def test_a_second_process_claiming_a_flying_agents_id_is_refused(tmp_path):
     got = swarm_up("fig4_14_ring", over, tmp_path, driver, clock="realtime")
     claimant = driver.procs.procs["claimant"]
     assert claimant.wait(60) == 1
-    log = (tmp_path / "run" / "claimant.log").read_text().strip().splitlines()
+    log = [line for line in (tmp_path / "run" / "claimant.log").read_text().splitlines()
+           if line and not line.startswith("agent: credentials: ")]
     assert len(log) == 1 and "the world refused the join: agent 2 flies in pid" in log[0]
     assert f"pid {claimant.pid} on" in log[0]
     refused = [e for e in got["events"] if e["event"] == "claim_refused"]

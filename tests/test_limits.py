@@ -40,7 +40,11 @@ def _delivered(extra: list[str], sizes: list[int]) -> list[int]:
             return got
     finally:
         router.terminate()
-        router.wait(30)
+        try:
+            router.wait(30)
+        except subprocess.TimeoutExpired:  # its close is not what this probes: end it
+            router.kill()
+            router.wait(30)
 
 
 def test_the_router_drops_a_message_over_its_limit_and_carries_on():

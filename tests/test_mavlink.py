@@ -94,6 +94,9 @@ def test_mavlink1_frames_are_refused():
 
 
 def test_signing_refuses_unsigned_and_wrongly_signed_frames():
+    """A keyed endpoint that takes only signed frames takes the key's and refuses unsigned
+    and wrongly signed ones. Checked against the mutation "signing off" (unsigned frames
+    allowed): the test fails."""
     key = key_from_text("correct horse battery staple")
     assert len(key) == 32 and key_from_text(key.hex()) == key
     gcs = Endpoint(255, 190, key)
@@ -196,6 +199,8 @@ def test_autopilot_command_protocol_every_copy_acked_effect_once():
 
 
 def test_autopilot_with_signing_ignores_unsigned_commands():
+    """A keyed autopilot answers a signed COMMAND_LONG and ignores an unsigned one; its
+    telemetry is signed (mutation "signing off": the unsigned one is answered)."""
     key = key_from_text("swarm key")
     ap, bad, _ = _autopilots(key)
     assert _acks(ap, 0, [Endpoint(255, 190).command_long(sysid(0), 1, 92, [0])]) == []
@@ -552,7 +557,8 @@ def test_a_signed_swarm_answers_only_signed_commands(tmp_path):
     a console holding the key sends `guidance 0 off` and gets COMMAND_ACK ACCEPTED and
     HOLD; one without the key gets no answer after its retries (its frames are counted as
     bad, not acted on); every telemetry frame is signed. A key file that is not there is
-    one line naming --mavlink-key."""
+    one line naming --mavlink-key. Checked against the mutation "signing off" (unsigned
+    frames allowed): the stranger's command is answered and the test fails."""
     import threading as th
 
     from agent.process import AgentConfig

@@ -42,8 +42,9 @@ def test_the_delivery_lead_is_the_fewest_copies_that_reach_every_agent(n, loss):
 
 def _console(endpoint, lines, seen):
     """on_start: a ground station in this process (the run's gs credentials) that waits for
-    sim time 3 s, then sends each line (``(command, lead)``: the command at= the freshest
-    sim time it has heard plus lead) and, for each delivered formation, waits for its
+    sim time 3 s, then sends each line (``(command, lead[, not before])``: the command at=
+    the freshest sim time it has heard plus lead, once sim time has passed ``not before``:
+    a formation change's pre-flight check uses the swarm's measured speed) and, for each delivered formation, waits for its
     application report. An apply time the world's clock passed meanwhile (a busy machine)
     is asked again, later."""
 
@@ -56,7 +57,9 @@ def _console(endpoint, lines, seen):
                     st.wait_world(60.0)
                     while st.telemetry is None or st.telemetry.t < 3.0:
                         time.sleep(0.01)
-                    for command, lead in lines:
+                    for command, lead, *after in lines:
+                        while after and st.telemetry.t < after[0]:  # the swarm settles
+                            time.sleep(0.01)
                         for _ in range(5):
                             at = st.telemetry.t + lead
                             out = st.run(_with_at(command, at))
@@ -98,23 +101,27 @@ def test_realtime_lossy_command_path_reports_each_agents_apply_time_as_its_log_d
         tmp_path, loss, lead):
     """Realtime, 10 agents, ``loss`` on the command path both ways, an order forced with
     ``lead`` [s] (the link needs more): the report against the agents' logs. At 90 %, then,
-    the same change not forced: refused 0.3 s ahead (the link needs 66 copies, 1.32 s at
-    50 Hz), accepted 2 s ahead."""
+    the same change not forced, once the swarm has settled: refused 0.3 s ahead (the link
+    needs 66 copies, 1.32 s at 50 Hz, or more where the measured loss is worse), accepted
+    2 s ahead."""
     endpoint, seen = free_endpoint(), []
     lines = [("set mu=-4 --force", lead)]
     if loss == 0.9:
-        lines += [("set mu=-3", 0.3), ("set mu=-3", 2.0)]
-    over = [f"agents.n={N}", f"t_end={6.0 if loss == 0.5 else 7.0}",
+        lines += [("set mu=-3", 0.3, 5.5), ("set mu=-3", 2.0)]
+    over = [f"agents.n={N}", f"t_end={6.0 if loss == 0.5 else 9.0}",
             f"network.command_loss={loss}", "network.seed=3", "runtime.telemetry_dt=0.02"]
     got = swarm_up(RING, over, tmp_path, connect=endpoint, clock="realtime",
                    on_start=_console(endpoint, lines, seen))
     assert not [s for s in seen if s.startswith("error")], seen
     if loss == 0.9:
-        refused = next(s for s in seen if s.startswith("order 2 "))
-        accepted = next(s for s in seen if s.startswith("order 3 "))
+        refused = next((s for s in seen if s.startswith("order 2 ")), None)
+        accepted = next((s for s in seen if s.startswith("order 3 ")), None)
+        assert refused is not None and accepted is not None, seen
         need = delivery_lead(N, 0.9, 0.0, 0.02)
         assert "refused" in refused and "at: " in refused, seen
-        assert "loss 90%" in refused and f"after {need.copies} copies" in refused, refused
+        # the worst link's loss: as configured, or as measured if that is worse
+        m = re.search(r"loss (\d+)%.* only after (\d+) copies", refused)
+        assert m and int(m.group(1)) >= 90 and int(m.group(2)) >= need.copies, refused
         assert "99 %" in refused and "--force" in refused, refused
         assert "order 3 delivered" in accepted or "order 3 applied" in accepted, seen
     order = got["runtime"]["orders"][0]
