@@ -45,8 +45,8 @@ def _console(endpoint, lines, seen):
     sim time 3 s, then sends each line (``(command, lead[, not before])``: the command at=
     the freshest sim time it has heard plus lead, once sim time has passed ``not before``:
     a formation change's pre-flight check uses the swarm's measured speed) and, for each
-    delivered formation, waits for its application report. An apply time the world's clock passed meanwhile (a busy machine)
-    is asked again, later."""
+    delivered formation, waits for its application report. An apply time the world's
+    clock passed meanwhile (a busy machine) is asked again, later."""
 
     def go(procs):
         try:
