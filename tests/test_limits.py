@@ -41,7 +41,7 @@ def _delivered(extra: list[str], sizes: list[int]) -> list[int]:
     finally:
         router.terminate()
         try:
-            router.wait(30)
+            router.wait(10)
         except subprocess.TimeoutExpired:  # its close is not what this probes: end it
             router.kill()
             router.wait(30)
