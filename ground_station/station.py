@@ -2,10 +2,12 @@
 
 :class:`Station` holds a client session's view of a running swarm (the world's ``status``,
 the latest telemetry, the events) and runs one console command at a time
-(:meth:`Station.run`): it parses it (:mod:`ground_station.core.commands`), checks a
-formation change against the thesis's guarantees before sending
-(:mod:`ground_station.core.preflight`; an unsafe one is refused with its numbers, and the
-refusal is an event, unless ``--force``, which is sent and flagged), sends it as an
+(:meth:`Station.run`): it parses it (:mod:`ground_station.core.commands`), verifies a
+formation change before sending (:meth:`Station.verify`: the batch simulator's prediction
+from the live state, :mod:`swarm.predict`, with the thesis's certificates beside it,
+:mod:`ground_station.core.preflight`; one predicted to collide or not to converge is
+refused with its numbers, and the refusal is an event, unless ``--force``, which is sent
+and flagged), sends it as an
 :class:`~swarm_protocol.messages.Order` with a sequence number and an apply-at sim time,
 and re-sends it every ``resend`` wall seconds until the world answers and every live agent
 has acknowledged it, or ``deadline`` passes. The world relays a formation to each agent
@@ -29,7 +31,7 @@ import secrets
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,7 +39,7 @@ import numpy as np
 
 from ground_station.core.commands import COMMANDS, CommandError, Parsed, parse
 from ground_station.core.mission import Mission, load_mission
-from ground_station.core.preflight import preflight
+from ground_station.core.preflight import Report, preflight
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import Keys
 from swarm_protocol.mavlink import (
@@ -74,6 +76,21 @@ FINAL = {"formation": ("delivered", "applied", "late", "refused", "failed"),
          "other": ("applied", "refused", "failed")}
 #: a formation's application report: all at apply_at, some late, some never
 APPLIED = ("applied", "late", "failed")
+
+
+def _unpredicted(model: str) -> str:
+    from swarm.predict import PREDICTABLE
+
+    if model not in PREDICTABLE:
+        return (f"not predicted: a {model} vehicle's state (its autopilot's) is not in the "
+                "telemetry; the certificates decide")
+    return "no live state yet: not predicted; the certificates decide"
+
+
+def _safe(rep: Report, pred: Any) -> bool:
+    """The verdict: the prediction's where there is one (the certificates are sufficient
+    conditions, reported beside it), else the certificates'."""
+    return pred.safe if pred is not None else rep.safe
 
 
 class StationError(RunFailure):
@@ -260,11 +277,14 @@ class Station:
         if p.verb == "analyze":
             tables = merge_change(st.tables, p.change) if p.change else st.tables
             try:
-                rep = preflight(st.model, tables, st.context, self._v_measured(), self._positions())
+                rep, pred = self.verify(st, tables)
             except ParameterError as exc:
                 return Outcome(False, f"error: {exc}")
             head = "with " + " ".join(p.text.split()[1:]) if p.change else "the law in force"
-            return Outcome(rep.safe, f"{head}:\n" + "\n".join("  " + x for x in rep.lines()))
+            lines = [*rep.lines(), *(pred.lines() if pred is not None else
+                                     [_unpredicted(st.model)])]
+            return Outcome(_safe(rep, pred),
+                           f"{head}:\n" + "\n".join("  " + x for x in lines))
         if p.verb == "mission":
             try:
                 mission = load_mission(p.args["file"])
@@ -360,10 +380,27 @@ class Station:
         return Outcome(False, f"{text}: no COMMAND_ACK from UAV {a} after "
                        f"{self.retry.attempts} attempts, {self.retry.timeout:g} s apart")
 
-    def _positions(self):
-        """Where the agents are, as the freshest telemetry says (None: none yet)."""
+    def now(self, st: Status) -> float:
+        """[s sim] the freshest world time heard: the status's or the telemetry's."""
+        tel, cur = self.telemetry, self.status or st
+        return max(cur.t, tel.t if tel is not None else -math.inf)
+
+    def verify(self, st: Status, tables: Mapping[str, Any], predict: bool = True
+               ) -> tuple[Report, Any]:
+        """The pre-flight verification of putting ``tables`` in force: the thesis's
+        certificates (:func:`preflight`) and, from the freshest telemetry, the batch
+        simulator's prediction (:func:`swarm.predict.predict`; None: no live state yet,
+        ``predict`` False, or vehicles whose state the telemetry does not hold).
+        ParameterError if the tables make no law."""
+        from swarm.predict import PREDICTABLE
+        from swarm.predict import predict as forecast
+
+        rep = preflight(st.model, tables, st.context, self._v_measured())
         tel = self.telemetry
-        return None if tel is None or tel.pos.shape[0] == 0 else tel.pos
+        if not predict or st.model not in PREDICTABLE or tel is None or tel.pos.shape[0] == 0:
+            return rep, None
+        return rep, forecast(st.model, tables, st.context, tel.pos, tel.vel,
+                             delay=float(st.context.get("delay", 0.0)))
 
     def _v_measured(self) -> float | None:
         tel = self.telemetry
@@ -376,26 +413,29 @@ class Station:
         base = st.tables if tables is None else tables
         new = merge_change(base, p.change)
         try:
-            rep = preflight(st.model, new, st.context, self._v_measured(), self._positions())
+            rep, pred = self.verify(st, new)
         except ParameterError as exc:
             return Outcome(False, f"error: {p.verb}: {exc}")
-        if not rep.safe and not p.force:
-            text = f"refused {p.text!r}: {rep.reasons} (--force to send anyway)"
+        safe = _safe(rep, pred)
+        why = pred.reasons if pred is not None else rep.reasons
+        now = self.now(st)  # a relative apply time counts from now, once verified
+        if not safe and not p.force:
+            text = f"refused {p.text!r}: {why} (--force to send anyway)"
             self.event("refusal", text)
             return Outcome(False, text)
-        forced = p.force and not rep.safe  # sent past this station's check (said below)
+        forced = p.force and not safe  # sent past this station's check (said below)
         if at is None and p.at:
-            at = p.at[1] if p.at[0] == "abs" else st.t + p.at[1]
+            at = p.at[1] if p.at[0] == "abs" else now + p.at[1]
         elif at is None:  # lead s from now, and after this console's formations in flight
             with self.cond:
                 pending = [tr.status.apply_at for tr in self.tracks.values()
                            if tr.action == "formation" and tr.status is not None
                            and tr.status.state in ("accepted", "delivered")]
-            at = max([st.t + self.lead] + [t + 1e-6 for t in pending])  # the next tick
+            at = max([now + self.lead] + [t + 1e-6 for t in pending])  # the next tick
         out = self._send(p, "formation", at, p.change, p.force)  # --force: the world's
         # check of the command path is skipped too
         if forced and out.ok:
-            out.text += f"\n  FORCED past its pre-flight check: {rep.reasons}"
+            out.text += f"\n  FORCED past its pre-flight check: {why}"
         return out
 
     def _send(self, p: Parsed, action: str, apply_at: float, args: dict,

@@ -85,18 +85,20 @@ def _context(sc):
     return {k: dict(sc[k]) for k in ("dynamics", "actuator", "safety")}
 
 
-def test_preflight_table5_1_refuses_a_repulsion_too_weak_for_the_speed():
+def test_preflight_table5_1_eq5_13_holds_or_does_not_apply():
     """Table 5.1 (bounded ring, m = 10 kg, sigma = 0.5): V_m = sup|grad U^S| / sigma; Eq.
-    5.13 holds for C_r = 1 and fails for C_r = 0.01 (2 C_r = 0.02 <= m V_m^2 = 0.104)."""
+    5.13 holds for C_r = 1; for C_r = 0.01, 2 C_r = 0.02 <= m V_m^2 = 0.104, so X_min would
+    be negative and the condition does not apply (it assures nothing, and says so)."""
     sc = scenario("table5_1_bounded")
     model, _, plan = build_plan(sc)
     tables = plan[0][0].tables
     ok = preflight(model.name, tables, _context(sc))
-    assert ok.safe, ok.lines()
+    assert ok.safe and ok.checks[0].ok is True, ok.lines()
     bad = preflight(model.name, merge_change(tables, {"repulsion": {"Cr": 0.01}}),
                     _context(sc))
-    assert not bad.safe
-    assert "Eq. 5.13" in bad.reasons and "2 C_r = 0.02 <= m V_m^2 = 0.104" in bad.reasons
+    eq = next(c for c in bad.checks if c.name == "Eq. 5.13")
+    assert eq.ok is None and eq.text.startswith("does not apply")
+    assert "2 C_r = 0.02 <= m V_m^2 = 0.104" in eq.text
     v = bad.numbers["V_m"]
     assert v == pytest.approx(bad.numbers["steering_force_sup"] / 0.5, rel=1e-12)
 
@@ -249,8 +251,9 @@ def _in_thread(seen: dict, script, after):
 def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path):
     """A paused 4-agent bounded ring (Table 5.1's): the console (prompt_toolkit in a pty)
     shows the fleet, completes a command, rejects a typo, sends `set r=20` and sees it
-    delivered; `swarm gs exec` refuses an unsafe C_r with its numbers (exit 1, a refusal
-    event) and sends it with --force (flagged); an unknown agent id is refused; then
+    delivered; `swarm gs exec` refuses a change the prediction shows colliding (C_r
+    1e-4 on a 5 cm ring: the batch simulator from the live state, with its numbers; exit
+    1, a refusal event) and sends it with --force (flagged); an unknown agent id is refused; then
     resume, and the run ends with both changes applied by every agent at their ticks."""
     endpoint = free_endpoint()
     seen: dict = {}
@@ -273,14 +276,14 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
         with ZenohBus(endpoint, auth=gs_bus_auth(tmp_path)) as bus:  # the refusal: an event
             inbox = Inbox()
             bus.subscribe(Keys().event, inbox)
-            r = _gs(endpoint, tmp_path, "exec", "set repulsion.Cr=0.0001")
+            r = _gs(endpoint, tmp_path, "exec", "set repulsion.Cr=0.0001 r=0.05")
             seen["refused"] = (r.returncode, r.stdout)
             item = inbox.get(5.0)
             while item is not None:
                 ev = decode(item[1], Event)
                 seen.setdefault("events", []).append((ev.kind, ev.text))
                 item = inbox.get(0.5)
-        r = _gs(endpoint, tmp_path, "exec", "set repulsion.Cr=0.0001 at=+3s --force")
+        r = _gs(endpoint, tmp_path, "exec", "set repulsion.Cr=0.0001 r=0.05 at=+3s --force")
         seen["forced"] = (r.returncode, r.stdout)
         r = _gs(endpoint, tmp_path, "exec", "kill 99")
         seen["kill"] = (r.returncode, r.stdout)
@@ -294,8 +297,8 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
     assert "error" not in seen, seen
     assert seen["console"] and seen["resume"] == 0
     code, out = seen["refused"]
-    assert code == 1 and "refused" in out and "Eq. 5.13" in out and "2 C_r = 0.0002" in out
-    assert any(k == "refusal" and "2 C_r = 0.0002" in t for k, t in seen["events"])
+    assert code == 1 and "refused" in out and "predicted collision: separation" in out
+    assert any(k == "refusal" and "predicted collision" in t for k, t in seen["events"])
     code, out = seen["forced"]
     assert code == 0 and "FORCED" in out
     code, out = seen["kill"]
@@ -303,7 +306,7 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
     orders = got["runtime"]["orders"]
     forced = [e for e in got["events"] if e.get("forced")]
     assert len(forced) == 1 and "Cr=0.0001" in forced[0]["text"]
-    assert [s["steering"]["r"] for s in got["stages"]] == [25.0, 20.0, 20.0]
+    assert [s["steering"]["r"] for s in got["stages"]] == [25.0, 20.0, 0.05]
     assert got["stages"][2]["t0"] == pytest.approx(got["stages"][1]["t0"] + 1.0)
     _formations_applied_at_once(got, 4)
     assert any(o["state"] == "refused" and "99" in o["text"] for o in orders)

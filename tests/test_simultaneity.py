@@ -43,7 +43,7 @@ def test_the_delivery_lead_is_the_fewest_copies_that_reach_every_agent(n, loss):
 def _console(endpoint, lines, seen):
     """on_start: a ground station in this process (the run's gs credentials) that waits for
     sim time 3 s, then sends each line (``(command, lead[, not before])``: the command at=
-    the freshest sim time it has heard plus lead, once sim time has passed ``not before``:
+    lead seconds after the world's time, once sim time has passed ``not before``:
     a formation change's pre-flight check uses the swarm's measured speed) and, for each
     delivered formation, waits for its application report. An apply time the world's
     clock passed meanwhile (a busy machine) is asked again, later."""
@@ -61,8 +61,7 @@ def _console(endpoint, lines, seen):
                         while after and st.telemetry.t < after[0]:  # the swarm settles
                             time.sleep(0.01)
                         for _ in range(5):
-                            at = st.telemetry.t + lead
-                            out = st.run(_with_at(command, at))
+                            out = st.run(_with_at(command, lead))
                             if "is not after the world's time" not in out.text:
                                 break
                         seen.append(out.text)
@@ -77,11 +76,12 @@ def _console(endpoint, lines, seen):
     return lambda procs: threading.Thread(target=go, args=(procs,), daemon=True).start()
 
 
-def _with_at(command, at):
-    """``set mu=-4 --force`` -> ``set mu=-4 at=12.345 --force``."""
+def _with_at(command, lead):
+    """``set mu=-4 --force`` -> ``set mu=-4 at=+0.06s --force`` (from the world's time
+    when the station sends it, after its verification)."""
     words = command.split()
     flags = [w for w in words if w.startswith("--")]
-    return " ".join([w for w in words if not w.startswith("--")] + [f"at={at:.3f}", *flags])
+    return " ".join([w for w in words if not w.startswith("--")] + [f"at=+{lead:g}s", *flags])
 
 
 def _applied_in_logs(run_dir, seq):
@@ -124,7 +124,8 @@ def test_realtime_lossy_command_path_reports_each_agents_apply_time_as_its_log_d
         assert m and int(m.group(1)) >= 90 and int(m.group(2)) >= need.copies, refused
         assert "99 %" in refused and "--force" in refused, refused
         assert "order 3 delivered" in accepted or "order 3 applied" in accepted, seen
-    order = got["runtime"]["orders"][0]
+    # the first order not refused (one whose apply time the clock passed is asked again)
+    order = next(o for o in got["runtime"]["orders"] if o["state"] != "refused")
     assert got["runtime"]["formations"], (seen, order)
     f = got["runtime"]["formations"][0]
     apply_at, seq = f["apply_at"], f["seq"]
@@ -143,5 +144,6 @@ def test_realtime_lossy_command_path_reports_each_agents_apply_time_as_its_log_d
     else:
         assert order["state"] == "applied" and f"by all {N}" in order["text"], order
     # what the console printed: delivered (no claim), then the world's report
-    assert seen[0].startswith("order 1 delivered") or seen[0].startswith("order 1 late"), seen
-    assert f"order 1 {order['state']}: {order['text']}" in seen[:2], seen
+    k = order["seq"]
+    assert seen[0].startswith((f"order {k} delivered", f"order {k} late")), seen
+    assert f"order {k} {order['state']}: {order['text']}" in seen[:2], seen

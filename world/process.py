@@ -338,6 +338,7 @@ class World:
         self.tick = 0
         self.wall0: float | None = None
         self.next_telemetry = 0.0
+        self.last_telemetry: bytes | None = None  # the latest Telemetry, encoded
         self.next_clock = 0.0
         self.rehearsed: set[int] = set()  # agents that answered the rehearsal (realtime)
         self.next_status = 0.0
@@ -1172,8 +1173,18 @@ class World:
             scenario=sc.name, model=self.model.name, formation=self.formation,
             tables=self.tables, context={
                 "dynamics": dict(sc["dynamics"]), "actuator": dict(sc["actuator"]),
-                "safety": dict(sc["safety"]), "period": self.period, "t_end": sc.t_end},
+                "safety": dict(sc["safety"]), "period": self.period, "t_end": sc.t_end,
+                "delay": self._loop_delay()},
             fleet={"agents": fleet})))
+
+    def _loop_delay(self) -> float:
+        """[s sim] the control loop's measured delay (sense out, command back: the median
+        of the last 200), for a ground station's prediction; 0 in lockstep, which holds
+        the tick for every command."""
+        loop = self.stats.loop
+        if self.cfg.clock != "realtime" or not loop:
+            return 0.0
+        return float(np.median(loop[-200:])) * self.cfg.speed
 
     def hold(self) -> None:
         """While paused: sim time stands; the command path and the consoles are served."""
@@ -1182,6 +1193,8 @@ class World:
         self.log(f"paused at t = {self.t:g} s")
         start = self.clock()
         while self.paused:
+            if self.clock() >= self.next_status and self.last_telemetry is not None:
+                self.bus.put(self.keys.telemetry, self.last_telemetry)
             self.publish_status()
             self._resend_paced()  # formations sent while paused still reach every agent
             self._pump_paced()
@@ -1446,10 +1459,19 @@ class World:
         if t + 1e-9 < self.next_telemetry:
             return
         self.next_telemetry = t + self.rt["telemetry_dt"]
-        self.bus.put(self.keys.telemetry, encode(Telemetry(
-            tick=self.tick, t=t, ids=ids, pos=self.model.positions(x),
-            vel=self.model.velocity(x, u), u=u,
-            min_separation=min_sep if math.isfinite(min_sep) else 0.0)))
+        self.snapshot(t, x, u, ids, min_sep)
+
+    def snapshot(self, t: float, x: Array, u: Array, ids: NDArray[np.int64],
+                 min_sep: float | None = None) -> None:
+        """The swarm's telemetry at t, published (kept, too: a paused world re-publishes
+        it with its status, so a console that attaches then sees where the agents are)."""
+        pos = self.model.positions(x)
+        if min_sep is None:
+            min_sep = closest_pair(pos)
+        self.last_telemetry = encode(Telemetry(
+            tick=self.tick, t=t, ids=ids, pos=pos, vel=self.model.velocity(x, u), u=u,
+            min_separation=min_sep if math.isfinite(min_sep) else 0.0))
+        self.bus.put(self.keys.telemetry, self.last_telemetry)
 
     def held_too_long(self, a: int, t: float) -> bool:
         """Whether agent a's command in force is older than command_timeout at t [s sim]:
@@ -1658,6 +1680,8 @@ class _Source:
         w = self.w
         w.t, w.tick = t, round(t / w.period)
         w.pump(0.0)
+        if w.paused and w.last_telemetry is None:  # where the agents wait (the first tick)
+            w.snapshot(t, x, u, self.live["ids"])
         w.hold()
         w._conts_due(t)
         if w.cfg.clock == "realtime":

@@ -243,6 +243,8 @@ def _(term: PitchforkAxes) -> list[Equilibrium]:
             kind, loc = "point", tuple(combo)
         else:  # x free: lines along x at (y, z)
             kind, loc = "line", tuple(combo)
+        if not axes:  # no axis has a potential: nothing is an equilibrium of note
+            return []
         out.append(Equilibrium(kind, loc, curv, _radial_word(curv[0]), stable))
     return out
 

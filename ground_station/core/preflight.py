@@ -4,12 +4,10 @@ For the law's tables a command would put in force (and the scenario's vehicles):
 
 * **force bound**, Eq. 5.16: sup|grad U^S| (5.9) + (C_r/L_r) e^(-X_min/L_r) (5.10) +
   sigma V_m (5.14) must not exceed the actuator limit ``actuator.u_max`` [N]. An unbounded
-  potential (Eq. 3.29) has no sup: with the agents' positions known, the largest
-  |grad U^S| the new law asks of them where they are stands for it (the force the change
-  commands; a swarm that has formed its pattern is where the force is least), and the
-  report says so;
-* **collision condition**, Eq. 5.13 (second-order agents): 2 C_r > m V_m^2, and then
-  X_min = L_r ln(2 C_r / (m V_m^2)) must exceed ``safety.d_collision``;
+  potential (Eq. 3.29) has no sup: the bound does not apply, and says so;
+* **collision condition**, Eq. 5.13 (second-order agents): where 2 C_r > m V_m^2,
+  X_min = L_r ln(2 C_r / (m V_m^2)) must exceed ``safety.d_collision``; otherwise X_min
+  would be negative and the condition does not apply;
 * **speed/heading vehicles**, Eq. 5.26 with 5.24: X_min = L_r ln(C_r / (V_max L_r)) must be
   at least 2 R_turning = 2 V_max / psidot_max.
 
@@ -18,17 +16,19 @@ the terminal speed sup|grad U^S| / sigma (force balance against the damping of E
 or the fastest agent the world reports if that is larger; for an unbounded potential
 (the pitchfork, Eq. 3.29) the thesis gives no a-priori speed, so the measured one is used
 and the report says so. A speed/heading vehicle flies at most V_max.
+
+These are sufficient conditions: a check that holds assures its property, one that is
+violated or does not apply assures nothing. The ground station decides with the
+prediction (:mod:`swarm.predict`: the batch simulator from the live state) when it has
+the swarm's state, and with these checks only when it has none yet.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
-
-import numpy as np
 
 from agent.core.build import (
     SECOND_ORDER_MODELS,
@@ -85,11 +85,11 @@ def _g(x: float) -> str:
 
 
 def preflight(model: str, tables: Mapping[str, Any], context: Mapping[str, Any],
-              v_measured: float | None = None, positions: Any = None) -> Report:
+              v_measured: float | None = None) -> Report:
     """The checks of the module docstring for ``tables`` (a stage's, with ``dynamics``)
     on vehicles ``model`` with the scenario's ``context`` (dynamics, actuator, safety);
-    ``v_measured`` the fastest agent now [m/s], ``positions`` (N, 3) [m] where the agents
-    are (None: unknown). ParameterError if the tables do not make a law."""
+    ``v_measured`` the fastest agent now [m/s]. ParameterError if the tables do not make
+    a law."""
     law = build_law(model, dict(tables))
     pair = law.pair
     dyn = {**context.get("dynamics", {}), **tables.get("dynamics", {})}
@@ -157,29 +157,27 @@ def preflight(model: str, tables: Mapping[str, Any], context: Mapping[str, Any],
         lhs, rhs = 2 * pair.Cr, m * V * V
         x_min = x_min_second_order(pair.Cr, pair.Lr, m, V)
         numbers["x_min"] = x_min
-        ok = lhs > rhs and x_min > d_col
-        rel = ">" if lhs > rhs else "<="
-        checks.append(Check("Eq. 5.13", ok, f"2 C_r = {_g(lhs)} {rel} m V_m^2 = {_g(rhs)} "
-                            f"(m = {_g(m)} kg, V_m = {_g(V)} m/s, {source}); X_min = "
-                            f"{_g(x_min)} m against d_collision {_g(d_col)} m"))
+        what = (f"2 C_r = {_g(lhs)} {'>' if lhs > rhs else '<='} m V_m^2 = {_g(rhs)} "
+                f"(m = {_g(m)} kg, V_m = {_g(V)} m/s, {source})")
+        if lhs <= rhs:  # X_min would be negative: the condition assures nothing
+            checks.append(Check("Eq. 5.13", None, f"does not apply: {what}, X_min < 0"))
+        else:
+            ok = x_min > d_col
+            checks.append(Check("Eq. 5.13", ok, f"{what}; X_min = {_g(x_min)} m against "
+                                f"d_collision {_g(d_col)} m"))
     if model in SECOND_ORDER_MODELS:
         fb = force_bound(law.steering, pair, sigma if model == "point_mass" else 0.0,
                          V if math.isfinite(V) else 0.0, max(x_min, 0.0))
-        where = ""
-        if math.isinf(fb.steering) and positions is not None and len(positions):
-            pos = np.asarray(positions, dtype=np.float64)
-            here = float(np.sqrt((law.steering.force(0.0, pos) ** 2).sum(1)).max())
-            fb = dataclasses.replace(fb, steering=here)
-            where = (f" (the potential is unbounded: the largest |grad U^S| at the "
-                     f"{pos.shape[0]} agents' positions now)")
         numbers["force_bound"] = fb.total
-        if math.isinf(u_max):
+        if math.isinf(fb.steering):
+            checks.append(Check("Eq. 5.16", None, "does not apply: the potential is "
+                                "unbounded (no sup |grad U^S|, Eq. 3.29)"))
+        elif math.isinf(u_max):
             checks.append(Check("Eq. 5.16", True, f"bound {_g(fb.total)} N; no actuator "
                                 "limit to exceed"))
         else:
             ok = fb.total <= u_max
             checks.append(Check("Eq. 5.16", ok, f"force bound {_g(fb.steering)} + "
                                 f"{_g(fb.repulsion)} + {_g(fb.damping)} = {_g(fb.total)} N "
-                                f"{'<=' if ok else '>'} actuator limit u_max = {_g(u_max)} N"
-                                + where))
+                                f"{'<=' if ok else '>'} actuator limit u_max = {_g(u_max)} N"))
     return Report(checks, numbers, eq)
