@@ -37,7 +37,15 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.core.commands import COMMANDS, CommandError, Parsed, parse
+from ground_station.core.commands import (
+    COMMANDS,
+    PATTERN_NAMES,
+    PATTERNS,
+    CommandError,
+    Parsed,
+    parameter_names,
+    parse,
+)
 from ground_station.core.mission import Mission, load_mission
 from ground_station.core.preflight import Report, preflight
 from swarm_protocol.bus import Bus, Inbox
@@ -137,6 +145,7 @@ class Station:
         self.status: Status | None = None
         self.telemetry: Telemetry | None = None
         self.events: deque[Event] = deque(maxlen=500)
+        self.mine: deque[tuple[str, str]] = deque(maxlen=100)  # events this station put
         self.tracks: dict[int, _Track] = {}
         self.history: list[str] = []
         self.owner = False  # the console of a swarm up: quitting stops the swarm
@@ -199,7 +208,12 @@ class Station:
             if self.view is not None:
                 self._show(msg)
             if isinstance(msg, Event) and self.on_event is not None:
-                self.on_event(msg)
+                with self.cond:
+                    own = (msg.kind, msg.text) in self.mine
+                    if own:
+                        self.mine.remove((msg.kind, msg.text))
+                if not own:
+                    self.on_event(msg)
 
     def _on_mavlink(self, key: str, payload: bytes) -> None:
         msgs, bad = self.mav_rx.parse(payload)
@@ -242,8 +256,12 @@ class Station:
             return self.status
 
     def event(self, kind: str, text: str) -> None:
-        """An event from the ground station on the bus (a refusal, a refused MAVLink peer)."""
+        """An event from the ground station on the bus (a refusal, a refused MAVLink peer).
+        It comes back on the station's own subscription: ``on_event`` is not given it
+        (the console has printed the outcome that said it)."""
         t = self.status.t if self.status is not None else 0.0
+        with self.cond:
+            self.mine.append((kind, text))
         self.bus.put(self.keys.event, encode(Event(t=t, kind=kind, agent=-1, text=text)))
 
     # ---------------------------------------------------------------- commands
@@ -257,9 +275,12 @@ class Station:
             tables = self.status.tables if self.status is not None else None
             p = parse(line, tables)
         except CommandError as exc:
-            return Outcome(False, f"error: {exc}")
+            out = Outcome(False, f"error: {exc}")
+            self.history.append(_entry(line, out))
+            return out
         out = self._run(p)
-        self.history.append(f"{p.text}  ->  {out.text.splitlines()[0] if out.text else ''}")
+        if p.verb not in ("help", "history"):
+            self.history.append(_entry(p.text, out))
         return out
 
     def _run(self, p: Parsed, at: float | None = None) -> Outcome:
@@ -267,7 +288,8 @@ class Station:
             return Outcome(True, "bye: stopping the swarm" if self.owner else
                            "bye (the swarm runs on)", quit=True)
         if p.verb == "help":
-            return Outcome(True, _help(p.args.get("topic")))
+            return Outcome(True, _help(p.args.get("topic"),
+                                       self.status.tables if self.status is not None else None))
         if p.verb == "history":
             return Outcome(True, "\n".join(f"{i + 1:3d}  {h}" for i, h in
                                            enumerate(self.history)) or "(no commands yet)")
@@ -595,9 +617,36 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def _help(topic: str | None) -> str:
+EXAMPLES = {"set": "set mu=0.5 at=+2s", "pattern": "pattern double_ring mu=3",
+            "orient": "orient phi=45 theta=0", "analyze": "analyze mu=0.5",
+            "net": "net latency=100ms loss=0.2 agent=3", "hang": "hang 5 for=4s",
+            "kill": "kill 3", "add": "add 2", "obstacle": "obstacle add 10,0,0 C=2 L=1",
+            "setpoint": "setpoint 2 vx=0 vy=14 yaw=90", "guidance": "guidance 2 on"}
+
+
+def _entry(text: str, out: Outcome) -> str:
+    """A history line: what was typed, and how it ended (a failure marked)."""
+    first = out.text.splitlines()[0] if out.text else ""
+    return f"{text}  ->  {first}" if out.ok else f"{text}  FAILED: {first}"
+
+
+def _help(topic: str | None, tables: Mapping[str, Any] | None = None) -> str:
+    """The commands, or one with its syntax, an example and, for those that change the
+    law, the names valid for the law in force (``tables``; None: not known yet)."""
     if topic:
         args, text = COMMANDS[topic]
-        return f"{topic} {args}\n  {text}"
+        out = [f"{topic} {args}", f"  {text}"]
+        if topic in ("set", "analyze"):
+            names = sorted(parameter_names(tables), key=str.lower) if tables else []
+            kind = (tables or {}).get("steering", {}).get("kind")
+            out.append(f"  parameters of the law in force ({kind}): {', '.join(names)}"
+                       if names else "  parameters: (no world heard yet)")
+        if topic == "pattern":
+            out.append("  patterns: " + ", ".join(PATTERN_NAMES))
+            out.append("  or a steering kind: " + ", ".join(
+                k for k in PATTERNS if k not in PATTERN_NAMES))
+        if topic in EXAMPLES:
+            out.append(f"  example: {EXAMPLES[topic]}")
+        return "\n".join(out)
     w = max(len(k) for k in COMMANDS)
     return "\n".join(f"{k:<{w}}  {a}\n{'':<{w}}    {t}" for k, (a, t) in COMMANDS.items())

@@ -350,3 +350,74 @@ def test_console_add_starts_agents_that_join_the_fleet(tmp_path):
     joins = [e for e in got["events"] if e["event"] == "join" and "agent" in e]
     assert len(joins) == 5 and sum("mid-run" in e["text"] for e in joins) == 2
     assert got["n"] == 5
+
+
+def test_help_names_the_laws_parameters_and_the_patterns_completion_offers():
+    """`help set` lists the parameters valid for the law in force, with an example;
+    `help pattern` lists every name tab completion offers, and no other."""
+    import re
+
+    from ground_station.console import GsCompleter
+    from ground_station.station import _help
+
+    text = _help("set", RING_TABLES)
+    names = re.search(r"parameters of the law in force \((\w+)\): (.*)", text)
+    assert names and names.group(1) == RING_TABLES["steering"]["kind"]
+    assert {"mu", "r", "alpha", "Cr", "Lr"} <= set(names.group(2).split(", "))
+    assert "example: set mu=0.5" in text
+    assert "(no world heard yet)" in _help("set", None)
+    helped = set()
+    for line in _help("pattern").splitlines():
+        if line.startswith(("  patterns: ", "  or a steering kind: ")):
+            helped |= set(line.split(": ", 1)[1].split(", "))
+
+    class _Quiet:
+        status = None
+
+    assert helped == set(GsCompleter(_Quiet())._words("pattern", 1))
+
+
+def test_history_lists_what_was_typed_and_marks_failures():
+    """`history` shows each command typed, a failed one marked FAILED with its reason
+    (one the parser refused included); help and history themselves are not listed."""
+    from ground_station.station import Station
+    from swarm_protocol.bus import MemoryBus
+
+    st = Station(MemoryBus().peer())
+    try:
+        st.run("help")
+        st.run("sett r=20")
+        st.run("help set")
+        out = st.run("history").text.splitlines()
+    finally:
+        st.close()
+    assert len(out) == 1 and out[0].split()[0] == "1"
+    assert "sett r=20  FAILED: error: " in out[0] and "did you mean 'set'" in out[0]
+
+
+def test_the_console_is_not_told_its_own_events_twice():
+    """A refusal the station puts on the bus comes back on its own subscription; the
+    console (on_event) is not given it again (it printed the outcome), but an event from
+    anyone else with the same words is."""
+    import time
+
+    from ground_station.station import Station
+    from swarm_protocol.bus import MemoryBus
+    from swarm_protocol.messages import Event, encode
+
+    hub = MemoryBus()
+    got: list = []
+    st = Station(hub.peer(), on_event=lambda e: got.append((e.kind, e.text)))
+    other = hub.peer()
+    try:
+        st.event("refusal", "refused 'set mu=9': predicted collision")
+        other.put(Keys().event, encode(Event(t=0.0, kind="refusal", agent=-1,
+                                             text="refused 'set mu=9': predicted collision")))
+        other.put(Keys().event, encode(Event(t=0.0, kind="join", agent=3, text="agent 3")))
+        end = time.monotonic() + 5.0
+        while len(got) < 2 and time.monotonic() < end:
+            time.sleep(0.01)
+        time.sleep(0.2)
+    finally:
+        st.close()
+    assert got == [("refusal", "refused 'set mu=9': predicted collision"), ("join", "agent 3")]

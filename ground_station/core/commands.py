@@ -34,7 +34,8 @@ from agent.core.steering import STEERING_KINDS
 from swarm_protocol.scenario import SCHEDULE_DYNAMICS
 from swarm_protocol.validate import quote
 
-__all__ = ["COMMANDS", "PATTERNS", "CommandError", "Parsed", "parameter_names", "parse"]
+__all__ = ["COMMANDS", "PATTERNS", "PATTERN_NAMES", "CommandError", "Parsed", "parameter_names",
+           "parse"]
 
 
 class CommandError(ValueError):
@@ -47,9 +48,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "set": ("NAME=VALUE ... [at=+1s] [--force]",
             "new law parameters for every agent at once (steering, repulsion, ...)"),
     "pattern": ("NAME [NAME=VALUE ...] [at=] [--force]",
-                "a new steering pattern: " + ", ".join(
-                    ["ring", "double_ring", "sphere", "lines", "clusters", "grid", "hopf",
-                     "cusp", "or a steering kind"])),
+                "a new steering pattern (help pattern lists them), or a steering kind"),
     "orient": ("phi=DEG theta=DEG [at=]", "the pattern's orientation (Eqs. 4.13-4.16)"),
     "obstacle": ("add X,Y,Z [C=2] [L=1] | remove N|all", "Gaussian obstacles (Eq. 5.23)"),
     "net": ("latency=100ms jitter=20ms loss=0.2 [agent=ID] [path=sense|command|all]",
@@ -71,9 +70,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "resume": ("", "let sim time run again"),
     "mission": ("run FILE", "run a mission: a timeline of commands at sim times"),
     "analyze": ("[NAME=VALUE ...]",
-                "predicted equilibria, force bound (5.16) and X_min (5.13 / 5.26) for the "
-                "law in force or with these changes"),
-    "history": ("", "the commands of this session and their delivery"),
+                "the verification a change gets, without sending it: the batch simulator's "
+                "prediction from the live state and the certificates (5.13, 5.16, 5.26)"),
+    "history": ("", "what was typed this session, each with how it ended (FAILED marked)"),
     "help": ("[COMMAND]", "this help"),
     "quit": ("", "leave the console (the swarm runs on; under swarm up it stops)"),
 }
@@ -94,6 +93,9 @@ PATTERNS: dict[str, tuple[str, str | None]] = {
     "bounded_ring": ("bounded_ring", None),
     **{k: (k, None) for k in STEERING_KINDS},
 }
+
+#: the console's own pattern names, as help and completion offer them
+PATTERN_NAMES = tuple(n for n in PATTERNS if n not in STEERING_KINDS)
 
 _FORMATION_VERBS = ("set", "pattern", "orient", "obstacle")
 _NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
