@@ -407,19 +407,18 @@ class Station:
         tel, cur = self.telemetry, self.status or st
         return max(cur.t, tel.t if tel is not None else -math.inf)
 
-    def verify(self, st: Status, tables: Mapping[str, Any], predict: bool = True
-               ) -> tuple[Report, Any]:
+    def verify(self, st: Status, tables: Mapping[str, Any]) -> tuple[Report, Any]:
         """The pre-flight verification of putting ``tables`` in force: the thesis's
         certificates (:func:`preflight`) and, from the freshest telemetry, the batch
-        simulator's prediction (:func:`swarm.predict.predict`; None: no live state yet,
-        ``predict`` False, or vehicles whose state the telemetry does not hold).
+        simulator's prediction (:func:`swarm.predict.predict`; None: no live state yet, or
+        vehicles whose state the telemetry does not hold).
         ParameterError if the tables make no law."""
         from swarm.predict import PREDICTABLE
         from swarm.predict import predict as forecast
 
         rep = preflight(st.model, tables, st.context, self._v_measured())
         tel = self.telemetry
-        if not predict or st.model not in PREDICTABLE or tel is None or tel.pos.shape[0] == 0:
+        if st.model not in PREDICTABLE or tel is None or tel.pos.shape[0] == 0:
             return rep, None
         return rep, forecast(st.model, tables, st.context, tel.pos, tel.vel,
                              delay=float(st.context.get("delay", 0.0)))
