@@ -145,7 +145,6 @@ class Station:
         self.status: Status | None = None
         self.telemetry: Telemetry | None = None
         self.events: deque[Event] = deque(maxlen=500)
-        self.mine: deque[tuple[str, str]] = deque(maxlen=100)  # events this station put
         self.tracks: dict[int, _Track] = {}
         self.history: list[str] = []
         self.owner = False  # the console of a swarm up: quitting stops the swarm
@@ -207,13 +206,9 @@ class Station:
                 self.cond.notify_all()
             if self.view is not None:
                 self._show(msg)
-            if isinstance(msg, Event) and self.on_event is not None:
-                with self.cond:
-                    own = (msg.kind, msg.text) in self.mine
-                    if own:
-                        self.mine.remove((msg.kind, msg.text))
-                if not own:
-                    self.on_event(msg)
+            if (isinstance(msg, Event) and self.on_event is not None
+                    and msg.origin != self.origin):
+                self.on_event(msg)
 
     def _on_mavlink(self, key: str, payload: bytes) -> None:
         msgs, bad = self.mav_rx.parse(payload)
@@ -257,12 +252,11 @@ class Station:
 
     def event(self, kind: str, text: str) -> None:
         """An event from the ground station on the bus (a refusal, a refused MAVLink peer).
-        It comes back on the station's own subscription: ``on_event`` is not given it
-        (the console has printed the outcome that said it)."""
+        It comes back on the station's own subscription with its origin: ``on_event`` is
+        not given it (the console has printed the outcome that said it)."""
         t = self.status.t if self.status is not None else 0.0
-        with self.cond:
-            self.mine.append((kind, text))
-        self.bus.put(self.keys.event, encode(Event(t=t, kind=kind, agent=-1, text=text)))
+        self.bus.put(self.keys.event, encode(Event(t=t, kind=kind, agent=-1, text=text,
+                                                   origin=self.origin)))
 
     # ---------------------------------------------------------------- commands
 
@@ -570,6 +564,23 @@ class Station:
 
     # ---------------------------------------------------------------- views
 
+    def headline(self) -> str:
+        """One line on the swarm: the freshest sim time, the scenario and clock, the
+        formation in force and its steering kind, and the fleet by state (``late``: an
+        agent flying, not heard for over 1.5 heartbeat periods: the agents' own bound)."""
+        st = self.status
+        if st is None:
+            return f"waiting for the world on swarm {self.keys.swarm!r}"
+        beat = 1.5 * float(st.context.get("heartbeat", math.inf))
+        counts: dict[str, int] = {}
+        for _, state, age, _f in st.fleet.get("agents", []):
+            state = "late" if state == "ok" and age > beat else state
+            counts[state] = counts.get(state, 0) + 1
+        kind = st.tables.get("steering", {}).get("kind", "?")
+        return (f"t = {self.now(st):.2f} s  {st.scenario}  ({st.clock}"
+                f"{', PAUSED' if st.paused else ''})  formation {st.formation} ({kind})  "
+                + "  ".join(f"{k}: {v}" for k, v in sorted(counts.items())))
+
     def fleet_table(self) -> str:
         st = self.status
         if st is None:
@@ -579,14 +590,8 @@ class Station:
         if tel is not None:
             where = {int(a): tel.pos[i] for i, a in enumerate(tel.ids.tolist())}
         agents = st.fleet.get("agents", [])
-        counts: dict[str, int] = {}
-        for a in agents:
-            counts[a[1]] = counts.get(a[1], 0) + 1
-        head = (f"t = {st.t:.2f} s  {st.scenario}  ({st.clock}"
-                f"{', PAUSED' if st.paused else ''})  formation {st.formation}  "
-                + "  ".join(f"{k}: {v}" for k, v in sorted(counts.items())))
         uav = st.model == "uav"
-        rows = [head, f"{'id':>4}  {'state':<9} {'x':>9} {'y':>9} {'z':>9}  "
+        rows = [self.headline(), f"{'id':>4}  {'state':<9} {'x':>9} {'y':>9} {'z':>9}  "
                       f"{'heard':>7}  formation" + ("  mavlink" if uav else "")]
         for a, state, age, formation in agents:
             p = where.get(int(a))

@@ -494,7 +494,7 @@ def _gs_main(args: argparse.Namespace) -> int:
 
     from ground_station.bridge import DEFAULT_URL, Bridge, BridgeConfig, parse_url
     from ground_station.core.mission import load_mission
-    from ground_station.station import Station
+    from ground_station.station import Station, StationError
     from swarm_protocol.mavlink import key_file
     from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
 
@@ -518,7 +518,12 @@ def _gs_main(args: argparse.Namespace) -> int:
         station = Station(bus, args.swarm, lead=args.lead, mavlink_key=key, view=view)
         bridge = None
         try:
-            station.wait_world(120.0)  # a swarm up may still be starting its agents
+            try:
+                station.wait_world(1.0)
+            except StationError:  # a swarm up may still be starting its agents
+                print(f"swarm gs: waiting for the world on swarm {args.swarm!r} "
+                      f"({args.connect})", file=sys.stderr, flush=True)
+                station.wait_world(119.0)
             if url is not None:
                 bridge = Bridge(bus, station, BridgeConfig(url, key))
             if args.action in ("bridge", "view"):  # until interrupted

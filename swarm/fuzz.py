@@ -158,8 +158,9 @@ def targets() -> list[Target]:
     mis = [_MISSION] + [p.read_text() for p in sorted(here.glob("*.toml"))]
     out.append(Target("mission", lambda text: parse_mission(text, "fuzz.toml"), mis,
                       (ScenarioError,)))
-    lines = ["set steering.mu=5 at=+1s", "pattern ring r=6", "net latency=100ms loss=0.2 agent=3",
-             "hang 2 for=5s", "setpoint 1 vx=3 vy=-2 yaw=45", "obstacle add 1,2,0 C=2",
+    lines = ["set steering.mu=5 at=+1s", "pattern ring mu=-2 r=6",
+             "net latency=100ms loss=0.2 agent=3", "hang 2 for=5s",
+             "setpoint 1 vx=3 vy=-2 yaw=45", "obstacle add 1,2,0 C=2",
              "router restart down=1s", "orient phi=30 theta=10"]
     out.append(Target("console", parse_command, lines, (CommandError,)))
     import tempfile

@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 import os
 import signal
 import socket
@@ -54,6 +55,7 @@ __all__ = ["Launch", "Stopped", "UpError", "free_endpoint", "station_auth", "up"
            "up_scenario"]
 
 GRACE = 3.0  # [s] between SIGTERM and SIGKILL
+START_EVERY = 1.0  # [s wall] start-up progress lines come at most this often
 
 
 class UpError(RunFailure):
@@ -282,10 +284,9 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
             console = None
             if cfg.sinks is not None and cfg.sinks.web:
                 _say_web_url(cfg.run_dir, world)
-            if cfg.console:
-                tty = _terminal()
-                console = procs.attach("console", _cmd("gs", *common, *key, "--up",
-                                                       *auth("gs")))
+            start = _StartUp(n)
+            _say(f"started the world and {n} agent processes; waiting for the world (it "
+                 "loads its compiled kernels: seconds, more on a first launch)")
             if on_start is not None:
                 on_start(procs)
             router_due: float | None = None  # [s monotonic] a restarted router starts
@@ -307,6 +308,10 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
                     continue
                 if isinstance(msg, Status):
                     t_sim = msg.t
+                    if start.heard(msg) and cfg.console and console is None:
+                        tty = _terminal()  # the swarm is up: the console, on this terminal
+                        console = procs.attach("console", _cmd("gs", *common, *key, "--up",
+                                                               *auth("gs")))
                     continue
                 if isinstance(msg, Signal):  # the processes it started, by their real PIDs
                     procs.signal([f"agent-{a}" for a in msg.ids.tolist()], _SIGNALS[msg.how])
@@ -337,6 +342,42 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
         procs.stop(["router"])
 
 
+def _say(line: str) -> None:
+    print(f"swarm up: {line}", file=sys.stderr, flush=True)
+
+
+class _StartUp:
+    """The start-up, told from the world's status: a line when the world first answers,
+    one as agents get ready (at most each START_EVERY wall seconds), one when all are
+    and the world runs (or holds, paused). :meth:`heard` is True once, then."""
+
+    def __init__(self, n: int):
+        self.n, self.t0 = n, time.monotonic()
+        self.world = self.done = False
+        self.ready, self.said = -1, -math.inf
+
+    def heard(self, st: Status) -> bool:
+        if self.done:
+            return False
+        now = time.monotonic()
+        if not self.world:
+            self.world = True
+            _say(f"the world answered after {now - self.t0:.1f} s; waiting for "
+                 f"{self.n} agents to join")
+        fleet = st.fleet.get("agents", [])
+        ready = sum(1 for a in fleet if a[1] != "joining")
+        if ready >= self.n and (st.tick > 0 or st.paused):
+            self.done = True
+            _say(f"{ready} agents joined after {now - self.t0:.1f} s; the world "
+                 + (f"is paused at t = {st.t:g} s" if st.paused else
+                    f"runs, t = {st.t:.2f} s"))
+            return True
+        if ready != self.ready and now - self.said >= START_EVERY:
+            self.ready, self.said = ready, now
+            _say(f"{ready} of {self.n} agents ready")
+        return False
+
+
 def _say_web_url(run_dir: Path, world: subprocess.Popen, wait: float = 20.0) -> None:
     """The world serves the web viewer: print its address here (it logs it at start)."""
     deadline = time.monotonic() + wait
@@ -344,7 +385,7 @@ def _say_web_url(run_dir: Path, world: subprocess.Popen, wait: float = 20.0) -> 
         with contextlib.suppress(OSError):
             for line in (run_dir / "world.log").read_text(errors="replace").splitlines():
                 if line.startswith("rerun web viewer: "):
-                    print(f"swarm up: {line}", file=sys.stderr, flush=True)
+                    _say(line)
                     return
         time.sleep(0.1)
 

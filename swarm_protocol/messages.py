@@ -742,15 +742,19 @@ class Telemetry(_Message):
             raise DecodeError(f"telemetry: pos: rows do not match {n} ids")
 
 
-@_message("event", t=FLOAT, kind=STR, agent=OPT_ID, text=STR)
+@_message("event", t=FLOAT, kind=STR, agent=OPT_ID, text=STR, origin=STR)
 class Event(_Message):
     """Something that happened (join, leave, fail, hang, collision, fault, bad_message...)
-    at sim time ``t`` [s], about ``agent`` (-1: none)."""
+    at sim time ``t`` [s], about ``agent`` (-1: none). ``origin``: the ground station
+    whose order it answers (an order accepted or refused, the formation it starts) or
+    that put it; "" for the world's own events. A console does not print those of its
+    own origin: it printed the command's outcome."""
 
     t: float
     kind: str
     agent: int
     text: str
+    origin: str = ""
 
 
 # --------------------------------------------------------------------------------------

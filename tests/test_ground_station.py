@@ -27,6 +27,7 @@ from swarm_protocol.scenario import ScenarioError, merge_change, stages
 from swarm_protocol.validate import ParameterError
 from swarm_protocol.zenoh_bus import ZenohBus
 from tests.runtime_util import batch_json, gs_auth, gs_bus_auth, rel_diff, scenario
+from tests.screen import Screen
 from world.core.orders import plan_formation
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -254,12 +255,15 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
     delivered; `swarm gs exec` refuses a change the prediction shows colliding (C_r
     1e-4 on a 5 cm ring: the batch simulator from the live state, with its numbers; exit
     1, a refusal event) and sends it with --force (flagged); an unknown agent id is refused; then
-    resume, and the run ends with both changes applied by every agent at their ticks."""
+    resume, and the run ends with both changes applied by every agent at their ticks.
+    The world's answer to the console's own order is not printed a second time; `swarm gs`
+    with its output piped prints plain lines."""
     endpoint = free_endpoint()
     seen: dict = {}
 
     def script():
         child = _console(endpoint, tmp_path / "hist", tmp_path)
+        screen = Screen(child)
         child.sendline("status")
         child.expect("formation 0")
         child.expect("gs>")
@@ -272,7 +276,11 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
         child.expect("delivered: every live agent \\(4\\)")
         child.sendline("quit")
         child.expect(pexpect.EOF)
-        seen["console"] = True
+        seen["console"] = screen.text
+        # without a terminal (stdout piped): plain lines, no prompt, bar or escape codes
+        seen["plain"] = subprocess.run(
+            [sys.executable, "-m", "swarm", "gs", "--connect", endpoint, *gs_auth(tmp_path)],
+            input="status\nsett r=1\nquit\n", capture_output=True, text=True, timeout=120)
         with ZenohBus(endpoint, auth=gs_bus_auth(tmp_path)) as bus:  # the refusal: an event
             inbox = Inbox()
             bus.subscribe(Keys().event, inbox)
@@ -295,7 +303,15 @@ def test_console_refusal_force_and_the_real_prompt_in_a_pseudo_terminal(tmp_path
                       tmp_path / "run",
                       connect=endpoint, paused=True, on_start=_in_thread(seen, script, after))
     assert "error" not in seen, seen
-    assert seen["console"] and seen["resume"] == 0
+    assert seen["resume"] == 0
+    # the world's answer to this console's own order is not printed again (checked
+    # against a station that does not filter its own origin)
+    assert "delivered: every live agent (4)" in seen["console"]
+    assert "order: order 1 'set r=20 at=+2s' accepted" not in seen["console"]
+    plain = seen["plain"]
+    assert plain.returncode == 0 and "\x1b" not in plain.stdout and "gs>" not in plain.stdout
+    assert "formation 0 (bounded_ring)" in plain.stdout
+    assert "unknown command; did you mean 'set'" in plain.stdout
     code, out = seen["refused"]
     assert code == 1 and "refused" in out and "predicted collision: separation" in out
     assert any(k == "refusal" and "predicted collision" in t for k, t in seen["events"])
@@ -421,3 +437,21 @@ def test_the_console_is_not_told_its_own_events_twice():
     finally:
         st.close()
     assert got == [("refusal", "refused 'set mu=9': predicted collision"), ("join", "agent 3")]
+
+
+def test_a_pattern_from_another_law_says_what_it_needs_with_an_example():
+    """`pattern hopf` under the clusters law names the parameter it needs and an example;
+    every pattern's example is a command that parses from another kind's law; an unknown
+    name lists the law's own parameters."""
+    from ground_station.core.commands import PATTERNS, pattern_example
+
+    clusters = {"steering": {"kind": "pitchfork_clusters", "mu_x": 4.0}}
+    with pytest.raises(CommandError) as err:
+        parse("pattern hopf", clusters)
+    assert "needs mu=" in str(err.value) and "e.g. pattern hopf mu=-5" in str(err.value)
+    for name in PATTERNS:
+        assert parse(pattern_example(name), clusters).change["steering"]["kind"] == \
+            PATTERNS[name][0]
+    with pytest.raises(CommandError) as err:
+        parse("set mu=abc", clusters)
+    assert "takes mu_x, mu_y, mu_z" in str(err.value)

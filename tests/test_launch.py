@@ -30,6 +30,7 @@ from swarm.sinks import Sinks, launch_sinks
 from swarm.up import UpError, free_endpoint
 from swarm_protocol.scenario import ScenarioError
 from tests.runtime_util import Driver, batch_json, rel_diff, scenario, swarm_up
+from tests.screen import Screen
 from tests.shapes import angular_gaps, cluster
 
 
@@ -286,19 +287,32 @@ def test_the_router_restarts_clients_reconnect_and_the_run_ends_as_the_batch_run
 
 def test_swarm_up_with_its_console_on_a_terminal(tmp_path):
     """`swarm up` in a pseudo-terminal, as a user runs it: it says where telemetry goes
-    (here --rrd, as asked) and starts the console; `status` shows the fleet, `hang 1
-    for=2s` hangs an agent that rejoins, `quit` stops every process; exit 0."""
+    (here --rrd, as asked), a line for each thing it waits for (the world, the agents),
+    then starts the console; its bottom bar, read off a terminal emulator's screen, goes
+    on with sim time with no key pressed (checked against a bar with no refresh) and
+    shows the law and the fleet; `status` shows the fleet, `hang 1 for=2s` hangs an agent
+    that rejoins, each of those events printed once (checked against a console printing
+    each twice); `quit` stops every process; exit 0."""
     endpoint = free_endpoint()
     rrd = tmp_path / "t.rrd"
     child = pexpect.spawn(sys.executable, [
         "-m", "swarm", "up", "fig4_14_ring", "--agents", "4", "--clock", "realtime",
         "--set", "control.dt=0.04", "--connect", endpoint, "--run-dir", str(tmp_path / "run"),
         "--rrd", str(rrd)], encoding="utf-8", timeout=90, dimensions=(40, 160),
-        env={**os.environ, "PROMPT_TOOLKIT_NO_CPR": "1"})
+        env=dict(os.environ))
+    screen = Screen(child)
     try:
         child.expect(r"telemetry: the recording .*t\.rrd \(as asked\)")
+        child.expect("started the world and 4 agent processes; waiting for the world")
+        child.expect(r"the world answered after \d+\.\d s; waiting for 4 agents to join")
+        child.expect(r"4 agents joined after \d+\.\d s; the world runs")
         child.expect("quit \\(or Ctrl-C\\) stops the swarm")
         child.expect("gs>")
+        # the bar, redrawn with no key pressed: sim time going on, the law, the fleet
+        bar = (r"t = (\d+\.\d\d) s  fig4_14_ring  \(realtime\)  "
+               r"formation 0 \(pitchfork_ring\)  ok: 4")
+        t0 = float(screen.wait_for(bar, 30).group(1))
+        screen.wait_for(bar, 30, lambda m: float(m.group(1)) >= t0 + 1.0)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             child.sendline("status")
@@ -316,6 +330,10 @@ def test_swarm_up_with_its_console_on_a_terminal(tmp_path):
     finally:
         child.close()
     assert child.exitstatus == 0
+    seen = screen.text
+    for event in ("fault: SIGSTOP to agents [1]", "fail: agent 1 removed: no heartbeat",
+                  "join: agent 1 rejoined"):  # each event printed once
+        assert seen.count(event) == 1, (event, seen[-3000:])
     assert _orphans(endpoint) == ""
     assert rrd.exists() and rrd.stat().st_size > 0
 

@@ -409,14 +409,18 @@ class World:
 
     # ---------------------------------------------------------------- messages
 
-    def _event(self, kind: str, agent: int, text: str, **data: Any) -> None:
+    def _event(self, kind: str, agent: int, text: str, origin: str = "", **data: Any
+               ) -> None:
+        """An event: in the result and the record, on the viewer and the bus (``origin``:
+        the ground station whose order it answers, see :class:`Event`)."""
         ev = {"t": self.t, "event": kind, "agent": agent, "text": text, **data}
         self.events.append(ev)
         if self.recorder is not None:
             self.recorder.append("event", **ev)
         if self.view is not None:
             self.view.event(self.t, kind, text)
-        self.bus.put(self.keys.event, encode(Event(t=self.t, kind=kind, agent=agent, text=text)))
+        self.bus.put(self.keys.event, encode(Event(t=self.t, kind=kind, agent=agent, text=text,
+                                                       origin=origin)))
         self.log(f"t={self.t:g} {kind}: {text}")
 
     def _bad(self, sender: str, exc: Exception) -> None:
@@ -682,6 +686,7 @@ class World:
             if left <= 0:
                 raise WorldError(f"{what}: {ready} of {len(wanted)} agents joined within "
                                  f"runtime.join_timeout = {timeout:g} s")
+            self.publish_status()  # the launcher and consoles see the agents joining
             self.pump(min(left, 0.05))
 
     def _warm_up(self, x: Array) -> None:
@@ -779,7 +784,8 @@ class World:
             f = self._new_formation(stage.t0, stage.tables, None)
         f.applied = True
         self.formation = f.seq
-        self._event("formation", -1, f"formation {f.seq} at t = {stage.t0:g} s")
+        self._event("formation", -1, f"formation {f.seq} at t = {stage.t0:g} s",
+                    origin=f.order[0] if f.order else "")
         if self.cfg.clock == "lockstep":
             self._gate(f)
         # which agents applied it when: each agent's commands say (_check_applied)
@@ -1028,7 +1034,7 @@ class World:
         flag = " (forced past its pre-flight check)" if o.forced else ""
         kind = "refusal" if rec.state == "refused" else "order"
         self._event(kind, -1, f"order {o.seq} {quote(o.text)} {rec.state}{flag}: {rec.text}",
-                    order=o.seq, forced=o.forced)
+                    origin=o.origin, order=o.seq, forced=o.forced)
         self._publish_order(key)
         if self.crash_due:
             self.crash()
@@ -1174,7 +1180,7 @@ class World:
             tables=self.tables, context={
                 "dynamics": dict(sc["dynamics"]), "actuator": dict(sc["actuator"]),
                 "safety": dict(sc["safety"]), "period": self.period, "t_end": sc.t_end,
-                "delay": self._loop_delay()},
+                "delay": self._loop_delay(), "heartbeat": self.rt["heartbeat"]},
             fleet={"agents": fleet})))
 
     def _loop_delay(self) -> float:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 from agent.core.steering import STEERING_KINDS
@@ -96,6 +96,36 @@ PATTERNS: dict[str, tuple[str, str | None]] = {
 
 #: the console's own pattern names, as help and completion offer them
 PATTERN_NAMES = tuple(n for n in PATTERNS if n not in STEERING_KINDS)
+
+#: a command that makes each pattern from any law: the parameters its kind requires, with
+#: a shipped scenario's values (radii in m, mu in m^2); a steering kind named as a pattern
+#: takes its alias's example
+PATTERN_EXAMPLES = {
+    "ring": "pattern ring mu=-2 r=4", "double_ring": "pattern double_ring mu=3 r=5",
+    "sphere": "pattern sphere mu=-5 r=5", "double_sphere": "pattern double_sphere mu=3 r=5",
+    "lines": "pattern lines mu_y=4", "clusters": "pattern clusters mu_x=4 mu_y=4",
+    "grid": "pattern grid Ax=-1 Ay=1 Mx=10 My=10", "hopf": "pattern hopf mu=-5",
+    "rotating_ring": "pattern rotating_ring mu=16", "cusp": "pattern cusp mu1=-1 mu2=0 r=2",
+    "cusp_sphere": "pattern cusp_sphere mu1=-1 mu2=0 r=2",
+    "multi_ring": "pattern multi_ring Am=1 eta=10",
+    "bounded_ring": "pattern bounded_ring Ch=1 r=25 Cz=1",
+    "bounded_sphere": "pattern bounded_sphere Ch=1 r=25", "point": "pattern point alpha=0.5",
+    "line": "pattern line alpha=1", "plane": "pattern plane alpha=1",
+    "track": "pattern track alpha=10", "transcritical_line": "pattern transcritical_line mu=8",
+    "pco": "pattern pco Ch=0.3 Cx=0.3 rho_c=5",
+}
+
+
+def pattern_example(name: str) -> str:
+    """A command making pattern ``name`` (a steering kind: its alias's example)."""
+    if name in PATTERN_EXAMPLES:
+        return PATTERN_EXAMPLES[name]
+    kind = PATTERNS[name][0]
+    alias = next((n for n, (k, _r) in PATTERNS.items() if k == kind and n in PATTERN_EXAMPLES
+                  and n != name), None)
+    if alias is not None:
+        return PATTERN_EXAMPLES[alias].replace(f"pattern {alias}", f"pattern {name}", 1)
+    return " ".join(["pattern", name, *(f"{k}=VALUE" for k in required(kind))])
 
 _FORMATION_VERBS = ("set", "pattern", "orient", "obstacle")
 _NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
@@ -174,6 +204,14 @@ def parameter_names(tables: Mapping[str, Any] | None) -> dict[str, tuple[str, st
     return names
 
 
+def required(kind: str) -> list[str]:
+    """The parameters a steering kind has no default for (its builder's fields)."""
+    build = STEERING_KINDS[kind][0]
+    return [f.name for f in fields(build.cls)  # type: ignore[attr-defined]
+            if f.init and f.name not in build.preset  # type: ignore[attr-defined]
+            and f.default is MISSING and f.default_factory is MISSING]
+
+
 def _pairs(words: list[str], verb: str) -> list[tuple[str, str]]:
     out = []
     for w in words:
@@ -216,7 +254,12 @@ def _law_change(pairs: list[tuple[str, str]], tables: Mapping[str, Any] | None,
         elif k in names:
             table, key = names[k]
         else:
-            raise CommandError(f"{verb}: {k}: unknown parameter{_close(k, names)}")
+            own = [n for n, (t, _k) in names.items() if t == "steering"
+                   and n not in ("centre", "phi_deg", "theta_deg")]
+            kind = (tables or {}).get("steering", {}).get("kind", "?")
+            raise CommandError(f"{verb}: {k}: unknown parameter{_close(k, names)} (the law "
+                               f"in force, {kind}, takes {', '.join(own) or 'none of its own'}"
+                               f"; help {verb} lists all)")
         value = _value(k, v)
         if key in change.get(table, {}):
             raise CommandError(f"{verb}: {k}: given twice")
@@ -276,6 +319,11 @@ def parse(line: str, tables: Mapping[str, Any] | None = None) -> Parsed:
                            if k not in ("centre", "phi_deg", "theta_deg")}, **steering}
         change = _law_change(pairs, {"steering": {"kind": kind}}, verb)
         steering.update(change.pop("steering", {}))
+        need = [k for k in required(kind) if k not in steering]
+        if need:
+            raise CommandError(f"pattern: {name} needs {' and '.join(f'{k}=' for k in need)}"
+                               f" (the law in force has no {kind} to take them from); e.g. "
+                               f"{pattern_example(name)}")
         if rule == "mu>0" and not steering.get("mu", 0) > 0:
             raise CommandError(f"pattern: {name} needs mu > 0 (the bifurcated branch)")
         return Parsed(verb, text, {"steering": steering, **change}, at, force)
