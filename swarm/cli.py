@@ -59,6 +59,10 @@ def _sim_main(args: argparse.Namespace) -> int:
             print(f"{sc.name:<34} {sc['']['reproduces']:<14} {sc['']['title']}")
         return 0
     sc = load_scenario(find_scenario(args.scenario, scenarios.folder()), args.overrides)
+    if args.plot:
+        from swarm.plot import check_plot_path
+
+        check_plot_path(args.plot)
     progress = None if (args.quiet or args.json or not sys.stderr.isatty()) else _Progress(sc.t_end)
     sinks = sinks_from_args(args)
     view = None
@@ -81,6 +85,7 @@ def _sim_main(args: argparse.Namespace) -> int:
         from swarm.plot import plot_run
 
         plot_run(result, args.plot)
+        print(f"swarm sim: wrote {args.plot}", file=sys.stderr)
     if args.out:
         save_run(result, args.out)
     if args.json:

@@ -1,27 +1,54 @@
 """``--plot FILE.png``: the figure the thesis shows for a run.
 
-Left: the final pattern (3-D when the swarm is not flat, else the plane it lies in), with
-the predicted equilibria drawn as guides. Right, against time: the agents' radius about the
-pattern's centre, the minimum separation with X_min, and the largest command with its bound,
-the schedule's stages shaded.
+Chapters 3-5 (:func:`swarm_figure`): one panel per stage, the pattern it ends in with the
+predicted equilibria, and below it the separation, the command and the energy against
+time, each with the bound that applies. Orbits (Chapter 6) and UAVs (Chapter 7) have
+figures of their own kinds.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
 from swarm.run import RunResult
+from swarm_protocol.validate import ParameterError, quote
 
 ORBITAL = ("hcw", "relative_two_body", "l2_linear", "crtbp")
 
 
+#: the formats --plot writes (matplotlib's, by the file's extension)
+FORMATS = ("png", "pdf", "svg")
+
+
+def check_plot_path(path: str) -> None:
+    """Before a run: ParameterError naming --plot if ``path`` cannot be written (its
+    folder missing, or a format not in FORMATS), so a run's result is never lost to it."""
+    p = Path(path)
+    ext = p.suffix.lower().lstrip(".")
+    if ext not in FORMATS:
+        raise ParameterError("--plot", f"{quote(path)}: give a file ending in "
+                             + ", ".join(f".{f}" for f in FORMATS))
+    folder = p.parent if str(p.parent) else Path(".")
+    if not folder.is_dir():
+        raise ParameterError("--plot", f"{quote(path)}: no folder {quote(str(folder))}")
+
+
 def plot_run(result: RunResult, path: str) -> None:
-    """The figure for a run: chapter 3-5 swarms, orbits (y-z plane), or UAVs."""
+    """The figure for a run: chapter 3-5 swarms, orbits (y-z plane), or UAVs, written to
+    ``path`` (ParameterError naming --plot if it cannot be)."""
     import matplotlib
 
     matplotlib.use("Agg")
+    try:
+        _draw(result, path)
+    except OSError as exc:
+        raise ParameterError("--plot", f"{quote(path)}: {exc.strerror or exc}") from None
+
+
+def _draw(result: RunResult, path: str) -> None:
     if result.model_name == "uav":
         return _plot_uav(result, path)
     if result.model_name in ORBITAL:
@@ -121,77 +148,208 @@ def _min_sep(p):
     return d.min()
 
 
+def swarm_figure(result: RunResult):
+    """The figure of a chapter 3-5 run, as the thesis draws its reconfigurations: a row
+    of panels, one per stage, each the pattern at the end of the stage in the pattern's
+    frame with the predicted stable equilibria (Section 3.4's analysis) drawn over it;
+    below, against time with the stages marked: the minimum separation with the safety
+    distance and X_min (Eq. 5.13/5.26), the largest command with its bound (Eq. 5.16)
+    and the actuator limit, and the energy E (Eq. 3.52) where the thesis claims it does
+    not rise. The series are the monitor's own (every control tick, :class:`Trace`), so
+    their extremes are the figures the summary reports; a run read back from a record
+    has no trace and its samples are used. Returns the matplotlib Figure."""
+    import matplotlib.pyplot as plt
+
+    sc, stages = result.scenario, result.stages
+    n = len(stages)
+    cols = max(min(n, MAX_COLUMNS), 3)
+    rows = math.ceil(n / cols)
+    fig = plt.figure(figsize=(max(13.0, 3.2 * cols), 3.4 * rows + 7.5))
+    grid = fig.add_gridspec(rows + 3, cols, height_ratios=[3.4] * rows + [2.2, 2.2, 2.2])
+    for k, st in enumerate(stages):
+        pos, local = _stage_end(result, k, st)
+        flat = _flat(pos)  # the plane it lies in, else 3-D
+        ax = fig.add_subplot(grid[k // cols, k % cols], **({} if flat else
+                                                            {"projection": "3d"}))
+        ax.set_label(f"stage {k}")
+        _stage_panel(ax, pos, local, k, st, flat)
+    if n % cols:  # the rest of the row: the swarm as it ends, in the world frame
+        end = result.positions[-1]
+        ax = fig.add_subplot(grid[rows - 1, n % cols:], **({} if _flat(end) else
+                                                           {"projection": "3d"}))
+        ax.set_label("final")
+        if _flat(end):
+            ax.scatter(end[:, 0], end[:, 1], s=12, c="tab:blue")
+            ax.set_aspect("equal", adjustable="datalim")
+        else:
+            ax.scatter(end[:, 0], end[:, 1], end[:, 2], s=8, c="tab:blue")
+            ax.set_zlabel("z [m]")
+        ax.set(xlabel="x [m]", ylabel="y [m]")
+        ax.set_title(f"t = {result.t[-1]:g} s, world frame, {end.shape[0]} agents", fontsize=8)
+    series = [fig.add_subplot(grid[rows + i, :]) for i in range(3)]
+    for ax in series[1:]:
+        ax.sharex(series[0])
+    _separation(series[0], result)
+    _command(series[1], result)
+    _energy(series[2], result)
+    for ax in series:
+        for st in stages[1:]:
+            ax.axvline(st["t0"], color="grey", lw=0.6, ls=":")
+        ax.grid(alpha=0.3)
+    series[2].set_xlabel("t [s]")
+    fig.suptitle(sc[""]["title"] or sc.name)
+    fig.tight_layout()
+    return fig
+
+
+MAX_COLUMNS = 6  # stage panels per row
+
+
+def _flat(p) -> bool:
+    return p.shape[0] == 0 or float(np.ptp(p[:, 2])) < 1e-3 * max(1.0, float(np.ptp(p[:, :2])))
+
+
+def _stage_end(result: RunResult, k: int, st: dict):
+    """The positions (N, 3) [m] at the end of stage k, and whether in the pattern's frame."""
+    if k < len(result.trace.ends):
+        return result.trace.ends[k], True
+    t = np.asarray(result.t)
+    i = int(np.searchsorted(t, st["t1"] - 1e-9)) if t.size else 0
+    return result.positions[min(i, len(result.positions) - 1)], False
+
+
+def _stage_panel(ax, pos, local: bool, k: int, st: dict, flat: bool) -> None:
+    steer = st["steering"]
+    moved = any(steer.get(key) for key in ("phi_deg", "theta_deg")) or any(
+        steer.get("centre", (0, 0, 0)))
+    if flat:
+        ax.scatter(pos[:, 0], pos[:, 1], s=12, c="tab:blue", zorder=3)
+        ax.set_aspect("equal", adjustable="datalim")
+    else:
+        ax.scatter(pos[:, 0], pos[:, 1], pos[:, 2], s=8, c="tab:blue")
+        ax.set_zlabel("z [m]")
+    frame = "pattern frame " if local and moved else ""
+    ax.set_xlabel(f"x [m] ({frame.strip()})" if frame else "x [m]")
+    ax.set_ylabel("y [m]")
+    if st.get("pattern") and (local or not moved):
+        _equilibria(ax, st["pattern"]["predicted"], pos, flat)
+    words = [f"{key}={v:g}" for key, v in steer.items()  # its own parameters first
+             if isinstance(v, int | float) and not isinstance(v, bool)
+             and not (key in ("phi_deg", "theta_deg") and v == 0)][:3]
+    err = (f", error {st['pattern']['pattern_error']:.2g} m" if st.get("pattern") else "")
+    ax.set_title(f"stage {k}: t = {st['t0']:g}-{st['t1']:g} s\n{steer.get('kind', '')} "
+                 f"{' '.join(words)}{err}", fontsize=8)
+
+
+def _equilibria(ax, predicted: list, pos, flat: bool) -> None:
+    """The predicted stable equilibria (dashed orange): rings, limit cycles and spheres
+    (their equator) as circles, points as crosses, lines along x as lines."""
+    a = np.linspace(0.0, 2.0 * math.pi, 200)
+    span = float(np.abs(pos[:, 0]).max()) if pos.size else 1.0
+    style = {"color": "tab:orange", "lw": 1.0, "ls": "--", "zorder": 2}
+    for e in predicted:
+        loc = e["location"]
+        if e["kind"] in ("ring", "limit_cycle", "sphere") and loc == 0.0:
+            e = {"kind": "origin", "location": (0.0, 0.0, 0.0)}  # a ring of radius 0
+            loc = e["location"]
+        if e["kind"] in ("ring", "limit_cycle", "sphere"):
+            xy = (loc * np.cos(a), loc * np.sin(a))
+        elif e["kind"] in ("point", "origin"):
+            q = np.asarray(loc, dtype=float) if np.ndim(loc) else np.zeros(3)
+            q = np.pad(q, (0, 3 - q.size))
+            ax.plot(*(q[:2] if flat else q), "x", color="tab:orange", ms=8, zorder=4)
+            continue
+        elif e["kind"] == "line":  # along x at (y, z)
+            xy = (np.array([-span, span]), np.full(2, loc[0]))
+            if not flat:
+                ax.plot(*xy, np.full(2, loc[1]), **style)
+                continue
+        else:
+            continue
+        ax.plot(*xy, **style) if flat else ax.plot(*xy, np.zeros_like(xy[0]), **style)
+
+
+def _series(result: RunResult):
+    """(t [s], min separation [m], max command) at every control tick, or the samples."""
+    tr = result.trace
+    if tr.t:
+        return np.asarray(tr.t), np.asarray(tr.min_separation), np.asarray(tr.max_command)
+    t = np.asarray(result.t)
+    sep = np.array([_min_sep(p) for p in result.positions])
+    cmd = np.array([np.sqrt((u * u).sum(1)).max() if u.shape[1] == 3 else u[:, 0].max()
+                    for u in result.commands])
+    return t, sep, cmd
+
+
+def _per_stage(ax, stages: list, key: str, colour: str, label: str, none: str) -> None:
+    """A stage's certificate as a dashed line over its stage, where it is finite and
+    positive (where it guarantees something); a legend note ``none`` if no stage's is."""
+    shown = False
+    for st in stages:
+        v = st.get(key)
+        if v is not None and math.isfinite(v) and v > 0:
+            ax.hlines(v, st["t0"], st["t1"], colors=colour, linestyles="--", lw=1,
+                      label=None if shown else label)
+            shown = True
+    if not shown:
+        ax.plot([], [], " ", label=f"{label}: {none}")
+
+
+def _separation(ax, result: RunResult) -> None:
+    t, sep, _ = _series(result)
+    sep = np.where(np.isfinite(sep), sep, np.nan)
+    low = float(np.nanmin(sep)) if np.isfinite(sep).any() else math.nan
+    ax.plot(t, sep, color="tab:green", lw=1, label=f"min separation (lowest {low:.3g} m)")
+    d = result.scenario["safety"]["d_collision"]
+    if d > 0:
+        ax.axhline(d, color="tab:red", ls="-", lw=1, label=f"safety distance d_collision "
+                   f"= {d:g} m")
+    _per_stage(ax, result.stages, "x_min", "tab:olive", "X_min (Eq. 5.13/5.26)",
+               "assures nothing in this run (negative or not defined)")
+    if np.isfinite(sep).any() and np.nanmax(sep) > 30 * max(low, 1e-9):
+        ax.set_yscale("log")
+    ax.set_ylabel("separation [m]")
+    ax.legend(loc="best", fontsize=7)
+
+
+def _command(ax, result: RunResult) -> None:
+    t, _, cmd = _series(result)
+    force = result.commands[-1].shape[1] == 3
+    unit = "N" if force else "m/s"
+    ax.plot(t, cmd, color="tab:red", lw=1, label="max |u|" if force else "max V_d")
+    _per_stage(ax, result.stages, "force_bound", "tab:purple",
+               "bound (Eq. 5.16)" if force else "bound (Eq. 5.16 for V_d)",
+               "none finite (an unbounded potential)")
+    u_max = result.scenario["actuator"]["u_max"]
+    if math.isfinite(u_max):
+        ax.axhline(u_max, color="black", lw=1, label=f"actuator limit u_max = {u_max:g} {unit}")
+    else:
+        ax.set_title("no actuator limit (u_max = inf)", fontsize=8, loc="right")
+    if cmd.size and cmd.max() > 50 * max(cmd[cmd > 0].min() if (cmd > 0).any() else 1, 1e-12):
+        ax.set_yscale("log")
+        top = max(cmd.max(), u_max if math.isfinite(u_max) else 0.0)
+        ax.set_ylim(top=3.0 * top)  # the limit's line and the saturated command in sight
+    ax.set_ylabel(f"command [{unit}]")
+    ax.legend(loc="best", fontsize=7)
+
+
+def _energy(ax, result: RunResult) -> None:
+    tr = result.trace
+    if tr.energy:
+        t, e = np.asarray(tr.energy_t), np.asarray(tr.energy)
+        cut = np.searchsorted(t, [st["t0"] for st in result.stages[1:]])  # a new law, a new E
+        ax.plot(np.insert(t, cut, np.nan), np.insert(e, cut, np.nan), lw=1,
+                color="tab:brown", label="E (Eq. 3.52), per stage")
+        ax.legend(loc="best", fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "E(t): the thesis claims no decrease for these laws (or no trace: "
+                "a record)", ha="center", va="center", transform=ax.transAxes, fontsize=8)
+    ax.set_ylabel("energy E [J]")
+
+
 def _plot_swarm(result: RunResult, path: str) -> None:
     import matplotlib.pyplot as plt
 
-    sc = result.scenario
-    pos = result.positions[-1]
-    fig = plt.figure(figsize=(13, 6.5))
-    flat = float(np.ptp(pos[:, 2])) < 1e-3 * max(1.0, float(np.ptp(pos[:, :2])))
-    if flat:
-        ax = fig.add_subplot(1, 2, 1)
-        ax.scatter(pos[:, 0], pos[:, 1], s=18, c="tab:blue", zorder=3)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-    else:
-        ax = fig.add_subplot(1, 2, 1, projection="3d")
-        ax.scatter(pos[:, 0], pos[:, 1], pos[:, 2], s=14, c="tab:blue")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_zlabel("z [m]")
-    last = result.stages[-1]
-    centre = np.asarray(last["steering"].get("centre", (0, 0, 0)), dtype=float)
-    if flat and last["pattern"]:
-        a = np.linspace(0, 2 * math.pi, 200)
-        for p in last["pattern"]["predicted"]:
-            if p["kind"] in ("ring", "limit_cycle", "sphere") and not (
-                last["steering"].get("phi_deg") or last["steering"].get("theta_deg")):
-                R = p["location"]
-                ax.plot(centre[0] + R * np.cos(a), centre[1] + R * np.sin(a), "--",
-                        color="tab:orange", lw=1, zorder=2)
-    ax.set_title(f"{sc.name}: t = {result.t[-1]:g} s, {pos.shape[0]} agents")
-
-    t = np.asarray(result.t)
-    radius = [np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1]) for p in result.positions]
-    sep = []
-    for p in result.positions:
-        if p.shape[0] > 1:
-            d = np.linalg.norm(p[:, None] - p[None], axis=-1)
-            np.fill_diagonal(d, np.inf)
-            sep.append(d.min())
-        else:
-            sep.append(np.nan)
-    force = [np.sqrt((u * u).sum(1)).max() if u.shape[1] == 3 else u[:, 0].max()
-             for u in result.commands]
-    axes = [fig.add_subplot(3, 2, k) for k in (2, 4, 6)]
-    axes[0].plot(t, [r.mean() for r in radius], color="tab:blue", label="mean radius")
-    axes[0].fill_between(t, [r.min() for r in radius], [r.max() for r in radius],
-                         color="tab:blue", alpha=0.2, label="min-max")
-    axes[0].set_ylabel("radius [m]")
-    axes[0].legend(loc="best", fontsize=8)
-    axes[1].plot(t, sep, color="tab:green", label="min separation")
-    axes[1].set_ylabel("separation [m]")
-    axes[2].plot(t, force, color="tab:red", label="max |u|")
-    axes[2].set_yscale("log" if max(force) > 50 * max(min(force), 1e-12) else "linear")
-    axes[2].set_ylabel("command")
-    axes[2].set_xlabel("t [s]")
-    labelled = set()
-    for s in result.stages:
-        for a_ in axes:
-            a_.axvline(s["t0"], color="grey", lw=0.6, ls=":")
-        for key, ax_, colour, label in (("x_min", axes[1], "tab:green", "X_min (5.13/5.26)"),
-                                        ("x_min_head_on", axes[1], "tab:olive",
-                                         "X_min head-on"),
-                                        ("force_bound", axes[2], "tab:red", "bound (5.16)")):
-            v = s.get(key)
-            if v is not None and math.isfinite(v) and v > 0:
-                ax_.hlines(v, s["t0"], s["t1"], colors=colour, linestyles="--", lw=1,
-                           label=None if label in labelled else label)
-                labelled.add(label)
-    axes[1].legend(loc="best", fontsize=8)
-    axes[2].legend(loc="best", fontsize=8)
-    fig.suptitle(sc[""]["title"] or sc.name)
-    fig.tight_layout()
+    fig = swarm_figure(result)
     fig.savefig(path, dpi=110)
     plt.close(fig)

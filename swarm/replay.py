@@ -112,6 +112,10 @@ def replay_to(view, rec: Record) -> None:
 
 def replay_main(path: str, as_json: bool, plot: str | None, sinks: Sinks | None = None
                 ) -> int:
+    if plot:
+        from swarm.plot import check_plot_path
+
+        check_plot_path(plot)
     rec = read_record(path)
     if rec.header is None:
         raise RecordError(rec.stopped or f"{path}: no header frame")
@@ -131,7 +135,7 @@ def replay_main(path: str, as_json: bool, plot: str | None, sinks: Sinks | None 
             from swarm.plot import plot_run
 
             plot_run(record_result(rec), plot)
-            print(f"swarm replay: {plot}", file=sys.stderr)
+            print(f"swarm replay: wrote {plot}", file=sys.stderr)
     except _FOREIGN as exc:
         raise RecordError(f"{path}: a frame's contents cannot be drawn "
                           f"({type(exc).__name__}: {str(exc)[:200]})") from None

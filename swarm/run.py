@@ -69,8 +69,16 @@ from world.core.neighbours import closest_pair, neighbours_within
 
 Array = NDArray[np.float64]
 
-__all__ = ["RunResult", "Runtime", "ScenarioError", "build_plan", "json_finite",
-           "pattern_metrics", "run_scenario"]
+__all__ = [
+    "RunResult",
+    "Runtime",
+    "ScenarioError",
+    "Trace",
+    "build_plan",
+    "json_finite",
+    "pattern_metrics",
+    "run_scenario",
+]
 
 
 # --------------------------------------------------------------------------------------
@@ -148,8 +156,24 @@ class _StageAcc:
 
 
 @dataclass
+class Trace:
+    """What the run's monitor measured at every control tick: the very values the stage
+    metrics are the extremes of (a plot of ``min_separation`` bottoms at the reported
+    minimum), E(t) (Eq. 3.52) where the thesis claims it does not rise, and each stage's
+    final positions in its pattern's frame (the frame its equilibria are given in)."""
+
+    t: list[float] = field(default_factory=list)  # [s]
+    min_separation: list[float] = field(default_factory=list)  # [m] (inf: one agent)
+    max_command: list[float] = field(default_factory=list)  # [N] |u| (speed-heading: V_d [m/s])
+    energy_t: list[float] = field(default_factory=list)  # [s]
+    energy: list[float] = field(default_factory=list)  # [J]
+    ends: list[Array] = field(default_factory=list)  # per stage, (N, 3) [m, pattern frame]
+
+
+@dataclass
 class RunResult:
-    """A finished run: samples (ragged when the swarm changes size) and the stage metrics."""
+    """A finished run: samples (ragged when the swarm changes size), the stage metrics and
+    the monitor's per-tick :class:`Trace` (empty for a run read back from a record)."""
 
     scenario: Scenario
     t: list[float]
@@ -163,6 +187,7 @@ class RunResult:
     model_name: str
     final_velocities: Array
     states: list[Array] = field(default_factory=list)  # the full state at each sample
+    trace: Trace = field(default_factory=Trace)
 
     def metrics(self) -> dict[str, Any]:
         """Whole-run metrics: the worst of the stages."""
@@ -330,6 +355,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
     id_s: list[NDArray[np.int64]] = []
     u_s: list[Array] = []
     stage_out: list[dict] = []
+    trace = Trace()
 
     if runtime is not None:
         runtime.start(x, ids, plan)
@@ -354,10 +380,9 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                     ticks=ticks, every=every):
             pos = model.positions(xs)
             vel = model.velocity(xs, u)
-            if u.shape[1] == 3:
-                acc.max_force = max(acc.max_force, float(np.sqrt((u * u).sum(1)).max()))
-            else:  # speed/heading: the commanded speed V_d
-                acc.max_force = max(acc.max_force, float(u[:, 0].max()))
+            # speed/heading: the commanded speed V_d
+            force = float(np.sqrt((u * u).sum(1)).max() if u.shape[1] == 3 else u[:, 0].max())
+            acc.max_force = max(acc.max_force, force)
             acc.max_speed = max(acc.max_speed, float(np.sqrt((vel * vel).sum(1)).max()))
             sep, close = math.inf, []
             if pos.shape[0] > 1:
@@ -370,6 +395,9 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                         close = [(int(ids_now[i]), int(ids_now[j]))
                                  for i in range(pos.shape[0]) for j in nb.of(i) if i < j]
                         acc.collided.update(close)
+            trace.t.append(t)
+            trace.min_separation.append(sep)
+            trace.max_command.append(force)
             if runtime is not None:
                 runtime.observe(t, xs, u, live["ids"], sep, close)
             if telemetry is not None:
@@ -377,6 +405,8 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                 telemetry.tick(t, live["ids"], pos, vel, u, sep, states)
             if claim and (integ["method"] == "dopri5" or ticks[0] % every == 0):
                 acc.energies[-1].append(energy(t, pos, vel, m, law.steering, law.pair))
+                trace.energy_t.append(t)
+                trace.energy.append(acc.energies[-1][-1])
                 if telemetry is not None:
                     telemetry.scalar(t, "metrics/energy", acc.energies[-1][-1])
             ticks[0] += 1
@@ -439,18 +469,20 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
         if change is not None:  # the stage ends here; the order's stage takes the rest
             ended = replace(stage, t1=t)
             stage_out.append(_stage_metrics(sc, ended, law, model.name, pos_end, vel_end, acc))
+            trace.ends.append(_pattern_frame(ended, law, model.name, pos_end)[1])
             if telemetry is not None:
                 telemetry.stage(json_finite(stage_out[-1]))
             queue = _insert_stage(sc, model, Stage(-1, t, stage.t1, change[0], change[1]),
                                   queue)
             continue
         stage_out.append(_stage_metrics(sc, stage, law, model.name, pos_end, vel_end, acc))
+        trace.ends.append(_pattern_frame(stage, law, model.name, pos_end)[1])
         if telemetry is not None:
             telemetry.stage(json_finite(stage_out[-1]))
 
     vel_final = model.velocity(x, u_prev)
     return RunResult(sc, t_s, pos_s, id_s, u_s, x, ids, stage_out, events, model.name,
-                     np.asarray(vel_final), x_s)
+                     np.asarray(vel_final), x_s, trace)
 
 
 def _insert_stage(sc: Scenario, model: Model, stage: Stage,
@@ -524,6 +556,20 @@ def _apply_fault(sc, fi, f, x, ids, u_prev, next_id, model, rng, distributed=Fal
     return x[keep], ids[keep], u_prev[keep], next_id, ev
 
 
+def _shifted(stage: Stage, model_name: str, pos: Array) -> Array:
+    """Positions (N, 3) [m] at the stage's end, less the drift of a speed/heading swarm's
+    pattern (it travels at u_c along x: Eqs. 5.18-5.19)."""
+    u_c = (stage.tables["dynamics"].get("u_c", 0.0) if model_name in SPEED_HEADING_MODELS
+           else 0.0)
+    return pos - np.array([u_c * stage.t1, 0.0, 0.0])
+
+
+def _pattern_frame(stage: Stage, law, model_name: str, pos: Array) -> tuple[Any, Array]:
+    """The steering's untransformed term and the stage's final positions (N, 3) in its
+    frame [m] (centre at the origin, rotation undone): where its equilibria lie."""
+    return _local(pattern_term(law.steering), _shifted(stage, model_name, pos))
+
+
 def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Array,
                    acc: _StageAcc) -> dict[str, Any]:
     pair = law.pair
@@ -553,9 +599,7 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     else:  # a velocity command [m/s]: no damping term, the drift u_c, capped by V_max
         fb_total = min(fb.steering + fb.repulsion + abs(u_c), sc["dynamics"]["V_max"])
     x_static = x_min_static(pair.Cr, pair.Lr, fb.steering) if pair.Cr > 0 else None
-    term = pattern_term(law.steering)
-    # a speed/heading swarm's pattern travels at u_c along x (Eqs. 5.18-5.19)
-    shifted = pos - np.array([u_c * stage.t1, 0.0, 0.0])
+    term, shifted = pattern_term(law.steering), _shifted(stage, model_name, pos)
     segments = [np.asarray(e) for e in acc.energies if len(e) > 1]
     E = np.concatenate(segments) if segments else np.zeros(0)
     nonincreasing = None

@@ -6,12 +6,17 @@ is one line naming the file, the line and the key, with a non-zero exit and no r
 """
 
 import json
+import math
 import shutil
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+
+import scenarios
+from swarm.run import run_scenario
+from swarm_protocol.scenario import load_scenario
 
 
 def swarm(*args, timeout=600, cwd=None):
@@ -95,12 +100,50 @@ def test_plot_and_out(tmp_path):
     proc = swarm("sim", "fig5_14_failure", "--plot", str(png), "--out", str(out),
                  "--set", "t_end=80.0")
     assert proc.returncode == 0, proc.stderr
+    assert f"swarm sim: wrote {png}" in proc.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
     data = np.load(out / "trajectory.npz")
     assert data["positions"].shape[1:] == (30, 3)
     assert np.isnan(data["positions"][-1]).sum() == 10 * 3  # ten agents failed at 60 s
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["n"] == 20 and metrics["events"][0]["event"] == "remove"
+
+
+@pytest.mark.parametrize("name", ["fig4_32_pitchfork", "demo"])
+def test_the_figure_has_a_panel_per_stage_and_plots_the_reported_minimum(name):
+    """Fig. 4.32's reconfiguration (and the demo's four patterns): one panel per stage,
+    each with the predicted equilibria drawn; the separation series bottoms exactly at
+    the summary's minimum separation (the same samples); every axis has a unit; the
+    actuator limit is drawn where there is one, the force bound noted where none is
+    finite."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from swarm.plot import swarm_figure
+
+    result = run_scenario(load_scenario(scenarios.folder() / f"{name}.toml",
+                                        ["agents.n=12"]))
+    fig = swarm_figure(result)
+    panels = [ax for ax in fig.axes if ax.get_label().startswith("stage ")]
+    assert [ax.get_label() for ax in panels] == [f"stage {k}"
+                                                 for k in range(len(result.stages))]
+    assert len(panels) == len(result.stages) >= 3
+    for ax in panels:  # the predicted equilibria: dashed orange circles, or a cross
+        assert any(line.get_color() == "tab:orange" for line in ax.get_lines())
+    sep_ax = next(ax for ax in fig.axes if ax.get_ylabel() == "separation [m]")
+    sep = sep_ax.get_lines()[0].get_ydata()
+    assert np.nanmin(sep) == result.metrics()["min_separation"]
+    for ax in fig.axes:
+        if ax.get_label() != "final":
+            assert "[" in ax.get_ylabel(), ax.get_label()
+    cmd_ax = next(ax for ax in fig.axes if ax.get_ylabel().startswith("command ["))
+    labels = cmd_ax.get_legend_handles_labels()[1]
+    u_max = result.scenario["actuator"]["u_max"]
+    assert any(lab.startswith("actuator limit") for lab in labels) == math.isfinite(u_max)
+    assert any(lab.startswith("bound (Eq. 5.16): none finite") for lab in labels)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
 
 
 # ------------------------------------------------------------------------------ bad input
@@ -251,6 +294,7 @@ def test_plot_for_orbits_and_uavs(tmp_path, scenario, extra):
     png = tmp_path / f"{scenario}.png"
     proc = swarm("sim", scenario, "--plot", str(png), "--quiet", *extra)
     assert proc.returncode == 0, proc.stderr
+    assert f"swarm sim: wrote {png}" in proc.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
 
 
