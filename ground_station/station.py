@@ -229,6 +229,10 @@ class Station:
         """The swarm as the bus tells it, into the rerun view (the drain thread only)."""
         v = self.view
         if isinstance(msg, Status) and msg.formation != self._law_shown:
+            if self._law_shown is None:  # the first status: the vehicle and its limits
+                ctx = msg.context
+                v.setup(msg.model, float(ctx.get("actuator", {}).get("u_max", math.inf)),
+                        float(ctx.get("safety", {}).get("d_collision", 0.0)), link=True)
             self._law_shown = msg.formation
             v.law(msg.t, msg.tables)
         elif isinstance(msg, Telemetry):

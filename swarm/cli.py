@@ -69,16 +69,17 @@ def _sim_main(args: argparse.Namespace) -> int:
     if sinks.active:
         from swarm.viewer import SwarmView
 
-        view = SwarmView(sinks, sc.name)
+        view = SwarmView.of(sinks, sc.name, sc, link=False)
     wall0 = time.perf_counter()
     try:
         result = run_scenario(sc, progress=progress, telemetry=view)
-    finally:
+    except BaseException:
         if view is not None:
             view.close()
-    if view is not None:
-        view.serve_until_interrupted()
+        raise
     wall = time.perf_counter() - wall0
+    if view is not None:
+        view.close(serving=True)  # the recording complete; a web viewer keeps showing it
     if progress is not None:
         progress.done()
     if args.plot:
@@ -89,9 +90,11 @@ def _sim_main(args: argparse.Namespace) -> int:
     if args.out:
         save_run(result, args.out)
     if args.json:
-        print(json.dumps(result.to_json()))
+        print(json.dumps(result.to_json()), flush=True)
     else:
-        print(human_summary(result, wall))
+        print(human_summary(result, wall), flush=True)
+    if view is not None:
+        view.serve_until_interrupted("swarm sim")
     return 0
 
 
@@ -590,40 +593,57 @@ def _up_main(args: argparse.Namespace) -> int:
     sinks, where = launch_sinks(sinks_from_args(args), not console,
                                 str(run_dir / "telemetry.rrd") if args.record else None,
                                 dict(os.environ), why)
-    cfg = Launch(sc, args.scenario, overrides, run_dir, connect=args.connect,
-                 swarm=args.swarm, clock=args.clock, speed=args.speed,
-                 router=not args.no_router, mission=args.mission, paused=args.paused,
-                 mavlink=_up_mavlink(args.mavlink, sc), mavlink_key=args.mavlink_key,
-                 sinks=sinks, console=console, auth=not args.no_auth, tls=args.tls,
-                 mtls=args.mtls, credentials=Path(args.credentials) if args.credentials
-                 else None, rt_priority=args.rt_priority)
     key_file(args.mavlink_key)  # a bad key file stops here
-    clock = args.clock or sc["runtime"]["clock"]
-    print(f"swarm up: {sc.name} ({sc['']['title']}), {sc['agents']['n']} agents, {clock}; logs in "
-          f"{run_dir}", file=sys.stderr)
-    print(f"swarm up: {where}" + ("" if console else f"; no console ({why})"),
-          file=sys.stderr)
-    creds = Path(args.credentials) if args.credentials else run_dir / "credentials"
-    gs = f"swarm gs --connect {args.connect}" + (
-        "" if args.no_auth else f" --auth {creds / 'gs'}")
-    print(f"swarm up: {'no access control' if args.no_auth else 'access control on'}; "
-          f"another ground station: {gs}", file=sys.stderr)
-    wall0 = time.perf_counter()
-    for sig in (signal.SIGHUP, signal.SIGTERM):  # the terminal closed, or a kill: as Ctrl-C,
-        signal.signal(sig, _interrupt)  # so that every process started is stopped
-    try:
-        out = up(cfg)
-    except Stopped as stop:
-        at = f" at t = {stop.t:g} s" if stop.t is not None else ""
-        print(f"swarm up: stopped from the console{at}; logs in {run_dir}", file=sys.stderr)
-        return stop.code
-    if args.json:
-        print(json.dumps(out))
-    else:
-        from swarm.report import up_summary
+    web = None
+    if sinks.web:  # the launcher serves the web viewer: it outlives the run's recording
+        import dataclasses
 
-        print(up_summary(out, time.perf_counter() - wall0, sc["dynamics"]["model"]))
-    return 0
+        from swarm.viewer import WebServer
+
+        web = WebServer(sinks.bind, sinks.web)
+        sinks = dataclasses.replace(sinks, web=None, connect=web.proxy)
+    try:
+        cfg = Launch(sc, args.scenario, overrides, run_dir, connect=args.connect,
+                     swarm=args.swarm, clock=args.clock, speed=args.speed,
+                     router=not args.no_router, mission=args.mission, paused=args.paused,
+                     mavlink=_up_mavlink(args.mavlink, sc), mavlink_key=args.mavlink_key,
+                     sinks=sinks, console=console, auth=not args.no_auth, tls=args.tls,
+                     mtls=args.mtls, credentials=Path(args.credentials) if args.credentials
+                     else None, rt_priority=args.rt_priority)
+        clock = args.clock or sc["runtime"]["clock"]
+        print(f"swarm up: {sc.name} ({sc['']['title']}), {sc['agents']['n']} agents, "
+              f"{clock}; logs in {run_dir}", file=sys.stderr)
+        print(f"swarm up: {where}" + ("" if console else f"; no console ({why})"),
+              file=sys.stderr)
+        if web is not None:
+            print(f"swarm up: rerun web viewer: {web.page}", file=sys.stderr, flush=True)
+        creds = Path(args.credentials) if args.credentials else run_dir / "credentials"
+        gs = f"swarm gs --connect {args.connect}" + (
+            "" if args.no_auth else f" --auth {creds / 'gs'}")
+        print(f"swarm up: {'no access control' if args.no_auth else 'access control on'}; "
+              f"another ground station: {gs}", file=sys.stderr)
+        wall0 = time.perf_counter()
+        for sig in (signal.SIGHUP, signal.SIGTERM):  # the terminal closed, or a kill: as Ctrl-C,
+            signal.signal(sig, _interrupt)  # so that every process started is stopped
+        try:
+            out = up(cfg)
+        except Stopped as stop:
+            at = f" at t = {stop.t:g} s" if stop.t is not None else ""
+            print(f"swarm up: stopped from the console{at}; logs in {run_dir}", file=sys.stderr)
+            return stop.code
+        if args.json:
+            print(json.dumps(out))
+        else:
+            from swarm.report import up_summary
+
+            print(up_summary(out, time.perf_counter() - wall0, sc["dynamics"]["model"]),
+                  flush=True)
+        if web is not None and console:  # the run is over: its recording stays on screen
+            web.serve_until_interrupted("swarm up")
+        return 0
+    finally:
+        if web is not None:
+            web.stop()
 
 
 def _interrupt(*_: object) -> None:

@@ -125,12 +125,15 @@ def replay_main(path: str, as_json: bool, plot: str | None, sinks: Sinks | None 
         if sinks is not None and sinks.active:
             from swarm.viewer import SwarmView
 
-            view = SwarmView(sinks, f"{rec.header['scenario']} (replay)")
+            view = SwarmView.of(sinks, f"{rec.header['scenario']} (replay)", _scenario(rec),
+                               link=False)
             try:
                 replay_to(view, rec)
-            finally:
+            except BaseException:
                 view.close()
-            view.serve_until_interrupted()
+                raise
+            view.close(serving=True)
+            view.serve_until_interrupted("swarm replay")
         if plot:
             from swarm.plot import plot_run
 

@@ -282,8 +282,6 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
             for i in range(n):
                 start_agent(i)
             console = None
-            if cfg.sinks is not None and cfg.sinks.web:
-                _say_web_url(cfg.run_dir, world)
             start = _StartUp(n)
             _say(f"started the world and {n} agent processes; waiting for the world (it "
                  "loads its compiled kernels: seconds, more on a first launch)")
@@ -376,18 +374,6 @@ class _StartUp:
             self.ready, self.said = ready, now
             _say(f"{ready} of {self.n} agents ready")
         return False
-
-
-def _say_web_url(run_dir: Path, world: subprocess.Popen, wait: float = 20.0) -> None:
-    """The world serves the web viewer: print its address here (it logs it at start)."""
-    deadline = time.monotonic() + wait
-    while time.monotonic() < deadline and world.poll() is None:
-        with contextlib.suppress(OSError):
-            for line in (run_dir / "world.log").read_text(errors="replace").splitlines():
-                if line.startswith("rerun web viewer: "):
-                    _say(line)
-                    return
-        time.sleep(0.1)
 
 
 def station_auth(run_dir: Path) -> Any:

@@ -10,19 +10,25 @@ One recording per run, one timeline, ``sim`` (sim time [s]). Entities:
   ``swarm/pattern``: the predicted equilibria drawn as a guide (rings, spheres, points,
   lines: :func:`agent.core.guarantees.equilibria`);
   ``swarm/obstacles``: Gaussian obstacles (Points3D, radius L_ob).
-* ``metrics/min_separation`` with ``metrics/x_min`` (Eqs. 5.13 / 5.26, per stage),
-  ``metrics/max_command`` with ``metrics/force_bound`` (Eq. 5.16, per stage),
-  ``metrics/energy`` (Eq. 3.52, where the run samples it), ``metrics/pattern_error``
-  (per stage), ``link/loss`` and ``link/loop_ms`` (distributed runs): Scalars.
-* ``events``: TextLog (commands, acknowledgements, refusals, joins, failures,
-  collisions).
+* Scalars, each with its colour and legend name (SERIES): ``metrics/min_separation``
+  [m] with ``metrics/d_collision`` (the safety distance) and ``metrics/x_min/stage_K``
+  (Eqs. 5.13 / 5.26, one series per stage, drawn only where positive);
+  ``metrics/max_command`` [N or m/s] with ``metrics/force_bound/stage_K`` (Eq. 5.16,
+  only where finite) and ``metrics/u_max`` (the actuator limit); ``metrics/energy`` [J]
+  (Eq. 3.52, where the run samples it); ``metrics/pattern_error`` [m] (a point at each
+  stage's end); ``link/loss`` and ``link/loop_ms`` (distributed runs).
+* ``events``: TextLog, each line led by its sim time (commands, acknowledgements,
+  refusals, joins, failures, collisions; and the view's notes: a certificate that
+  assures nothing in a stage, no actuator limit).
 
 The swarm is sampled every ``every`` sim seconds (0.1 s: 10 Hz), the separation and the
 command as their worst since the last sample; the flight record keeps every tick.
 
-A blueprint lays out the 3D view, the time series and the log. Sinks
-(:class:`swarm.sinks.Sinks`): spawn a viewer, connect to a running one (gRPC URL), save an
-``.rrd`` file, serve the web viewer; several at once.
+A blueprint lays out the 3D view, the time series (each with its unit, all over the
+same time range) and the log. Sinks (:class:`swarm.sinks.Sinks`): spawn a viewer, connect
+to a running one (gRPC URL), save an ``.rrd`` file, serve the web viewer
+(:class:`WebServer`, which outlives the recording's clean end so a finished run stays on
+screen); several at once.
 """
 
 from __future__ import annotations
@@ -43,7 +49,7 @@ import rerun.blueprint as rrb
 import rerun_cli
 from numpy.typing import NDArray
 
-from agent.core.build import build_steering, pattern_term
+from agent.core.build import SPEED_HEADING_MODELS, build_steering, pattern_term
 from agent.core.guarantees import equilibria
 from agent.core.steering import dcm
 from swarm.sinks import LOOPBACK, Sinks
@@ -65,19 +71,61 @@ SERVER_MEMORY = "1GiB"  # the web viewer's server keeps this much for late viewe
 _OK = np.array(STATE_COLOURS["ok"], dtype=np.uint8)
 
 
-def _blueprint() -> rrb.Blueprint:
+#: every time series shows the same range: from t = 0 to the time cursor
+_LINKED = rrb.TimeAxis(view_range=rr.TimeRange(
+    start=rr.TimeRangeBoundary.absolute(seconds=0.0),
+    end=rr.TimeRangeBoundary.cursor_relative(seconds=0.0)))
+
+#: (colour, legend name) of each series; a stage's certificate is one series per stage
+#: (metrics/x_min/stage_K), so no line joins one stage's value to the next's
+SERIES = {
+    "metrics/min_separation": ((46, 160, 67), "min separation"),
+    "metrics/d_collision": ((214, 39, 40), "safety distance d_collision"),
+    "metrics/x_min": ((188, 189, 34), "X_min (Eq. 5.13/5.26)"),
+    "metrics/max_command": ((214, 39, 40), "max |u|"),
+    "metrics/force_bound": ((148, 103, 189), "force bound (Eq. 5.16)"),
+    "metrics/u_max": ((20, 20, 20), "actuator limit u_max"),
+    "metrics/energy": ((140, 86, 75), "E (Eq. 3.52)"),
+    "metrics/pattern_error": ((31, 119, 180), "pattern error"),
+    "link/loop_ms": ((23, 190, 207), "control loop delay (median)"),
+    "link/loss": ((127, 127, 127), "sense messages lost (share)"),
+}
+
+
+def _blueprint(unit: str = "N or m/s", link: bool = True) -> rrb.Blueprint:
+    """The layout: the 3-D swarm; each time series with its unit on one shared time
+    axis (separation with the safety distance and X_min; the command with its bound and
+    the actuator limit; energy; pattern error; with ``link`` (a distributed run) the
+    link's delay and loss apart); the events, each line led by its sim time. ``unit``:
+    the command's ([N] for a force, [m/s] for a speed/heading vehicle's V_d)."""
+    def series(name: str, *contents: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(name=name, contents=list(contents), axis_x=_LINKED)
+
+    log_columns = rrb.TextLogColumns(
+        timeline_columns=[rrb.encodings.TimelineColumn("sim", visible=False),  # in the text
+                          rrb.encodings.TimelineColumn("log_time", visible=False),
+                          rrb.encodings.TimelineColumn("log_tick", visible=False)],
+        text_log_columns=[rrb.encodings.TextLogColumn("LogLevel"),
+                          rrb.encodings.TextLogColumn("Body"),
+                          rrb.encodings.TextLogColumn("EntityPath", visible=False)])
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(name="swarm", origin="swarm"),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="separation [m]", contents=[
-                    "metrics/min_separation", "metrics/x_min"]),
-                rrb.TimeSeriesView(name="command and its bound", contents=[
-                    "metrics/max_command", "metrics/force_bound"]),
-                rrb.TimeSeriesView(name="energy E(t), pattern error", contents=[
-                    "metrics/energy", "metrics/pattern_error"]),
-                rrb.TimeSeriesView(name="link", origin="link"),
-                rrb.TextLogView(name="events", origin="events"),
+                rrb.Spatial3DView(name="swarm [m]", origin="swarm"),
+                rrb.TextLogView(name="events", origin="events",
+                                columns=log_columns),
+                row_shares=[3, 1],
+            ),
+            rrb.Vertical(
+                series("separation [m]", "metrics/min_separation", "metrics/d_collision",
+                       "metrics/x_min/**"),
+                series(f"command [{unit}]", "metrics/max_command", "metrics/force_bound/**",
+                       "metrics/u_max"),
+                series("energy E [J]", "metrics/energy"),
+                series("pattern error [m] (at each stage's end)", "metrics/pattern_error"),
+                *([rrb.Horizontal(series("link: control loop delay [ms]", "link/loop_ms"),
+                                  series("link: sense loss [share, 0-1]", "link/loss"))]
+                  if link else []),
             ),
             column_shares=[3, 2],
         ),
@@ -138,6 +186,46 @@ def _wait_listening(bind: str, port: int, proc: subprocess.Popen, timeout: float
         time.sleep(0.05)
 
 
+class WebServer:
+    """rerun's web viewer, served from a child process (it dies with this one, SIGKILL
+    included): the page on ``port``, the recording's gRPC proxy on a free port, both on
+    ``bind``. Recordings stream to :attr:`proxy`; the page at :attr:`page` shows them.
+    It outlives a recording's end (:meth:`SwarmView.close`), so a finished run stays on
+    screen, until :meth:`stop`."""
+
+    def __init__(self, bind: str, port: int):
+        self.bind = bind
+        grpc = _free_port(bind)
+        self.proc = _rerun(["--serve-web", "--bind", bind, "--port", str(grpc),
+                            "--web-viewer-port", str(port),
+                            "--server-memory-limit", SERVER_MEMORY], detach=False)
+        for p in (grpc, port):
+            _wait_listening(bind, p, self.proc)
+        self.proxy = _proxy(bind, grpc)
+        host = LOOPBACK if _is_any(bind) else bind
+        self.page = f"http://{host}:{port}/?url={quote(self.proxy, safe='')}"
+
+    def serve_until_interrupted(self, what: str) -> None:
+        """Keep serving (``what``: the program's name, for its line) until Ctrl-C."""
+        print(f"{what}: the rerun web viewer keeps the recording at {self.page} "
+              "(Ctrl-C to stop)", file=sys.stderr, flush=True)
+        try:
+            while self.proc.poll() is None:
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+        self.stop()
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
 class SwarmView:
     """One run in rerun (see the module docstring)."""
 
@@ -151,28 +239,28 @@ class SwarmView:
             out.append(rr.FileSink(sinks.rrd))
         if sinks.connect:
             out.append(rr.GrpcSink(sinks.connect))
-        self.server: subprocess.Popen | None = None  # the web viewer's server
+        self.server: WebServer | None = None  # the web viewer's, if this view serves it
         self.web_url = None
         if sinks.spawn:  # a native viewer on SPAWN_PORT (or the one already there)
             if not _listening(sinks.bind, SPAWN_PORT):
                 _rerun(["--bind", sinks.bind, "--port", str(SPAWN_PORT)], detach=True)
             out.append(rr.GrpcSink(_proxy(sinks.bind, SPAWN_PORT)))
         if sinks.web:
-            grpc = _free_port(sinks.bind)
-            self.server = _rerun(["--serve-web", "--bind", sinks.bind, "--port", str(grpc),
-                                  "--web-viewer-port", str(sinks.web),
-                                  "--server-memory-limit", SERVER_MEMORY], detach=False)
-            for port in (grpc, sinks.web):
-                _wait_listening(sinks.bind, port, self.server)
-            url = _proxy(sinks.bind, grpc)
-            out.append(rr.GrpcSink(url))
-            host = LOOPBACK if _is_any(sinks.bind) else sinks.bind
-            self.web_url = f"http://{host}:{sinks.web}/?url={quote(url, safe='')}"
+            self.server = WebServer(sinks.bind, sinks.web)
+            out.append(rr.GrpcSink(self.server.proxy))
+            self.web_url = self.server.page
             print(f"rerun web viewer: {self.web_url}"
                   f"{' (open to the network: ' + sinks.bind + ')' if sinks.open else ''}",
                   file=sys.stderr, flush=True)
         if out:
             self.rec.set_sinks(*out, default_blueprint=bp)
+        for path, (colour, label) in SERIES.items():
+            if path not in ("metrics/x_min", "metrics/force_bound", "metrics/pattern_error"):
+                self._style(path, colour, label)
+        colour, label = SERIES["metrics/pattern_error"]  # one value per stage: no line
+        self.rec.log("metrics/pattern_error", rr.SeriesPoints(
+            colors=[colour], names=[label], marker_sizes=[4.0]), static=True)
+        self.u_max, self.d_collision = math.inf, 0.0  # the constant lines (setup)
         self.buf: dict[str, list] = {k: [] for k in ("t", "pos", "vec", "col", "sep", "cmd")}
         self.trail: Array | None = None  # (TRAIL, N, 3) the last positions, by row
         self.trail_ids: NDArray[np.int64] | None = None
@@ -185,29 +273,54 @@ class SwarmView:
         self.every, self.next_log = every, -math.inf  # [s sim] the swarm's sample period
         self.sep_min, self.cmd_max = math.inf, 0.0  # over the ticks since the last sample
 
-    def serve_until_interrupted(self) -> None:
-        """A finished batch run served to the web viewer: keep serving until Ctrl-C."""
-        if self.web_url is None:
-            return
-        print(f"rerun web viewer: {self.web_url} (Ctrl-C to stop)", file=sys.stderr,
-              flush=True)
-        try:
-            while True:
-                time.sleep(1.0)
-        except KeyboardInterrupt:
-            pass
+    def serve_until_interrupted(self, what: str) -> None:
+        """A finished run served to the web viewer (if this view serves it): keep
+        serving until Ctrl-C, then stop."""
+        if self.server is not None:
+            self.server.serve_until_interrupted(what)
 
-    def close(self) -> None:
+    def close(self, serving: bool = False) -> None:
+        """End the recording: what is buffered sent, the stream flushed and closed (a
+        viewer sees a complete recording, not a broken connection). The web viewer's
+        server, if this view serves it, stops too unless ``serving`` (then
+        :meth:`serve_until_interrupted` or the server's :meth:`WebServer.stop`)."""
         self._flush()
         self.rec.flush()
         self.rec.disconnect()
-        if self.server is not None:  # the web viewer's server ends with the run
-            self.server.terminate()
-            try:
-                self.server.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.server.kill()
-                self.server.wait()
+        if self.server is not None and not serving:
+            self.server.stop()
+
+    @classmethod
+    def of(cls, sinks: Sinks, name: str, sc: Any, link: bool) -> SwarmView:
+        """A view of a run of scenario ``sc``, set up with its vehicle and limits
+        (``link``: a distributed run, whose link is shown)."""
+        view = cls(sinks, name)
+        view.setup(sc["dynamics"]["model"], sc["actuator"]["u_max"],
+                   sc["safety"]["d_collision"], link)
+        return view
+
+    def setup(self, model: str, u_max: float, d_collision: float, link: bool) -> None:
+        """The run's vehicle and limits, once known: the command's unit ([N], or [m/s]
+        for a speed/heading vehicle's V_d) in the layout, the actuator limit u_max and
+        the safety distance drawn as lines (where finite and positive), the link's plots
+        if ``link``."""
+        unit = "m/s" if model in SPEED_HEADING_MODELS else "N"
+        self.rec.send_blueprint(_blueprint(unit, link))
+        self.u_max, self.d_collision = u_max, d_collision
+        colour, label = SERIES["metrics/u_max"]
+        self._style("metrics/u_max", colour, f"{label} = {u_max:g} {unit}")
+        colour, label = SERIES["metrics/d_collision"]
+        self._style("metrics/d_collision", colour, f"{label} = {d_collision:g} m")
+        if not math.isfinite(u_max):
+            self.note(0.0, "no actuator limit (u_max = inf): no limit line on the command")
+
+    def _style(self, path: str, colour: tuple, label: str) -> None:
+        self.rec.log(path, rr.SeriesLines(colors=[colour], names=[label]), static=True)
+
+    def note(self, t: float, text: str) -> None:
+        """A line in the events log, from the view itself (what a plot does not show)."""
+        self._at(t)
+        self.rec.log("events", rr.TextLog(f"t = {t:.2f} s  note: {text}", level="INFO"))
 
     def _at(self, t: float) -> None:
         self.rec.set_time("sim", duration=float(t))
@@ -314,6 +427,11 @@ class SwarmView:
                     scalars=sep[ok]))
         rec.send_columns("metrics/max_command", indexes=[times],
                          columns=rr.Scalars.columns(scalars=np.asarray(b["cmd"])))
+        for path, v in (("metrics/u_max", self.u_max), ("metrics/d_collision",
+                                                        self.d_collision)):
+            if math.isfinite(v) and v > 0:  # a constant, at the same times
+                rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(
+                    scalars=np.full(len(b["t"]), v)))
         self.flushes += 1
         if self.flushes % TRAIL_FLUSHES == 1 or self.flush_ticks > FLUSH_TICKS:  # trails
             self._at(b["t"][-1])
@@ -330,13 +448,25 @@ class SwarmView:
             self.rec.log(name, rr.Scalars(float(value)))
 
     def stage(self, s: Mapping[str, Any]) -> None:
-        """A stage's certificates, drawn over [t0, t1]: X_min, the force bound, and its
+        """A stage's certificates, drawn over [t0, t1] where they guarantee something:
+        X_min (Eq. 5.13/5.26) where positive, the force bound (Eq. 5.16) where finite,
+        each stage its own series; otherwise a note in the events says why not. And its
         pattern error at t1."""
-        for name, key in (("metrics/x_min", "x_min"), ("metrics/force_bound", "force_bound")):
+        k = s.get("index", 0)
+        for name, key, what in (("metrics/x_min", "x_min", "X_min (Eq. 5.13/5.26)"),
+                                ("metrics/force_bound", "force_bound",
+                                 "the force bound (Eq. 5.16)")):
             v = s.get(key)
-            if v is not None and math.isfinite(v):
+            if v is not None and math.isfinite(v) and v > 0:
+                path = f"{name}/stage_{k}"
+                self._style(path, *SERIES[name])
                 for t in (s["t0"], s["t1"]):
-                    self.scalar(t, name, v)
+                    self.scalar(t, path, v)
+            else:
+                why = ("an unbounded potential" if key == "force_bound" else
+                       f"it is {v:.3g} m" if v is not None else "not defined here")
+                self.note(s["t0"], f"stage {k} (t = {s['t0']:g}-{s['t1']:g} s): {what} "
+                          f"assures nothing ({why}), not drawn")
         p = s.get("pattern") or {}
         self.scalar(s["t1"], "metrics/pattern_error", p.get("pattern_error"))
 
@@ -345,5 +475,5 @@ class SwarmView:
         self._at(t)
         level = "WARN" if kind in ("collision", "fail", "refusal", "bad_message",
                                    "formation_late") else "INFO"
-        self.rec.log("events", rr.TextLog(f"{kind}: {text}", level=level))
+        self.rec.log("events", rr.TextLog(f"t = {t:.2f} s  {kind}: {text}", level=level))
 

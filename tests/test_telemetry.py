@@ -4,6 +4,8 @@ distributed run, the batch simulator and a replay, read back with rerun's own re
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import socket
 import subprocess
 import sys
@@ -21,7 +23,7 @@ from tests.runtime_util import gs_auth, swarm_up
 
 SWARM = {"/swarm/agents", "/swarm/commands", "/swarm/trails", "/swarm/pattern",
          "/swarm/obstacles", "/metrics/min_separation", "/metrics/max_command",
-         "/metrics/x_min", "/metrics/energy", "/metrics/pattern_error"}
+         "/metrics/energy", "/metrics/pattern_error", "/metrics/u_max", "/metrics/d_collision"}
 
 
 def _samples(times, every: float = 0.1) -> int:
@@ -35,9 +37,11 @@ def _samples(times, every: float = 0.1) -> int:
 
 
 def _rows(path) -> Counter:
+    """Rows on the timeline per entity (static rows, a series' style, not counted)."""
     rows: Counter = Counter()
     for c in RrdReader(str(path)).stream().to_chunks():
-        rows[c.entity_path] += c.num_rows
+        if not c.is_static:
+            rows[c.entity_path] += c.num_rows
     return rows
 
 
@@ -46,15 +50,28 @@ def _swarm(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=300)
 
 
+def _notes(stages, u_max: float) -> int:
+    """The view's notes: a certificate that assures nothing in a stage (X_min not
+    positive, the force bound not finite), and no actuator limit."""
+    def assures(v):
+        return v is not None and math.isfinite(v) and v > 0
+
+    return sum((not assures(s["x_min"])) + (not assures(s["force_bound"])) for s in stages) \
+        + (not math.isfinite(u_max))
+
+
 def test_a_distributed_run_saved_with_rrd_has_every_tick_series_and_event(tmp_path):
-    """`swarm up --rrd` (real processes, lockstep, 20 Hz control): the world logs one row
-    per 10 Hz sample of the agents, their commands, the separation and the largest
-    command; a row of X_min at each end of each stage, the energy where the run samples
-    it, the link's loss and loop time every telemetry period, and every event as a text
-    log row; the flight record of the same run has every tick."""
+    """`swarm up --rrd` of the demo (real processes, lockstep, 20 Hz control): the world
+    logs one row per 10 Hz sample of the agents, their commands, the separation, the
+    largest command, and the actuator limit and safety distance beside them; a row of
+    X_min at each end of each stage where it is positive, in that stage's own series,
+    and a note in the events where it is not (or the force bound is not finite); the
+    energy where the run samples it, the link's loss and loop time every telemetry
+    period, and every event as a text log row; the flight record of the same run has
+    every tick."""
     rrd = tmp_path / "live.rrd"
-    got = swarm_up("fig4_32_pitchfork", ["agents.n=6", "control.dt=0.05"], tmp_path,
-                   sinks=Sinks(rrd=str(rrd)))
+    got = swarm_up("demo", ["agents.n=6", "control.dt=0.05", "runtime.clock=lockstep"],
+                   tmp_path, sinks=Sinks(rrd=str(rrd)))
     rows = _rows(rrd)
     assert SWARM | {"/events", "/link/loss", "/link/loop_ms"} <= set(rows)
     rec = read_record(tmp_path / "run" / "flight.rec")
@@ -63,12 +80,19 @@ def test_a_distributed_run_saved_with_rrd_has_every_tick_series_and_event(tmp_pa
     samples = _samples([k["t"] for k in rec.ticks])
     assert samples == (ticks + 1) // 2  # every other tick at 20 Hz
     for e in ("/swarm/agents", "/swarm/commands", "/metrics/min_separation",
-              "/metrics/max_command"):
+              "/metrics/max_command", "/metrics/u_max", "/metrics/d_collision"):
         assert rows[e] == samples, e
-    assert rows["/metrics/x_min"] == 2 * sum(1 for s in got["stages"] if s["x_min"])
+    # each stage's certificate its own series, only where it assures something
+    x_min = {e: n for e, n in rows.items() if e.startswith("/metrics/x_min/stage_")}
+    positive = [k for k, s in enumerate(got["stages"]) if (s["x_min"] or 0) > 0]
+    assert positive and set(x_min) == {f"/metrics/x_min/stage_{k}" for k in positive}
+    assert sum(x_min.values()) == 2 * len(positive)
     assert rows["/metrics/pattern_error"] == sum(1 for s in got["stages"] if s["pattern"])
     # every event the world saw: joins, and the formation changes the JSON leaves out
-    assert rows["/events"] == len(rec.events) > sum(1 for e in got["events"] if "text" in e)
+    notes = _notes(got["stages"], 5.0)
+    assert 0 < notes < 2 * len(got["stages"])
+    assert rows["/events"] - notes == len(rec.events) > sum(1 for e in got["events"]
+                                                             if "text" in e)
     assert rows["/swarm/pattern"] == len(got["stages"])  # one guide per stage's law
 
 
@@ -81,9 +105,9 @@ def test_the_batch_simulator_logs_the_same_way_and_replay_too(tmp_path):
                "--set", "faults[0].remove=2", "--rrd", str(rrd), "--json")
     assert r.returncode == 0, r.stderr
     rows = _rows(rrd)
-    assert SWARM - {"/metrics/x_min", "/metrics/energy"} <= set(rows)
+    assert SWARM - {"/metrics/energy", "/metrics/u_max"} <= set(rows)
     assert rows["/swarm/agents"] == rows["/metrics/min_separation"] > 600  # 70 s, 10 Hz
-    assert rows["/events"] == 1  # the failure at t = 60 s
+    assert rows["/events"] == 1 + _notes(json.loads(r.stdout)["stages"], math.inf)
     got = swarm_up("fig4_14_ring", ["agents.n=5", "t_end=3.0"], tmp_path)
     rec = tmp_path / "run" / "flight.rec"
     out = tmp_path / "replay.rrd"
@@ -93,7 +117,8 @@ def test_the_batch_simulator_logs_the_same_way_and_replay_too(tmp_path):
     recorded = read_record(rec)
     assert len(recorded.ticks) == got["runtime"]["ticks"] + 1
     assert rows["/swarm/agents"] == _samples([k["t"] for k in recorded.ticks])
-    assert rows["/events"] == len(recorded.events) >= 5  # the joins at least
+    assert len(recorded.events) >= 5  # the joins at least
+    assert rows["/events"] == len(recorded.events) + _notes(got["stages"], math.inf)
 
 
 @pytest.mark.parametrize("flags, word", [
@@ -222,3 +247,40 @@ def test_a_ground_station_shows_a_running_swarm_from_the_bus(tmp_path):
     assert rows["/swarm/pattern"] == 2  # r = 10, then r = 8
     assert rows["/events"] >= 2  # the order, its formation
     assert [s["steering"]["r"] for s in got["stages"]] == [10.0, 8.0]
+
+
+def test_swarm_up_keeps_serving_the_finished_recording_until_ctrl_c(tmp_path):
+    """`swarm up --rerun web=PORT` on a terminal: the launcher serves the web viewer, so
+    when the run ends (t_end) and the world has closed its recording, the page still
+    loads (a viewer keeps showing the complete recording, no broken connection) until
+    Ctrl-C, which stops it; exit 0. Checked against a launcher that stops the server
+    with the run (the page then refuses after the summary)."""
+    import os
+    import time
+    from urllib.request import urlopen
+
+    import pexpect
+
+    from swarm.up import free_endpoint
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        web = s.getsockname()[1]
+    child = pexpect.spawn(sys.executable, [
+        "-m", "swarm", "up", "fig4_14_ring", "--agents", "3", "--set", "t_end=3.0",
+        "--connect", free_endpoint(), "--run-dir", str(tmp_path / "run"),
+        "--rerun", f"web={web}"], encoding="utf-8", timeout=120, dimensions=(40, 160),
+        env={**os.environ, "PROMPT_TOOLKIT_NO_CPR": "1"})
+    try:
+        child.expect(f"rerun web viewer: http://127.0.0.1:{web}/")
+        child.expect("the rerun web viewer keeps the recording at ")
+        assert (tmp_path / "run" / "result.json").exists()  # the world is done
+        time.sleep(1.0)
+        with urlopen(f"http://127.0.0.1:{web}/", timeout=10) as r:
+            assert r.status == 200
+        child.sendintr()
+        child.expect(pexpect.EOF)
+    finally:
+        child.close()
+    assert child.exitstatus == 0
+    assert _listeners({web}) == {}

@@ -358,7 +358,7 @@ class World:
         if cfg.sinks is not None and cfg.sinks.active:
             from swarm.viewer import SwarmView  # rerun is loaded only when it is used
 
-            self.view = SwarmView(cfg.sinks, self.sc.name)
+            self.view = SwarmView.of(cfg.sinks, self.sc.name, self.sc, link=True)
         k = self.keys
         #: the UAVs' autopilots (MAVLink 2, DESIGN.md section 7); None for other models
         self.autopilots: Autopilots | None = None
