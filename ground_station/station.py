@@ -243,12 +243,17 @@ class Station:
             v.event(msg.t, msg.kind, msg.text)
 
     def wait_world(self, timeout: float = 30.0) -> Status:
-        """The world's status (StationError if none comes within timeout [s wall])."""
+        """The world's status once it runs (or holds, paused) with its agents joined; a
+        world still starting says so in its status' context (StationError if no such
+        status comes within timeout [s wall])."""
         end = self.clock() + timeout
         with self.cond:
-            while self.status is None:
+            while self.status is None or self.status.context.get("starting"):
                 left = end - self.clock()
                 if left <= 0:
+                    if self.status is not None:
+                        raise StationError(f"the world on swarm {self.keys.swarm!r} is still "
+                                           f"starting after {timeout:g} s ({self.headline()})")
                     raise StationError(f"no world answered on swarm {self.keys.swarm!r} within"
                                        f" {timeout:g} s (is `swarm up` running?)")
                 self.cond.wait(min(left, 0.1))
@@ -575,6 +580,9 @@ class Station:
         st = self.status
         if st is None:
             return f"waiting for the world on swarm {self.keys.swarm!r}"
+        if st.context.get("starting"):
+            ready = sum(1 for a in st.fleet.get("agents", []) if a[1] != "joining")
+            return f"the world is starting: {ready} agents ready"
         beat = 1.5 * float(st.context.get("heartbeat", math.inf))
         counts: dict[str, int] = {}
         for _, state, age, _f in st.fleet.get("agents", []):

@@ -364,7 +364,7 @@ class _StartUp:
                  f"{self.n} agents to join")
         fleet = st.fleet.get("agents", [])
         ready = sum(1 for a in fleet if a[1] != "joining")
-        if ready >= self.n and (st.tick > 0 or st.paused):
+        if ready >= self.n and not st.context.get("starting"):
             self.done = True
             _say(f"{ready} agents joined after {now - self.t0:.1f} s; the world "
                  + (f"is paused at t = {st.t:g} s" if st.paused else

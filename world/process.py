@@ -686,7 +686,7 @@ class World:
             if left <= 0:
                 raise WorldError(f"{what}: {ready} of {len(wanted)} agents joined within "
                                  f"runtime.join_timeout = {timeout:g} s")
-            self.publish_status()  # the launcher and consoles see the agents joining
+            self.publish_status(starting=what == "start")  # the agents as they join
             self.pump(min(left, 0.05))
 
     def _warm_up(self, x: Array) -> None:
@@ -1160,8 +1160,10 @@ class World:
             apply_at=rec.apply_at, acked=np.array(acked, dtype=np.int64),
             missing=np.array(missing, dtype=np.int64), text=rec.text)))
 
-    def publish_status(self, force: bool = False) -> None:
-        """Every STATUS_DT wall seconds: the fleet and the law in force, for consoles."""
+    def publish_status(self, force: bool = False, starting: bool = False) -> None:
+        """Every STATUS_DT wall seconds: the fleet and the law in force, for consoles
+        (``starting``: the agents are still joining for the first tick; its context says
+        so, and a console waits for a status without it)."""
         now = self.clock()
         if not force and now < self.next_status:
             return
@@ -1180,7 +1182,8 @@ class World:
             tables=self.tables, context={
                 "dynamics": dict(sc["dynamics"]), "actuator": dict(sc["actuator"]),
                 "safety": dict(sc["safety"]), "period": self.period, "t_end": sc.t_end,
-                "delay": self._loop_delay(), "heartbeat": self.rt["heartbeat"]},
+                "delay": self._loop_delay(), "heartbeat": self.rt["heartbeat"],
+                **({"starting": True} if starting else {})},
             fleet={"agents": fleet})))
 
     def _loop_delay(self) -> float:

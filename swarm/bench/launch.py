@@ -75,18 +75,19 @@ def _event_t(out: dict, kind: str) -> list[dict]:
     return [e for e in out["events"] if e["event"] == kind and "agent" in e]
 
 
-def bench_faults() -> dict[str, Any]:
-    """Each fault once, from the scenario's fault schedule; the delays are the world's own
-    measurements (the heartbeat silence it reports, the outage it held sim time for)."""
+def bench_faults(ring: list[str] = _RING) -> dict[str, Any]:
+    """Each fault once (at t = 4 s of a ring run, ``ring`` its overrides), from the
+    scenario's fault schedule; the delays are the world's own measurements (the
+    heartbeat silence it reports, the outage it held sim time for)."""
     res: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        out = up_scenario("fig4_14_ring", [*_RING, 'faults=[{t = 4.0, ids = [3], how = "hang"}]'],
+        out = up_scenario("fig4_14_ring", [*ring, 'faults=[{t = 4.0, ids = [3], how = "hang"}]'],
                           Path(tmp) / "hang")
         (fail,) = _event_t(out, "fail")
         silent = float(fail["text"].split("no heartbeat for ")[1].split(" s")[0])
         res["hang_detect_ms"] = 1e3 * silent
         res["hang_detect_vs_floor"] = silent / 1.0
-        out = up_scenario("fig4_14_ring", [*_RING, 'faults=[{t = 4.0, router = "restart", '
+        out = up_scenario("fig4_14_ring", [*ring, 'faults=[{t = 4.0, router = "restart", '
                                            'down = 0.5}]'], Path(tmp) / "router")
         (outage,) = out["runtime"]["outages"]
         res["router_outage_ms"] = 1e3 * outage
@@ -133,8 +134,9 @@ def bench_launcher_kill(n: int = 12) -> dict[str, Any]:
 
 def bench_launch(quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {"what": "launch"}
-    out["demo"] = bench_demo(n=10 if quick else 30, t_end=5.0 if quick else 30.0)
-    out["faults"] = bench_faults()
+    out["demo"] = bench_demo(n=6 if quick else 30, t_end=3.0 if quick else 30.0)
+    out["faults"] = bench_faults(["agents.n=6", "t_end=7.0", "control.dt=0.04"] if quick
+                                 else _RING)
     out["launcher_kill"] = bench_launcher_kill(n=4 if quick else 30)
     return out
 

@@ -557,14 +557,15 @@ def bench_latency(n: int = 10, latency: float = 0.05, t_end: float = 10.0,
 def bench_runtime(quick: bool = False) -> dict[str, Any]:
     os.environ.setdefault("RERUN", "off")
     out: dict[str, Any] = {"what": "runtime"}
-    out["rtt"] = bench_rtt(n=300 if quick else 2000, n_paced=50 if quick else 250,
-                           n_cpu=60 if quick else 400)
+    # quick: that each part runs and reports its figures (the suite's time), not figures
+    out["rtt"] = bench_rtt(n=100 if quick else 2000, n_paced=20 if quick else 250,
+                           n_cpu=20 if quick else 400)
     out["rtt_ratio_vs_zenoh_p50"] = out["rtt"]["rtt_ratio_vs_zenoh_p50"]
     out["cpu_ratio_vs_zenoh_20hz"] = out["rtt"]["cpu_ratio_vs_zenoh_20hz"]
     out["rtt_one_core"] = bench_rtt_one_core(  # quick: that it runs (the suite's time)
         n=100 if quick else 2000, n_paced=10 if quick else 250, n_cpu=10 if quick else 400)
     out["rtt_ratio_vs_zenoh_p50_one_core"] = out["rtt_one_core"]["rtt_ratio_vs_zenoh_p50"]
-    out["lockstep"] = bench_lockstep(n=10 if quick else 30, t_end=2.0 if quick else 10.0)
+    out["lockstep"] = bench_lockstep(n=6 if quick else 30, t_end=1.0 if quick else 10.0)
     out["rss_mb_per_agent"] = out["lockstep"]["rss_mb_per_agent"]
     out["pss_mb_per_agent"] = out["lockstep"]["pss_mb_per_agent"]
     rt = bench_realtime(ns=(5,) if quick else REALTIME_NS,
@@ -582,7 +583,7 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
                              t_end=2.0 if quick else 10.0)
     out["realtime_raw_zenoh"] = raw
     out["max_agents_realtime_raw_zenoh"] = raw["max_agents_realtime"]
-    out["latency"] = lat = bench_latency(n=5 if quick else 10, t_end=2.0 if quick else 10.0,
+    out["latency"] = lat = bench_latency(n=5 if quick else 10, t_end=1.0 if quick else 10.0,
                                          rounds=1 if quick else 2)
     err, ordinary = lat["delivery_error_ms"], lat["delivery_error_ms_ordinary"]
     out["latency_error_p50_ms"], out["latency_error_p99_ms"] = err["p50"], err["p99"]
