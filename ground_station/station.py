@@ -4,7 +4,7 @@
 the latest telemetry, the events) and runs one console command at a time
 (:meth:`Station.run`): it parses it (:mod:`ground_station.core.commands`), verifies a
 formation change before sending (:meth:`Station.verify`: the batch simulator's prediction
-from the live state, :mod:`swarm.predict`, with the thesis's certificates beside it,
+from the live state, :mod:`engine.predict`, with the thesis's certificates beside it,
 :mod:`ground_station.core.preflight`; one predicted to collide or not to converge is
 refused with its numbers, and the refusal is an event, unless ``--force``, which is sent
 and flagged), sends it as an
@@ -87,7 +87,7 @@ APPLIED = ("applied", "late", "failed")
 
 
 def _unpredicted(model: str) -> str:
-    from swarm.predict import PREDICTABLE
+    from engine.predict import PREDICTABLE
 
     if model not in PREDICTABLE:
         return (f"not predicted: a {model} vehicle's state (its autopilot's) is not in the "
@@ -413,11 +413,11 @@ class Station:
     def verify(self, st: Status, tables: Mapping[str, Any]) -> tuple[Report, Any]:
         """The pre-flight verification of putting ``tables`` in force: the thesis's
         certificates (:func:`preflight`) and, from the freshest telemetry, the batch
-        simulator's prediction (:func:`swarm.predict.predict`; None: no live state yet, or
+        simulator's prediction (:func:`engine.predict.predict`; None: no live state yet, or
         vehicles whose state the telemetry does not hold).
         ParameterError if the tables make no law."""
-        from swarm.predict import PREDICTABLE
-        from swarm.predict import predict as forecast
+        from engine.predict import PREDICTABLE
+        from engine.predict import predict as forecast
 
         rep = preflight(st.model, tables, st.context, self._v_measured())
         tel = self.telemetry

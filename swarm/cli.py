@@ -49,8 +49,8 @@ def _sim_parser(sub) -> None:
 
 def _sim_main(args: argparse.Namespace) -> int:
     import scenarios
+    from engine.run import run_scenario
     from swarm.report import human_summary, save_run
-    from swarm.run import run_scenario
     from swarm_protocol.scenario import find_scenario, list_scenarios, load_scenario
 
     if args.list:
@@ -323,7 +323,14 @@ def _key_arg(p) -> None:
 def _world_main(args: argparse.Namespace) -> int:
     from world.process import main
 
-    return main(args, _load(args.scenario, args.overrides))
+    sc = _load(args.scenario, args.overrides)
+    sinks = sinks_from_args(args)
+    view = None
+    if sinks.active:  # rerun is loaded only when it is used; the world is given the view
+        from swarm.viewer import SwarmView
+
+        view = SwarmView(sinks, sc.name)
+    return main(args, sc, view)
 
 
 def _agent_parser(sub) -> None:
@@ -571,7 +578,7 @@ def _gs_main(args: argparse.Namespace) -> int:
 def _up_main(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from swarm.run import build_plan
+    from engine.run import build_plan
     from swarm.sinks import launch_sinks
     from swarm.up import Launch, Stopped, up
     from swarm_protocol.mavlink import key_file

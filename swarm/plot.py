@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.run import RunResult
+from engine.run import RunResult
 from swarm_protocol.validate import ParameterError, quote
 
 ORBITAL = ("hcw", "relative_two_body", "l2_linear", "crtbp")

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.run import RunResult
+from engine.run import RunResult
 from swarm.sinks import Sinks
 from swarm_protocol.record import Record, RecordError, read_record
 from swarm_protocol.scenario import Scenario, stages

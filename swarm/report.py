@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.core.build import SPEED_HEADING_MODELS
-from swarm.run import RunResult
+from engine.run import RunResult
 
 
 def _fmt(v, unit: str = "", digits: int = 3) -> str:

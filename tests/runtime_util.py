@@ -12,7 +12,7 @@ import numpy as np
 import scenarios
 from agent.process import AgentConfig
 from agent.process import run as run_agent
-from swarm.run import run_scenario
+from engine.run import run_scenario
 from swarm.up import Processes, _cmd, up_scenario
 from swarm_protocol.bus import Inbox, MemoryBus
 from swarm_protocol.keys import Keys

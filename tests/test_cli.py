@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import scenarios
-from swarm.run import run_scenario
+from engine.run import run_scenario
 from swarm_protocol.scenario import load_scenario
 
 

@@ -15,10 +15,10 @@ from pathlib import Path
 import pexpect
 import pytest
 
+from engine.run import build_plan
 from ground_station.core.commands import CommandError, parse
 from ground_station.core.mission import load_mission, parse_mission
 from ground_station.core.preflight import preflight
-from swarm.run import build_plan
 from swarm.up import free_endpoint, up_scenario
 from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import Keys

@@ -40,7 +40,7 @@ from agent.core.steering import (
     Quadratic,
     Transcritical,
 )
-from swarm.sim import SimConfig, simulate
+from engine.sim import SimConfig, simulate
 from swarm_protocol.validate import ParameterError
 from tests.fd import jacobian_fd
 from world.core.dynamics import FirstOrder as VelocityField

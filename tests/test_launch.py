@@ -24,8 +24,8 @@ import numpy as np
 import pexpect
 import pytest
 
+from engine.run import run_scenario
 from ground_station.core.commands import CommandError, parse
-from swarm.run import run_scenario
 from swarm.sinks import Sinks, launch_sinks
 from swarm.up import UpError, free_endpoint
 from swarm_protocol.scenario import ScenarioError

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import scenarios
-from swarm.run import run_scenario
+from engine.run import run_scenario
 from swarm_protocol.constants import MU_EARTH
 from swarm_protocol.scenario import load_scenario
 from world.core.dynamics import Orbit, hcw, relative_two_body

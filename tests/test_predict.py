@@ -1,4 +1,4 @@
-"""Predictive verification (swarm/predict.py): a formation change is simulated from the
+"""Predictive verification (engine/predict.py): a formation change is simulated from the
 live state before it is sent, and refused only when the simulation collides or does not
 settle. The live state here is the batch simulator's: the demo (scenarios/demo.toml) run to
 50 s with its ring (mu = -2, r = 4) formed, then each console command a new user would try
@@ -11,10 +11,10 @@ import math
 
 import pytest
 
+from engine.predict import HOLD, Prediction, predict
+from engine.run import build_plan, run_scenario
 from ground_station.core.commands import parse
 from ground_station.core.preflight import preflight
-from swarm.predict import HOLD, Prediction, predict
-from swarm.run import build_plan, run_scenario
 from swarm_protocol.scenario import merge_change
 from tests.runtime_util import scenario
 

@@ -216,7 +216,7 @@ def test_a_realtime_segment_ends_at_its_wall_time_and_takes_its_last_commands_th
     Lockstep: nothing to wait for (the tick already waited for its commands)."""
     from types import SimpleNamespace
 
-    from swarm.sim import LawSource, SimConfig, simulate
+    from engine.sim import LawSource, SimConfig, simulate
     from tests.test_sim import _setup
     from world.process import _Source
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import scenarios
-from swarm.run import run_scenario
+from engine.run import run_scenario
 from swarm_protocol.scenario import list_scenarios, load_scenario
 from tests.shapes import angular_gaps, cluster
 

@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 import scenarios
 from agent.core.build import build_law
 from agent.core.control import agent_command, swarm_command
-from swarm.run import run_scenario
+from engine.run import run_scenario
 from swarm_protocol.scenario import load_scenario, stages
 from world.core.build import build_model, initial_state
 from world.core.integrate import rk4_step

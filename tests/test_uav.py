@@ -12,7 +12,7 @@ import functools
 import numpy as np
 
 import scenarios
-from swarm.run import run_scenario
+from engine.run import run_scenario
 from swarm_protocol.scenario import load_scenario
 from world.core.dynamics import uav, uav_surfaces
 from world.core.integrate import rk4_step

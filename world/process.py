@@ -1,8 +1,8 @@
 """``swarm world SCENARIO``: the world process (DESIGN.md sections 4-5).
 
 The world owns sim time and the true state. It runs the scenario through the same
-orchestration as the batch simulator (:func:`swarm.run.run_scenario`: stages, faults, every
-metric, the JSON contract), plugged in as its :class:`~swarm.run.Runtime`, so the two
+orchestration as the batch simulator (:func:`engine.run.run_scenario`: stages, faults, every
+metric, the JSON contract), plugged in as its :class:`~engine.run.Runtime`, so the two
 cannot drift apart: only where the commands come from differs. Each control tick it
 
 1. publishes the clock (``world/tick``; lockstep: at most every 0.1 s of sim time, the
@@ -55,9 +55,8 @@ from numpy.typing import NDArray
 
 from agent.core.build import FORCE_MODELS, build_law
 from agent.core.guarantees import energy
-from swarm.run import RunResult, build_plan, json_finite, run_scenario
-from swarm.sim import SimConfig, actuator_limit
-from swarm.sinks import Sinks, sinks_from_args
+from engine.run import RunResult, build_plan, json_finite, run_scenario
+from engine.sim import SimConfig, actuator_limit
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys, id_from_key
 from swarm_protocol.mavlink import agent_of, key_file, sysid
@@ -161,7 +160,6 @@ class WorldConfig:
     paused: bool = False  # start paused: sim time waits for a console's resume
     mavlink_key: bytes | None = None  # MAVLink 2 signing: the UAVs sign, and want signed
     record: str | None = None  # the flight record's file (swarm_protocol.record)
-    sinks: Sinks | None = None  # live telemetry in rerun (swarm.viewer)
     #: access control is on (swarm up's default): the world listens only to the agents it
     #: expects (its agents.n, those it asks the launcher for, removed ones rejoining), each
     #: on its own keys; ids below id_limit have credentials (None: no limit)
@@ -278,8 +276,10 @@ class _Stats:
 class World:
     """The Runtime of a distributed run (see the module docstring)."""
 
+    distributed = True  # engine.run.Runtime: the agents are processes
+
     def __init__(self, cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic,
-                 log: Callable[[str], None] | None = None):
+                 log: Callable[[str], None] | None = None, view: Any = None):
         self.cfg, self.bus, self.clock = cfg, bus, clock
         self.sc = cfg.scenario
         self.keys = Keys(cfg.swarm)
@@ -353,12 +353,12 @@ class World:
         self.crash_due = False  # a console's crash order: after its answer has gone out
         #: the flight record: every tick's states and commands, the events, the result
         self.recorder = RecordWriter(cfg.record) if cfg.record else None
-        #: live telemetry in rerun (None: off)
-        self.view = None
-        if cfg.sinks is not None and cfg.sinks.active:
-            from swarm.viewer import SwarmView  # rerun is loaded only when it is used
-
-            self.view = SwarmView.of(cfg.sinks, self.sc.name, self.sc, link=True)
+        #: the telemetry sink given (the launching command's rerun view; None: off), set
+        #: up with this run's vehicle and limits
+        self.view = view
+        if view is not None:
+            view.setup(self.sc["dynamics"]["model"], self.sc["actuator"]["u_max"],
+                       self.sc["safety"]["d_collision"], True)
         k = self.keys
         #: the UAVs' autopilots (MAVLink 2, DESIGN.md section 7); None for other models
         self.autopilots: Autopilots | None = None
@@ -695,7 +695,7 @@ class World:
         u = np.zeros((x.shape[0], self.law.n_input))
         pos, vel, _ = self.sensed(x, u)
         closest_pair(pos)
-        # the run's collision search (swarm.run: agents within safety.d_collision) takes
+        # the run's collision search (engine.run: agents within safety.d_collision) takes
         # the cell list, which a swarm that senses everyone (Z_r = inf) loads nowhere else:
         # numba loading it at the first close pair would make that tick late
         if self.sc["safety"]["d_collision"] > 0:
@@ -1770,16 +1770,17 @@ class _Source:
         w.pump(0.0)
 
 
-def run(cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic
-        ) -> tuple[RunResult, World]:
-    """Run the scenario as the world of a distributed swarm. A realtime run flies a
-    finite actuator limit (:func:`realtime_limit`). A run that fails (a RunFailure) still
-    leaves its result, what is known of it, in the flight record: ``exc.result``."""
+def run(cfg: WorldConfig, bus: Bus, clock: Callable[[], float] = time.monotonic,
+        view: Any = None) -> tuple[RunResult, World]:
+    """Run the scenario as the world of a distributed swarm (``view``: a telemetry sink,
+    swarm.viewer.SwarmView's interface, or None). A realtime run flies a finite actuator
+    limit (:func:`realtime_limit`). A run that fails (a RunFailure) still leaves its
+    result, what is known of it, in the flight record: ``exc.result``."""
     scenario, note = realtime_limit(cfg.scenario, cfg.clock)
     if note:
         print(f"world: {note}", file=sys.stderr)
         cfg = dataclasses.replace(cfg, scenario=scenario)
-    world = World(cfg, bus, clock)
+    world = World(cfg, bus, clock, view=view)
     try:
         result = run_scenario(cfg.scenario, runtime=world, telemetry=world.view)
     except RunFailure as exc:
@@ -1879,8 +1880,9 @@ def _later_threads_ordinary(priority: int) -> int:
     return n
 
 
-def main(args: argparse.Namespace, scenario: Scenario) -> int:
-    """`swarm world` (the CLI has parsed and loaded the scenario)."""
+def main(args: argparse.Namespace, scenario: Scenario, view: Any = None) -> int:
+    """`swarm world` (the CLI has parsed and loaded the scenario, and made the telemetry
+    sink ``view`` its flags ask for)."""
     from swarm_protocol.access import agents_in
     from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
 
@@ -1900,7 +1902,7 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
     cfg = WorldConfig(scenario, args.connect, args.swarm, clock, speed,
                       getattr(args, "json_out", None), paused=getattr(args, "paused", False),
                       mavlink_key=key_file(getattr(args, "mavlink_key", None)),
-                      record=getattr(args, "record", None), sinks=sinks_from_args(args),
+                      record=getattr(args, "record", None),
                       expected_only=auth is not None and auth.credential is not None,
                       id_limit=id_limit,
                       launcher=getattr(args, "launched", False), freeze_gc=True,
@@ -1908,7 +1910,7 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
     with ZenohBus(cfg.connect, auth=auth, direct=True) as bus:  # four subscriptions an agent
         cfg = dataclasses.replace(cfg, rt_threads=_later_threads_ordinary(rt_priority))
         try:
-            result, world = run(cfg, bus)
+            result, world = run(cfg, bus, view=view)
         except RunFailure as exc:  # what is known of the run is written, then the line
             if cfg.json_out and getattr(exc, "result", None) is not None:
                 with open(cfg.json_out, "w", encoding="utf-8") as f:

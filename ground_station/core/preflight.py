@@ -19,7 +19,7 @@ and the report says so. A speed/heading vehicle flies at most V_max.
 
 These are sufficient conditions: a check that holds assures its property, one that is
 violated or does not apply assures nothing. The ground station decides with the
-prediction (:mod:`swarm.predict`: the batch simulator from the live state) when it has
+prediction (:mod:`engine.predict`: the batch simulator from the live state) when it has
 the swarm's state, and with these checks only when it has none yet.
 """
 

@@ -32,8 +32,8 @@ from scipy.integrate import solve_ivp
 from agent.core.control import SecondOrder
 from agent.core.pairwise import PairParams
 from agent.core.steering import BoundedRing
+from engine.sim import SimConfig, simulate
 from swarm.bench.forces import numpy_broadcast_forces
-from swarm.sim import SimConfig, simulate
 from world.core.dynamics import PointMass, get_model
 
 SIGMA, CR, LR, T_END = 1.0, 1.0, 0.5, 5.0
@@ -132,7 +132,7 @@ def bench_sim(ns=(100, 300, 1_000), n_big: int = 10_000, rtol: float = 1e-6,
 
     # the chapter 6-7 scenarios as `swarm sim` runs them (with every stage metric)
     import scenarios
-    from swarm.run import run_scenario
+    from engine.run import run_scenario
     from swarm_protocol.scenario import load_scenario
 
     out["scenarios"] = {}

@@ -1,6 +1,6 @@
 """``swarm bench telemetry``: what live telemetry and the flight record cost a tick.
 
-* ``ticks``: the tick time of the run the world executes (:func:`swarm.run.run_scenario`:
+* ``ticks``: the tick time of the run the world executes (:func:`engine.run.run_scenario`:
   the law, the integration, the metrics, Table 5.1's bounded ring) at N = 100 and 1,000,
   with rerun telemetry off and on (:class:`swarm.viewer.SwarmView`, batched, to an .rrd
   file), in interleaved repeats; ``overhead`` = on / off - 1 of the medians (target
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 import scenarios
-from swarm.run import run_scenario
+from engine.run import run_scenario
 from swarm.sinks import Sinks
 from swarm_protocol.record import RecordWriter
 from swarm_protocol.scenario import find_scenario, load_scenario

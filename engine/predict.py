@@ -7,7 +7,7 @@ telemetry, the law the change puts in force (:func:`agent.core.build.build_law`,
 agents' own), the vehicles' model and actuator limit, the control period and the command
 path's delay (each command computed on the state that many control periods old). It
 integrates ``horizon`` seconds at a time (RK4, zero-order hold at the control period, the actuator
-saturating as :func:`swarm.sim.actuator_limit` does), stopping once every agent has been
+saturating as :func:`engine.sim.actuator_limit` does), stopping once every agent has been
 at rest for HOLD seconds (a swarm that still moves, however close to its pattern, may
 yet collide), and reports:
 
@@ -16,7 +16,7 @@ yet collide), and reports:
 * the largest command and the share of agent-ticks at the actuator limit;
 * the time to settle: from then on every sample (each SAMPLE s) is either in the
   predicted pattern (RMS distance from the nearest stable equilibrium of the new law,
-  :func:`swarm.run.pattern_metrics`, within ``max(PATTERN_TOL, L_r)``: the repulsion
+  :func:`engine.run.pattern_metrics`, within ``max(PATTERN_TOL, L_r)``: the repulsion
   holds agents about L_r off it) or at rest (every agent slower than V_REST);
 * the pattern reached at the end.
 
@@ -43,8 +43,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agent.core.build import build_law, pattern_term
-from swarm.run import pattern_metrics
-from swarm.sim import Diverged, LawSource, SimConfig, simulate
+from engine.run import pattern_metrics
+from engine.sim import Diverged, LawSource, SimConfig, simulate
 from world.core.build import build_model
 from world.core.neighbours import closest_pair
 

@@ -53,7 +53,7 @@ from agent.core.guarantees import (
     x_min_static,
 )
 from agent.core.steering import PCO, Rotated, SteeringTerm
-from swarm.sim import CommandSource, SimConfig, simulate
+from engine.sim import CommandSource, SimConfig, simulate
 from swarm_protocol.scenario import (
     PROCESS_FAULTS,
     Scenario,
@@ -274,7 +274,10 @@ def build_plan(sc: Scenario) -> tuple[Model, Any, list[tuple[Stage, Any]]]:
 
 class Runtime(Protocol):
     """What a distributed run plugs into :func:`run_scenario` (the world process): the
-    commands come from the agents, and the membership can change between ticks."""
+    commands come from the agents, and the membership can change between ticks
+    (:class:`Batch`: the one-process run's, which does nothing)."""
+
+    distributed: bool  # agents in their own processes (rk4 only; faults signal them)
 
     def start(self, x: Array, ids: NDArray[np.int64], plan: list) -> None:
         """Before the first tick: the initial agents join and get their states."""
@@ -309,6 +312,39 @@ class Runtime(Protocol):
         ...
 
 
+class Batch:
+    """The runtime of a run in one process (``swarm sim``): the law computes every
+    command, nobody joins or leaves but by the scenario's faults, no console orders."""
+
+    distributed = False
+
+    def start(self, x: Array, ids: NDArray[np.int64], plan: list) -> None:
+        pass
+
+    def begin_stage(self, stage: Stage, law: Any) -> None:
+        pass
+
+    def source(self, cfg: SimConfig, live: dict) -> CommandSource | None:
+        return None  # the law, row by row (simulate's own)
+
+    def observe(self, t: float, x: Array, u: Array, ids: NDArray[np.int64], min_sep: float,
+                close: list[tuple[int, int]]) -> None:
+        pass
+
+    def fault(self, t: float, event: dict, x: Array, ids: NDArray[np.int64]) -> None:
+        pass
+
+    def membership(self, t: float, x: Array, ids: NDArray[np.int64], u: Array,
+                   next_id: int) -> tuple:
+        return x, ids, u, next_id, []
+
+    def reconfigure(self, t: float) -> tuple[dict, str] | None:
+        return None
+
+    def agent_states(self) -> Mapping[int, str] | None:
+        return None
+
+
 class Telemetry(Protocol):
     """Where a run shows itself while it runs (:class:`swarm.viewer.SwarmView`)."""
 
@@ -333,12 +369,14 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                  runtime: Runtime | None = None, telemetry: Telemetry | None = None
                  ) -> RunResult:
     """Run a validated scenario to t_end (see the module docstring); with ``runtime``
-    (the world process) the agents compute the commands (rk4 only); ``telemetry`` sees
-    every tick, stage and event."""
+    (the world process; None: :class:`Batch`) the agents compute the commands (rk4
+    only); ``telemetry`` sees every tick, stage and event."""
     model, mparams, plan = build_plan(sc)
     integ = sc["integration"]
     period = sc["control"]["dt"] or integ["dt"]
-    if runtime is not None and integ["method"] != "rk4":
+    if runtime is None:
+        runtime = Batch()
+    if runtime.distributed and integ["method"] != "rk4":
         raise sc.error("integration.method", "a distributed run samples the control: use rk4")
 
     rng = np.random.default_rng(sc["agents"]["seed"])
@@ -357,13 +395,12 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
     stage_out: list[dict] = []
     trace = Trace()
 
-    if runtime is not None:
-        runtime.start(x, ids, plan)
+    runtime.start(x, ids, plan)
     queue = list(plan)
     while queue:
         stage, law = queue.pop(0)
         stage = replace(stage, index=len(stage_out))
-        if runtime is not None and stage.index > 0:
+        if stage.index > 0:
             runtime.begin_stage(stage, law)
         acc = _StageAcc()
         if telemetry is not None:
@@ -398,11 +435,9 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
             trace.t.append(t)
             trace.min_separation.append(sep)
             trace.max_command.append(force)
-            if runtime is not None:
-                runtime.observe(t, xs, u, live["ids"], sep, close)
+            runtime.observe(t, xs, u, live["ids"], sep, close)
             if telemetry is not None:
-                states = runtime.agent_states() if runtime is not None else None
-                telemetry.tick(t, live["ids"], pos, vel, u, sep, states)
+                telemetry.tick(t, live["ids"], pos, vel, u, sep, runtime.agent_states())
             if claim and (integ["method"] == "dopri5" or ticks[0] % every == 0):
                 acc.energies[-1].append(energy(t, pos, vel, m, law.steering, law.pair))
                 trace.energy_t.append(t)
@@ -418,7 +453,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
         change = None
         for k, t_next in enumerate(bounds):
             while t_next > t + 1e-9:
-                change = runtime.reconfigure(t) if runtime is not None else None
+                change = runtime.reconfigure(t)
                 if change is not None and t > stage.t0 + 1e-9:
                     break
                 change = None
@@ -429,7 +464,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                                 control_dt=sc["control"]["dt"], sample_dt=integ["sample_dt"],
                                 u_max=sc["actuator"]["u_max"], rtol=integ["rtol"],
                                 atol=integ["atol"])
-                src = runtime.source(cfg, live) if runtime is not None else None
+                src = runtime.source(cfg, live)
                 res = simulate(cfg, x, t0=t, progress=progress, monitor=monitor, u0=u_prev,
                                source=src)
                 for tk, xk, uk in zip(res.t, res.x, res.u, strict=True):
@@ -457,12 +492,11 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
             if k < len(cuts):
                 fi, f = cuts[k]
                 x, ids, u_prev, next_id, ev = _apply_fault(sc, fi, f, x, ids, u_prev, next_id,
-                                                           model, rng, runtime is not None)
+                                                           model, rng, runtime.distributed)
                 events.append(ev)
                 if telemetry is not None:
                     telemetry.event(t, ev["event"], _fault_text(ev))
-                if runtime is not None:
-                    runtime.fault(t, ev, x, ids)
+                runtime.fault(t, ev, x, ids)
 
         pos_end = model.positions(x)
         vel_end = model.velocity(x, u_prev)
