@@ -49,7 +49,7 @@ from ground_station.core.commands import (
 from ground_station.core.mission import Mission, load_mission
 from ground_station.core.preflight import Report, preflight
 from swarm_protocol.bus import Bus, Inbox
-from swarm_protocol.keys import Keys
+from swarm_protocol.keys import Keys, leaf
 from swarm_protocol.mavlink import (
     AUTOPILOT,
     GCS_COMP,
@@ -73,6 +73,7 @@ from swarm_protocol.messages import (
     Telemetry,
     decode,
     encode,
+    plain,
 )
 from swarm_protocol.scenario import ScenarioError, merge_change
 from swarm_protocol.validate import ParameterError, RunFailure
@@ -181,7 +182,7 @@ class Station:
             item = self.inbox.get(0.1)
             if item is None:
                 continue
-            if item[0].endswith("/up"):
+            if leaf(item[0]) == "up":
                 self._on_mavlink(*item)
                 continue
             try:
@@ -466,7 +467,7 @@ class Station:
               forced: bool) -> Outcome:
         self.seq += 1
         order = Order(origin=self.origin, seq=self.seq, action=action, apply_at=apply_at,
-                      args=_plain(args), forced=forced, text=p.text)
+                      args=plain(args), forced=forced, text=p.text)
         tr = _Track(self.seq, p, encode(order), action, self.clock())
         with self.cond:
             self.tracks[tr.seq] = tr
@@ -620,17 +621,6 @@ class Station:
                 rows.append(f"  {tr.seq:>3} {tr.parsed.text!r}: "
                             f"{s.state if s else 'sent'} {acked}  ({tr.copies} copies)")
         return "\n".join(rows)
-
-
-def _plain(v: Any) -> Any:
-    """Tuples to lists (msgpack-friendly plain data); inf stays a float."""
-    if isinstance(v, dict):
-        return {k: _plain(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_plain(x) for x in v]
-    if isinstance(v, float) and math.isnan(v):  # pragma: no cover - parse refuses NaN
-        raise ValueError("NaN")
-    return v
 
 
 EXAMPLES = {"set": "set mu=0.5 at=+2s", "pattern": "pattern double_ring mu=3",

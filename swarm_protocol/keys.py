@@ -39,7 +39,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-__all__ = ["DEFAULT_ENDPOINT", "VERSION", "Keys", "id_from_key"]
+__all__ = ["DEFAULT_ENDPOINT", "VERSION", "Keys", "id_from_key", "leaf"]
 
 VERSION = "v1"
 #: the router's default endpoint (contract: every process takes --connect)
@@ -149,6 +149,13 @@ class Keys:
         if direction not in ("up", "down"):
             raise ValueError(f"mavlink direction {direction!r}: up or down")
         return f"{self.root}/mavlink/{system}/{direction}"
+
+
+def leaf(key: str) -> str:
+    """What a key carries: its last chunk (``.../agent/7/ack`` -> "ack",
+    ``.../mavlink/1/down`` -> "down", ``.../world/join`` -> "join"); the one place a
+    process tells its subscriptions' keys apart by kind."""
+    return key.rsplit("/", 1)[-1]
 
 
 def id_from_key(key: str, after: str) -> str | None:

@@ -146,10 +146,9 @@ class Endpoint:
 
     def __init__(self, system: int, component: int, key: bytes | None = None,
                  signed_only: bool = False, link_id: int = 0):
-        self.system, self.component = system, component
+        self.system = system
         self.mav = mav2.MAVLink(None, srcSystem=system, srcComponent=component)
         self.mav.robust_parsing = True
-        self.signed = key is not None
         if key is not None:
             if len(key) != 32:
                 raise MavlinkError(f"signing key: {len(key)} bytes, MAVLink 2 takes 32")

@@ -20,7 +20,7 @@ import math
 import struct
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -128,6 +128,16 @@ def _name(key: Any) -> str:
     if isinstance(key, str) and key.isprintable() and len(key) <= QUOTE:
         return key
     return quote(key)
+
+
+def plain(v: Any) -> Any:
+    """Mappings and tuples as plain dicts and lists, recursively: data msgpack carries
+    (an order's arguments, the flight record's header)."""
+    if isinstance(v, Mapping):
+        return {k: plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [plain(x) for x in v]
+    return v
 
 
 def _check_plain(msg: str, field: str, v: Any, depth: int = 0) -> Any:

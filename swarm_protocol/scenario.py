@@ -80,6 +80,11 @@ PAIR = "pair"  # two numbers (wall bounds)
 NUMBER = "number"
 INF = math.inf
 
+#: a link's impairment (world.core.impairment): delays [s], then probabilities; the keys of
+#: [network], [[links]], a net fault and the console's `net`
+IMPAIRMENT_TIMES = ("latency", "jitter")
+IMPAIRMENT_KEYS = (*IMPAIRMENT_TIMES, "loss", "ge_p", "ge_r", "ge_loss")
+
 SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     "": {
         "title": (str, ""),
@@ -147,8 +152,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
                # down [s wall]; net = sense|command|all with impairment keys (and agent)
                "crash": (str, None), "router": (str, None), "down": (NUMBER, 1.0),
                "net": (str, None), "agent": (int, None),
-               "latency": (NUMBER, None), "jitter": (NUMBER, None), "loss": (NUMBER, None),
-               "ge_p": (NUMBER, None), "ge_r": (NUMBER, None), "ge_loss": (NUMBER, None)},
+               **{k: (NUMBER, None) for k in IMPAIRMENT_KEYS}},
     # the distributed runtime (swarm up / swarm world); the batch simulator ignores these
     "network": {  # every link's impairment (world.core.impairment), scheduled in sim time
         "latency": (NUMBER, 0.0),  # [s] fixed delay, world -> agent (what it senses)
@@ -168,8 +172,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     },
     "links": {  # per-agent overrides of [network]: agent = id, direction = down|up|both
         "agent": (int, REQUIRED), "direction": (str, "both"),
-        "latency": (NUMBER, None), "jitter": (NUMBER, None), "loss": (NUMBER, None),
-        "ge_p": (NUMBER, None), "ge_r": (NUMBER, None), "ge_loss": (NUMBER, None),
+        **{k: (NUMBER, None) for k in IMPAIRMENT_KEYS},
     },
     "runtime": {
         "clock": (str, "lockstep"),  # lockstep (deterministic) or realtime
@@ -468,13 +471,12 @@ def _check_values(fail, data: dict[str, Any]) -> None:
                  f"before t_end = {top['t_end']:g} s, got {e['t']:g}")
         t_prev = e["t"]
     net, rt = data["network"], data["runtime"]
-    for key in ("latency", "jitter", "uplink_latency", "uplink_jitter", "command_latency",
-                "command_jitter"):
+    for key in (f"{path}{k}" for path in ("", "uplink_", "command_") for k in IMPAIRMENT_TIMES):
         if net[key] is not None and not net[key] >= 0:
             fail(f"network.{key}", f"must be >= 0 [s], got {quote(net[key])}")
     for i, ln in enumerate([net, *data["links"]]):
         where = "network" if i == 0 else f"links[{i - 1}]"
-        for key in ("loss", "ge_p", "ge_r", "ge_loss", "uplink_loss", "command_loss"):
+        for key in (*IMPAIRMENT_KEYS[len(IMPAIRMENT_TIMES):], "uplink_loss", "command_loss"):
             if ln.get(key) is not None and not 0 <= ln[key] <= 1:
                 fail(f"{where}.{key}", f"must be a probability in [0, 1], got {quote(ln[key])}")
         if i and ln["direction"] not in ("down", "up", "both"):
@@ -517,7 +519,7 @@ def _check_values(fail, data: dict[str, Any]) -> None:
 
 FAULT_KINDS = ("remove", "ids", "add", "crash", "router", "net")
 FAULT_HOW = ("leave", "kill", "hang")  # told to leave, SIGKILL, SIGSTOP
-FAULT_NET = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
+FAULT_NET = IMPAIRMENT_KEYS
 #: faults of processes and radio links: only the distributed runtime has them
 PROCESS_FAULTS = ("crash", "router", "net")
 
@@ -547,10 +549,10 @@ def _check_fault(fail, where: str, f: dict, kind: str) -> None:
             fail(f"{where}.net", f"unknown value {quote(f['net'])}; known: all, command, sense")
         if not any(f[k] is not None for k in FAULT_NET):
             fail(where, "net needs at least one of " + ", ".join(FAULT_NET))
-        for k in ("latency", "jitter"):
+        for k in IMPAIRMENT_TIMES:
             if f[k] is not None and not f[k] >= 0:
                 fail(f"{where}.{k}", f"must be >= 0 [s], got {quote(f[k])}")
-        for k in ("loss", "ge_p", "ge_r", "ge_loss"):
+        for k in IMPAIRMENT_KEYS[len(IMPAIRMENT_TIMES):]:
             if f[k] is not None and not 0 <= f[k] <= 1:
                 fail(f"{where}.{k}", f"must be a probability in [0, 1], got {quote(f[k])}")
         if f["agent"] is not None and f["agent"] < 0:

@@ -84,3 +84,15 @@ def test_delay_line_releases_in_arrival_order():
 def test_bad_link_parameters_name_themselves(kwargs, key):
     with pytest.raises(ParameterError, match=key):
         LinkSpec(**kwargs)
+
+
+def test_one_list_of_impairment_keys_is_the_links_fields():
+    """[network], [[links]], a net fault and the console's `net` take the keys a LinkSpec
+    has, in its order: one list (swarm_protocol.scenario.IMPAIRMENT_KEYS)."""
+    from dataclasses import fields
+
+    from swarm_protocol.scenario import IMPAIRMENT_KEYS, SCHEMA
+
+    assert IMPAIRMENT_KEYS == tuple(f.name for f in fields(LinkSpec))
+    for table in ("network", "links", "faults"):
+        assert set(IMPAIRMENT_KEYS) <= set(SCHEMA[table]), table

@@ -46,7 +46,7 @@ import socket
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,7 +58,7 @@ from agent.core.guarantees import energy
 from engine.run import RunResult, build_plan, json_finite, run_scenario
 from engine.sim import SimConfig, actuator_limit
 from swarm_protocol.bus import Bus, Inbox
-from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys, id_from_key
+from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys, id_from_key, leaf
 from swarm_protocol.mavlink import agent_of, key_file, sysid
 from swarm_protocol.messages import (
     Ack,
@@ -85,9 +85,10 @@ from swarm_protocol.messages import (
     decode,
     encode,
     fast_decoder,
+    plain,
 )
 from swarm_protocol.record import RecordWriter
-from swarm_protocol.scenario import FAULT_NET, Scenario, ScenarioError
+from swarm_protocol.scenario import FAULT_NET, IMPAIRMENT_KEYS, Scenario, ScenarioError
 from swarm_protocol.validate import (
     ParameterError,
     RunFailure,
@@ -134,7 +135,6 @@ ACK_QUIET = 0.01  # [s wall] no acknowledgement for this long: the missing ones 
 #: after the tokens it took have gone
 TOKEN_CONFIRM = 0.3
 LINK_CHECK = 0.1  # [s wall] how often the world asks whether its router is there
-NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
 NET_PATHS = {"sense": (DOWN, UP), "command": (CMD_DOWN, CMD_UP),
              "all": (DOWN, UP, CMD_DOWN, CMD_UP)}
 
@@ -187,7 +187,7 @@ class WorldConfig:
 def network_from(sc: Scenario) -> Network:
     """The scenario's [network] and [[links]] as a Network."""
     net = sc["network"]
-    keys = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
+    keys = IMPAIRMENT_KEYS
     down = LinkSpec(**{k: net[k] for k in keys})
     up = LinkSpec(**{k: (net[f"uplink_{k}"] if net.get(f"uplink_{k}") is not None else net[k])
                      for k in keys})
@@ -445,13 +445,14 @@ class World:
         if "/supervisor/" in key:
             self._on_supervising(key, payload)
             return
-        if key.endswith("/ack"):
+        kind = leaf(key)
+        if kind == "ack":
             self._on_ack(key, payload)
             return
-        if key.endswith("/down"):
+        if kind == "down":
             self._on_mavlink(key, payload)
             return
-        if key == self.keys.join or key.endswith("/join"):
+        if kind == "join":
             try:
                 j = decode(payload, Join)
                 own = id_from_key(key, "agent")
@@ -712,7 +713,7 @@ class World:
         if self.recorder is not None:
             sc = self.sc
             self.recorder.append("header", scenario=sc.name, source=sc.source,
-                                 data=_plain(sc.data), model=self.model.name,
+                                 data=plain(sc.data), model=self.model.name,
                                  clock=self.cfg.clock, speed=self.cfg.speed)
         self._warm_up(x)
         self.log(f"waiting for {ids.size} agents on {self.cfg.connect} "
@@ -1128,8 +1129,8 @@ class World:
             raise ParameterError("agent", f"no agent with id {quote(agent)}")
         changes = {k: v for k, v in a.items() if k not in ("path", "agent")}
         for k, v in changes.items():
-            if k not in NET_KEYS:
-                raise ParameterError(k, "unknown key; known: " + ", ".join(NET_KEYS))
+            if k not in IMPAIRMENT_KEYS:
+                raise ParameterError(k, "unknown key; known: " + ", ".join(IMPAIRMENT_KEYS))
             if isinstance(v, bool) or not isinstance(v, int | float):
                 raise ParameterError(k, f"must be a number, got {quote(v)}")
         for d in NET_PATHS[path]:  # check every spec first: all or nothing
@@ -1593,7 +1594,6 @@ class _Source:
 
     def __init__(self, world: World, cfg: SimConfig, live: dict):
         self.w, self.cfg, self.live = world, cfg, live
-        self.u_cmd: dict[int, Array] = {}  # the last command that arrived, per agent
         self.pos: Array | None = None  # positions at the last control tick (N, 3) [m]
 
     def _wall(self, t: float) -> float:
@@ -1821,15 +1821,6 @@ def failure_json(exc: Exception, world: World) -> dict[str, Any]:
     """What a failed run leaves: the error, the events and the runtime's figures."""
     return json_finite({"scenario": world.sc.name, "error": str(exc), "t": world.t,
                     "events": world.events, "runtime": world.stats_json()})
-
-
-def _plain(v: Any) -> Any:
-    """Mappings and tuples as plain dicts and lists (for the record's header)."""
-    if isinstance(v, Mapping):
-        return {k: _plain(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_plain(x) for x in v]
-    return v
 
 
 def result_json(result: RunResult, world: World) -> dict[str, Any]:

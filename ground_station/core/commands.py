@@ -31,7 +31,7 @@ from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 from agent.core.steering import STEERING_KINDS
-from swarm_protocol.scenario import SCHEDULE_DYNAMICS
+from swarm_protocol.scenario import IMPAIRMENT_KEYS, IMPAIRMENT_TIMES, SCHEDULE_DYNAMICS
 from swarm_protocol.validate import quote
 
 __all__ = ["COMMANDS", "PATTERNS", "PATTERN_NAMES", "CommandError", "Parsed", "parameter_names",
@@ -128,7 +128,7 @@ def pattern_example(name: str) -> str:
     return " ".join(["pattern", name, *(f"{k}=VALUE" for k in required(kind))])
 
 _FORMATION_VERBS = ("set", "pattern", "orient", "obstacle")
-_NET_KEYS = ("latency", "jitter", "loss", "ge_p", "ge_r", "ge_loss")
+_NET_KEYS = IMPAIRMENT_KEYS
 _TABLE_KEYS = {
     "repulsion": ("Cr", "Lr", "Zr"),
     "attraction": ("Ca", "La"),
@@ -351,9 +351,9 @@ def parse(line: str, tables: Mapping[str, Any] | None = None) -> Parsed:
                 args[k] = v
             elif k in _NET_KEYS:
                 x = number(k, v)
-                if k in ("latency", "jitter") and not 0 <= x < math.inf:
+                if k in IMPAIRMENT_TIMES and not 0 <= x < math.inf:
                     raise CommandError(f"net: {k}: must be a time >= 0, got {quote(v)}")
-                if k not in ("latency", "jitter") and not 0 <= x <= 1:
+                if k not in IMPAIRMENT_TIMES and not 0 <= x <= 1:
                     raise CommandError(f"net: {k}: must be a probability in [0, 1], got {quote(v)}")
                 args[k] = x
             else:

@@ -28,17 +28,12 @@ import numpy as np
 
 from ground_station.bridge import Bridge, BridgeConfig
 from ground_station.station import Station
+from swarm.bench import latency_stats
 from swarm.up import free_endpoint, station_auth, up_scenario
 from swarm_protocol.mavlink import AUTOPILOT, Endpoint
 
 SCENARIO = "fig4_14_ring"
 RADII = (3.0, 4.0)  # the formations sent, alternately: safe by the pre-flight check
-
-
-def _stats(ms: list[float]) -> dict[str, float]:
-    a = np.asarray(ms)
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "max_ms": float(a.max()), "n": int(a.size)}
 
 
 def bench_delivery(n: int, commands: int = 20, loss: float = 0.3) -> dict[str, Any]:
@@ -67,7 +62,7 @@ def bench_delivery(n: int, commands: int = 20, loss: float = 0.3) -> dict[str, A
                                 ms.append(1e3 * (time.perf_counter() - t0))
                                 if not r.ok or "delivered" not in r.text:
                                     raise RuntimeError(r.text)
-                            out[name] = _stats(ms)
+                            out[name] = latency_stats(ms)
                         st.run("net loss=0 path=command")
                     finally:
                         st.run("resume")

@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm.bench import latency_stats
 from swarm.up import free_endpoint, up_scenario
 from swarm_protocol.bus import Inbox, StampedInbox
 from swarm_protocol.keys import Keys
@@ -96,12 +97,6 @@ while True:
 
 
 ROUNDS = 5  # the round-trip figures are gathered in this many interleaved rounds
-
-
-def _stats(ms: list[float]) -> dict[str, float]:
-    a = np.asarray(ms)
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "n": int(a.size)}
 
 
 def _loop(send, recv, n: int, paced_hz: float | None) -> list[float]:
@@ -219,7 +214,7 @@ def bench_rtt(n: int = 2000, n_paced: int = 250, n_cpu: int = 400) -> dict[str, 
                         samples[k]["back_to_back"] += _loop(snd, rcv, n // ROUNDS, None)
                         samples[k]["paced_50hz"] += _loop(snd, rcv, n_paced // ROUNDS, 50.0)
                 for k, modes in samples.items():
-                    out[k] = {m: _stats(v) for m, v in modes.items()}
+                    out[k] = {m: latency_stats(v) for m, v in modes.items()}
                 # what one message costs the answering process at an agent's 20 Hz: its
                 # CPU time (all threads, user + system) over n_cpu paced round trips
                 out["cpu_us_per_message_20hz"] = {}

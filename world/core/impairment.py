@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_protocol.scenario import IMPAIRMENT_KEYS, IMPAIRMENT_TIMES
 from swarm_protocol.validate import ParameterError, check_nonnegative
 
 __all__ = ["CMD_DOWN", "CMD_UP", "DOWN", "UP", "DelayLine", "Link", "LinkSpec", "Network"]
@@ -45,9 +46,9 @@ class LinkSpec:
     ge_loss: float = 1.0
 
     def __post_init__(self) -> None:
-        check_nonnegative("latency", self.latency)
-        check_nonnegative("jitter", self.jitter)
-        for k in ("loss", "ge_p", "ge_r", "ge_loss"):
+        for k in IMPAIRMENT_TIMES:
+            check_nonnegative(k, getattr(self, k))
+        for k in IMPAIRMENT_KEYS[len(IMPAIRMENT_TIMES):]:
             v = getattr(self, k)
             if not 0.0 <= v <= 1.0:
                 raise ParameterError(k, f"must be a probability in [0, 1], got {v}")

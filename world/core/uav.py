@@ -138,7 +138,7 @@ class UAVParams:
 
 
 # state layout: [x y h | u w q theta | v p r phi psi | int e_u, e_theta, e_phi, e_psi]
-POS, LONS, LATS, INTS = slice(0, 3), slice(3, 7), slice(7, 12), slice(12, 16)
+POS = slice(0, 3)
 
 #: the parameter vector the compiled right-hand side reads (world.core.dynamics), in this
 #: order: name and shape of each block, flattened row-major
