@@ -6,6 +6,7 @@ COPY pyproject.toml setup.py README.md ./
 COPY agent ./agent
 COPY world ./world
 COPY ground_station ./ground_station
+COPY engine ./engine
 COPY swarm ./swarm
 COPY swarm_protocol ./swarm_protocol
 COPY scenarios ./scenarios

@@ -228,7 +228,10 @@ def test_a_ground_station_shows_a_running_swarm_from_the_bus(tmp_path):
                                   str(rrd), "--connect", endpoint, *gs_auth(tmp_path)],
                                  stderr=subprocess.PIPE, text=True)
             gs["p"] = p
-            gs["ready"] = p.stderr.readline()  # "swarm gs view: on swarm ..."
+            line = p.stderr.readline()  # "swarm gs view: on swarm ...", after a
+            while line.startswith("swarm gs: waiting for the world"):  # world slow to start
+                line = p.stderr.readline()
+            gs["ready"] = line
             gs["exec"] = _swarm("gs", "exec", "set r=8 at=+1s", "resume", "--connect",
                                 endpoint, *gs_auth(tmp_path))
 

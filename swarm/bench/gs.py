@@ -17,7 +17,6 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -28,7 +27,7 @@ import numpy as np
 
 from ground_station.bridge import Bridge, BridgeConfig
 from ground_station.station import Station
-from swarm.bench import latency_stats
+from swarm.bench import latency_stats, peers
 from swarm.up import free_endpoint, station_auth, up_scenario
 from swarm_protocol.mavlink import AUTOPILOT, Endpoint
 
@@ -110,46 +109,6 @@ def _bundles(k: int, systems: int = 10) -> list[tuple[int, bytes]]:
     return out
 
 
-_RECEIVER = """
-import socket, sys, time
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 25)
-s.bind(("127.0.0.1", 0))
-print(s.getsockname()[1], flush=True)
-k, n, first, last = int(sys.argv[1]), 0, None, None
-s.settimeout(30.0)
-while n < k:
-    try:
-        s.recv(4096)
-    except TimeoutError:
-        break
-    last = time.monotonic()
-    first = first or last
-    n += 1
-    s.settimeout(3.0)
-print(n, first, last, flush=True)
-"""
-
-_PUBLISHER = """
-import sys, time
-from swarm.bench.gs import _bundles
-from swarm_protocol.keys import Keys
-from swarm_protocol.zenoh_bus import ZenohBus
-endpoint, k = sys.argv[1], int(sys.argv[2])
-bundles = _bundles(k)
-keys = Keys()
-with ZenohBus(endpoint) as bus:
-    for s in range(10):
-        bus.declare(keys.mavlink(s + 1, "up"))
-    time.sleep(1.0)  # routes settle
-    t0 = time.monotonic()
-    for s, b in bundles:
-        bus.put(keys.mavlink(s, "up"), b)
-    print(time.monotonic() - t0, flush=True)
-    time.sleep(1.0)
-"""
-
-
 def bench_mavlink(k: int = 20_000) -> dict[str, Any]:
     """Bridge throughput against pymavlink's parse rate (see the module docstring): the
     UAVs' side publishes from its own process, the ground-control side receives in its own
@@ -165,7 +124,7 @@ def bench_mavlink(k: int = 20_000) -> dict[str, Any]:
     assert parsed == frames_per * k
     endpoint = free_endpoint()
     router = open_router(endpoint)
-    sink = subprocess.Popen([sys.executable, "-c", _RECEIVER, str(k)], stdout=subprocess.PIPE,
+    sink = subprocess.Popen(peers.command("udp-receiver", str(k)), stdout=subprocess.PIPE,
                             text=True)
     try:
         port = int(sink.stdout.readline())
@@ -173,7 +132,7 @@ def bench_mavlink(k: int = 20_000) -> dict[str, Any]:
             st = Station(bus)
             bridge = Bridge(bus, st, BridgeConfig(f"udpout:127.0.0.1:{port}"),
                             log=lambda s: None)
-            pub = subprocess.run([sys.executable, "-c", _PUBLISHER, endpoint, str(k)],
+            pub = subprocess.run(peers.command("mavlink-publisher", endpoint, str(k)),
                                  capture_output=True, text=True, timeout=300)
             if pub.returncode != 0:
                 raise RuntimeError(f"bench gs mavlink: the publisher failed: {pub.stderr}")

@@ -43,58 +43,11 @@ from typing import Any
 
 import numpy as np
 
-from swarm.bench import latency_stats
+from swarm.bench import latency_stats, peers
 from swarm.up import free_endpoint, up_scenario
 from swarm_protocol.bus import Inbox, StampedInbox
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import EXAMPLES, Command, Join, Sense, Welcome, decode, encode
-
-#: a raw pong's client session on the router at argv[1] (raw zenoh-python, as a user of it
-#: would configure it: client mode, no multicast scouting)
-_PONG_SESSION = """
-import json, sys, zenoh
-c = zenoh.Config()
-c.insert_json5("mode", '"client"')
-c.insert_json5("scouting/multicast/enabled", "false")
-c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
-"""
-
-_ZENOH_PONG = _PONG_SESSION + """
-with zenoh.open(c) as s:
-    pub = s.declare_publisher("bench/pong")
-    sub = s.declare_subscriber("bench/ping", zenoh.handlers.FifoChannel(1024))
-    print("ready", flush=True)
-    for sample in sub:
-        pub.put(sample.payload.to_bytes())
-"""
-
-#: the raw fan-out's pong: one per agent, its own keys; says hello on its pong key once its
-#: subscription is declared (the router then routes its pings); shared memory off, as ours
-_ZENOH_FAN_PONG = _PONG_SESSION + """
-i, size = sys.argv[2], int(sys.argv[3])
-c.insert_json5("transport/shared_memory/enabled", "false")
-pad = bytes(size - 8)
-with zenoh.open(c) as s:
-    pub = s.declare_publisher(f"bench/fan/{i}/pong")
-    sub = s.declare_subscriber(f"bench/fan/{i}/ping", zenoh.handlers.FifoChannel(1024))
-    pub.put(b"hello")
-    for sample in sub:
-        pub.put(sample.payload.to_bytes()[:8] + pad)
-"""
-
-_TCP_PONG = """
-import socket, struct, sys
-srv = socket.socket(); srv.bind(("127.0.0.1", 0)); srv.listen(1)
-print(srv.getsockname()[1], flush=True)
-c, _ = srv.accept(); c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-f = c.makefile("rb")
-while True:
-    h = f.read(4)
-    if len(h) < 4: break
-    n = struct.unpack("<I", h)[0]
-    c.sendall(h + f.read(n))
-"""
-
 
 ROUNDS = 5  # the round-trip figures are gathered in this many interleaved rounds
 
@@ -183,7 +136,7 @@ def bench_rtt(n: int = 2000, n_paced: int = 250, n_cpu: int = 400) -> dict[str, 
                         return
 
             # ---- raw zenoh ping-pong (same payload size, no codec, no law)
-            pong = subprocess.Popen([sys.executable, "-c", _ZENOH_PONG, endpoint],
+            pong = subprocess.Popen(peers.command("zenoh-pong", endpoint),
                                     stdout=subprocess.PIPE, text=True)
             procs.append(pong)
             pong.stdout.readline()
@@ -192,7 +145,7 @@ def bench_rtt(n: int = 2000, n_paced: int = 250, n_cpu: int = 400) -> dict[str, 
             payload = encode(EXAMPLES["sense"])
             time.sleep(0.5)  # the pong's subscription reaches the router
             # ---- raw TCP echo
-            tcp = subprocess.Popen([sys.executable, "-c", _TCP_PONG], stdout=subprocess.PIPE,
+            tcp = subprocess.Popen(peers.command("tcp-pong"), stdout=subprocess.PIPE,
                                    text=True)
             procs.append(tcp)
             port = int(tcp.stdout.readline())
@@ -241,10 +194,7 @@ def bench_rtt_one_core(cpu: int = 0, **sizes: int) -> dict[str, Any]:
     virtual CPUs a round trip also waits for the hypervisor to wake the other, idle one at
     each hand-over, which varies by machine and hour). Run in a fresh interpreter: zenoh's
     runtime threads take the affinity of the thread that starts them, once per process."""
-    code = (f"import json, os, sys; os.sched_setaffinity(0, {{{cpu:d}}}); "
-            "from swarm.bench.runtime import bench_rtt; "
-            "print(json.dumps(bench_rtt(**json.loads(sys.argv[1]))))")
-    proc = subprocess.run([sys.executable, "-c", code, json.dumps(sizes)], text=True,
+    proc = subprocess.run(peers.command("rtt-one-core", str(cpu), json.dumps(sizes)), text=True,
                           stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, timeout=900,
                           check=True)
     out = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -468,7 +418,8 @@ def _fan_out_run(n: int, t_end: float, python: str = sys.executable) -> dict[str
             for i in range(n):
                 bus.declare(f"bench/fan/{i}/ping")
                 pongs.append(subprocess.Popen(
-                    [python, "-c", _ZENOH_FAN_PONG, endpoint, str(i), str(cmd_size)],
+                    peers.command("zenoh-fan-pong", endpoint, str(i), str(cmd_size),
+                                  python=python),
                     stdin=subprocess.DEVNULL))
             hello: set[str] = set()
             deadline = time.monotonic() + 120.0
