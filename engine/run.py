@@ -70,12 +70,14 @@ from world.core.neighbours import closest_pair, neighbours_within
 Array = NDArray[np.float64]
 
 __all__ = [
+    "Batch",
     "RunResult",
     "Runtime",
     "ScenarioError",
     "Trace",
     "build_plan",
     "json_finite",
+    "largest_command",
     "pattern_metrics",
     "run_scenario",
 ]
@@ -228,6 +230,12 @@ def json_finite(obj):
     if isinstance(obj, list | tuple):
         return [json_finite(v) for v in obj]
     return obj
+
+
+def largest_command(u: Array) -> float:
+    """The largest command of a tick, u (N, k): |u| [N] for a force, the commanded
+    speed V_d [m/s] for a speed/heading vehicle (u = (V_d, psi_d))."""
+    return float(np.sqrt((u * u).sum(1)).max() if u.shape[1] == 3 else u[:, 0].max())
 
 
 def _aligned(sc: Scenario, key: str, t: float, period: float) -> None:
@@ -417,8 +425,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                     ticks=ticks, every=every):
             pos = model.positions(xs)
             vel = model.velocity(xs, u)
-            # speed/heading: the commanded speed V_d
-            force = float(np.sqrt((u * u).sum(1)).max() if u.shape[1] == 3 else u[:, 0].max())
+            force = largest_command(u)
             acc.max_force = max(acc.max_force, force)
             acc.max_speed = max(acc.max_speed, float(np.sqrt((vel * vel).sum(1)).max()))
             sep, close = math.inf, []

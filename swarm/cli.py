@@ -18,11 +18,15 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from swarm.sinks import add_sink_args, sinks_from_args
 from swarm.supervise import die_with_launcher
 from swarm_protocol.scenario import ScenarioError
 from swarm_protocol.validate import ParameterError, RunFailure
+
+if TYPE_CHECKING:
+    from swarm.viewer import SwarmView
 
 DEFAULT_SCENARIO = "fig4_14_ring"
 DEMO_SCENARIO = "demo"  # swarm up without a scenario: four patterns in 80 s
@@ -64,12 +68,9 @@ def _sim_main(args: argparse.Namespace) -> int:
 
         check_plot_path(args.plot)
     progress = None if (args.quiet or args.json or not sys.stderr.isatty()) else _Progress(sc.t_end)
-    sinks = sinks_from_args(args)
-    view = None
-    if sinks.active:
-        from swarm.viewer import SwarmView
-
-        view = SwarmView.of(sinks, sc.name, sc, link=False)
+    view = _view(args, sc.name)
+    if view is not None:
+        view.setup_for(sc, link=False)
     wall0 = time.perf_counter()
     try:
         result = run_scenario(sc, progress=progress, telemetry=view)
@@ -320,17 +321,22 @@ def _key_arg(p) -> None:
 
 
 
+def _view(args: argparse.Namespace, name: str) -> SwarmView | None:
+    """The rerun view the --rerun/--rrd flags ask for (swarm.viewer.SwarmView), or None;
+    rerun is loaded only when one is."""
+    sinks = sinks_from_args(args)
+    if not sinks.active:
+        return None
+    from swarm.viewer import SwarmView
+
+    return SwarmView(sinks, name)
+
+
 def _world_main(args: argparse.Namespace) -> int:
     from world.process import main
 
     sc = _load(args.scenario, args.overrides)
-    sinks = sinks_from_args(args)
-    view = None
-    if sinks.active:  # rerun is loaded only when it is used; the world is given the view
-        from swarm.viewer import SwarmView
-
-        view = SwarmView(sinks, sc.name)
-    return main(args, sc, view)
+    return main(args, sc, _view(args, sc.name))  # the world sets the view up
 
 
 def _agent_parser(sub) -> None:
@@ -523,12 +529,7 @@ def _gs_main(args: argparse.Namespace) -> int:
     url = args.mavlink or (DEFAULT_URL if args.action == "bridge" else None)
     if url is not None:
         parse_url(url)
-    sinks = sinks_from_args(args)
-    view = None
-    if sinks.active:
-        from swarm.viewer import SwarmView
-
-        view = SwarmView(sinks, f"swarm {args.swarm} (ground station)")
+    view = _view(args, f"swarm {args.swarm} (ground station)")  # set up at the first status
     with ZenohBus(args.connect, auth=auth_from_args(args)) as bus:
         station = Station(bus, args.swarm, lead=args.lead, mavlink_key=key, view=view)
         bridge = None

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.run import RunResult
+from engine.run import RunResult, largest_command
 from swarm_protocol.validate import ParameterError, quote
 
 ORBITAL = ("hcw", "relative_two_body", "l2_linear", "crtbp")
@@ -276,8 +276,7 @@ def _series(result: RunResult):
         return np.asarray(tr.t), np.asarray(tr.min_separation), np.asarray(tr.max_command)
     t = np.asarray(result.t)
     sep = np.array([_min_sep(p) for p in result.positions])
-    cmd = np.array([np.sqrt((u * u).sum(1)).max() if u.shape[1] == 3 else u[:, 0].max()
-                    for u in result.commands])
+    cmd = np.array([largest_command(u) for u in result.commands])
     return t, sep, cmd
 
 

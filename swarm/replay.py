@@ -125,8 +125,8 @@ def replay_main(path: str, as_json: bool, plot: str | None, sinks: Sinks | None 
         if sinks is not None and sinks.active:
             from swarm.viewer import SwarmView
 
-            view = SwarmView.of(sinks, f"{rec.header['scenario']} (replay)", _scenario(rec),
-                               link=False)
+            view = SwarmView(sinks, f"{rec.header['scenario']} (replay)")
+            view.setup_for(_scenario(rec), link=False)
             try:
                 replay_to(view, rec)
             except BaseException:

@@ -290,14 +290,10 @@ class SwarmView:
         if self.server is not None and not serving:
             self.server.stop()
 
-    @classmethod
-    def of(cls, sinks: Sinks, name: str, sc: Any, link: bool) -> SwarmView:
-        """A view of a run of scenario ``sc``, set up with its vehicle and limits
-        (``link``: a distributed run, whose link is shown)."""
-        view = cls(sinks, name)
-        view.setup(sc["dynamics"]["model"], sc["actuator"]["u_max"],
+    def setup_for(self, sc: Any, link: bool) -> None:
+        """:meth:`setup` with scenario ``sc``'s vehicle, actuator limit and safety distance."""
+        self.setup(sc["dynamics"]["model"], sc["actuator"]["u_max"],
                    sc["safety"]["d_collision"], link)
-        return view
 
     def setup(self, model: str, u_max: float, d_collision: float, link: bool) -> None:
         """The run's vehicle and limits, once known: the command's unit ([N], or [m/s]

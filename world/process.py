@@ -357,8 +357,7 @@ class World:
         #: up with this run's vehicle and limits
         self.view = view
         if view is not None:
-            view.setup(self.sc["dynamics"]["model"], self.sc["actuator"]["u_max"],
-                       self.sc["safety"]["d_collision"], True)
+            view.setup_for(self.sc, link=True)
         k = self.keys
         #: the UAVs' autopilots (MAVLink 2, DESIGN.md section 7); None for other models
         self.autopilots: Autopilots | None = None

@@ -98,8 +98,7 @@ PATTERNS: dict[str, tuple[str, str | None]] = {
 PATTERN_NAMES = tuple(n for n in PATTERNS if n not in STEERING_KINDS)
 
 #: a command that makes each pattern from any law: the parameters its kind requires, with
-#: a shipped scenario's values (radii in m, mu in m^2); a steering kind named as a pattern
-#: takes its alias's example
+#: a shipped scenario's values (radii in m, mu in m^2)
 PATTERN_EXAMPLES = {
     "ring": "pattern ring mu=-2 r=4", "double_ring": "pattern double_ring mu=3 r=5",
     "sphere": "pattern sphere mu=-5 r=5", "double_sphere": "pattern double_sphere mu=3 r=5",
@@ -107,6 +106,9 @@ PATTERN_EXAMPLES = {
     "grid": "pattern grid Ax=-1 Ay=1 Mx=10 My=10", "hopf": "pattern hopf mu=-5",
     "rotating_ring": "pattern rotating_ring mu=16", "cusp": "pattern cusp mu1=-1 mu2=0 r=2",
     "cusp_sphere": "pattern cusp_sphere mu1=-1 mu2=0 r=2",
+    "cusp_ring": "pattern cusp_ring mu1=-1 mu2=0 r=2",
+    "pitchfork_ring": "pattern pitchfork_ring mu=-2 r=4",
+    "pitchfork_sphere": "pattern pitchfork_sphere mu=-5 r=5",
     "multi_ring": "pattern multi_ring Am=1 eta=10",
     "bounded_ring": "pattern bounded_ring Ch=1 r=25 Cz=1",
     "bounded_sphere": "pattern bounded_sphere Ch=1 r=25", "point": "pattern point alpha=0.5",
@@ -117,15 +119,9 @@ PATTERN_EXAMPLES = {
 
 
 def pattern_example(name: str) -> str:
-    """A command making pattern ``name`` (a steering kind: its alias's example)."""
-    if name in PATTERN_EXAMPLES:
-        return PATTERN_EXAMPLES[name]
-    kind = PATTERNS[name][0]
-    alias = next((n for n, (k, _r) in PATTERNS.items() if k == kind and n in PATTERN_EXAMPLES
-                  and n != name), None)
-    if alias is not None:
-        return PATTERN_EXAMPLES[alias].replace(f"pattern {alias}", f"pattern {name}", 1)
-    return " ".join(["pattern", name, *(f"{k}=VALUE" for k in required(kind))])
+    """A command making pattern ``name`` (one with no required parameter: its name)."""
+    return PATTERN_EXAMPLES.get(name, f"pattern {name}")
+
 
 _FORMATION_VERBS = ("set", "pattern", "orient", "obstacle")
 _NET_KEYS = IMPAIRMENT_KEYS
