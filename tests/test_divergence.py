@@ -38,7 +38,8 @@ from swarm_protocol.messages import Command, encode
 from swarm_protocol.record import read_record
 from tests.runtime_util import in_memory, scenario, swarm_up
 from world.core.watchdog import Watchdog
-from world.process import World, WorldConfig, _Agent
+from world.process import World, WorldConfig
+from world.runtime.membership import Member
 
 RING = "fig4_14_ring"
 CASE = ["agents.n=5", "network.uplink_latency=0.04"]  # 2 control periods late
@@ -138,16 +139,16 @@ def test_a_non_finite_command_puts_its_vehicle_in_failsafe_and_is_reported_once(
     however many come."""
     world = World(WorldConfig(scenario(RING, ["agents.n=2", "t_end=1.0"]), quiet=True),
                   MemoryBus())
-    world.agents = {0: _Agent("n0", 1, "h", 0.0), 1: _Agent("n1", 2, "h", 0.0)}
+    world.members.agents = {0: Member("n0", 1, "h", 0.0), 1: Member("n1", 2, "h", 0.0)}
     good = encode(Command(tick=1, id=1, u=np.array([12345.0, 0.0, 0.0]), mode="law",
                           formation=0))
     bad = good.replace(np.float64(12345.0).tobytes(), np.float64(np.nan).tobytes())
     assert bad != good
     for _ in range(5):
         world._handle((Keys().cmd(1), bad))
-    assert world.garbled == {1}
+    assert world.commands.garbled == {1}
     assert sum(1 for e in world.events if e["event"] == "bad_message") == 1
-    assert world.stats.bad["agent/1"] == 5
+    assert world.ctx.bad_counts["agent/1"] == 5
 
 
 # ------------------------------------------------------------------ real processes

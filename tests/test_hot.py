@@ -216,7 +216,7 @@ def test_lockstep_equals_the_batch_run_bit_for_bit_on_either_path(compiled, monk
         ref = batch_json(name, over)
         assert got["final"]["positions"] == ref["final"]["positions"], name
         assert got["final"]["velocities"] == ref["final"]["velocities"], name
-        assert world.stats.late == 0 and not world.stats.bad
+        assert world.stats.late == 0 and not world.ctx.bad_counts
         commands += world.stats.cmd_received
     # compiled: all but those that came with the formation pending (a few per agent)
     assert (commands - 8 * 5 <= len(answered) < commands) if compiled else not answered

@@ -598,7 +598,7 @@ def test_a_signed_swarm_answers_only_signed_commands(tmp_path):
     assert not out["stranger"].ok and "no COMMAND_ACK from UAV 1 after 3 attempts" in \
         out["stranger"].text
     _, w = out["world"]
-    assert w.stats.bad["mavlink/2"] == 3  # the stranger's three copies, each refused
+    assert w.ctx.bad_counts["mavlink/2"] == 3  # the stranger's three copies, each refused
     assert w.autopilots.vehicles[1].mode == "formation"
     check = Endpoint(255, 190, key, signed_only=True)
     items = frames.drain()

@@ -9,7 +9,8 @@ from swarm_protocol.bus import MemoryBus
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import EXAMPLES, encode
 from tests.runtime_util import batch_json, in_memory, scenario
-from world.process import World, WorldConfig, _Agent, result_json
+from world.process import World, WorldConfig, result_json
+from world.runtime.membership import Member
 
 RING = "fig4_14_ring"
 
@@ -41,7 +42,7 @@ def test_floor_agents_answer_every_tick_with_a_zero_command_and_no_law():
     over = ["agents.n=4", "t_end=1.0"]
     got, world = in_memory(RING, over, floor=True)
     assert world.stats.late == 0 and world.stats.cmd_received == 4 * 50
-    assert not world.stats.bad
+    assert not world.ctx.bad_counts
     half, _ = in_memory(RING, ["agents.n=4", "t_end=0.5"], floor=True)
     v = np.array(got["final"]["velocities"])
     assert np.allclose(v, half["final"]["velocities"], rtol=0, atol=1e-12)
@@ -58,18 +59,18 @@ def test_a_realtime_world_rehearses_every_agent_before_its_clock_starts():
     Lockstep does no rehearsal (its exactness needs none)."""
     from swarm_protocol.bus import Inbox
     from swarm_protocol.messages import Tick, decode
-    from world.process import REHEARSAL_TICK
+    from world.runtime.commands import REHEARSAL_TICK
 
     hub, clock = MemoryBus(), Inbox()
     hub.subscribe(Keys("default").tick, clock)
     got, world = in_memory(RING, ["agents.n=4", "t_end=0.5"], clock="realtime", hub=hub)
-    assert world.rehearsed == {0, 1, 2, 3} and REHEARSAL_TICK < 0
+    assert world.commands.rehearsed == {0, 1, 2, 3} and REHEARSAL_TICK < 0
     assert [decode(p, Tick).tick for _, p in clock.drain()] == [REHEARSAL_TICK, 0]
     rt = got["runtime"]
     assert rt["commands_received"] + rt["commands_unanswered"] <= rt["sense_sent"]
     assert rt["commands_received"] >= 4 * 20 and rt["bad_messages"] == 0
     _, lockstep = in_memory(RING, ["agents.n=2", "t_end=0.1"])
-    assert lockstep.rehearsed == set()
+    assert lockstep.commands.rehearsed == set()
 
 
 def test_a_world_of_its_own_freezes_what_lives_as_long_as_the_run():
@@ -148,7 +149,7 @@ def test_total_downlink_loss_puts_that_agent_in_failsafe_and_the_vehicle_brakes(
     over = ["agents.n=6", "t_end=6.0",
             "links=[{agent = 2, direction = \"down\", loss = 1.0}]"]
     got, world = in_memory(RING, over)
-    assert world.stats.failsafe > 0 and 2 in world.failsafe
+    assert world.stats.failsafe > 0 and 2 in world.commands.failsafe
     row = got["final"]["ids"].index(2)
     assert np.linalg.norm(got["final"]["velocities"][row]) < 0.05
     assert got["metrics"]["collisions"] == 0
@@ -159,19 +160,19 @@ def test_bad_messages_on_the_bus_are_counted_and_dropped():
     each counted, logged once per sender as an event, dropped."""
     world = World(WorldConfig(scenario(RING, ["agents.n=2", "t_end=1.0"]), quiet=True),
                   MemoryBus())
-    world.agents = {0: _Agent("n0", 1, "h", 0.0), 1: _Agent("n1", 2, "h", 0.0)}
+    world.members.agents = {0: Member("n0", 1, "h", 0.0), 1: Member("n1", 2, "h", 0.0)}
     k = Keys()
     junk = [(k.cmd(0), b"\x00garbage"), (k.cmd(1), encode(EXAMPLES["command"])),
             (k.heartbeat(99), encode(EXAMPLES["heartbeat"])), (k.join, b"\xff" * 10)]
     for item in junk:
         world._handle(item)
-    assert sum(world.stats.bad.values()) == 4 and len(world.stats.bad) == 4
+    assert sum(world.ctx.bad_counts.values()) == 4 and len(world.ctx.bad_counts) == 4
     assert sum(1 for e in world.events if e["event"] == "bad_message") == 4
     for item in junk:  # logged once per sender: counted, but no new events
         world._handle(item)
-    assert sum(world.stats.bad.values()) == 8
+    assert sum(world.ctx.bad_counts.values()) == 8
     assert sum(1 for e in world.events if e["event"] == "bad_message") == 4
-    assert world.stats.cmd_received == 0 and not world.up
+    assert world.stats.cmd_received == 0 and not world.commands.up
 
 
 def test_an_agent_that_joins_mid_run_gets_the_id_it_asked_for_in_any_order():
@@ -218,7 +219,8 @@ def test_a_realtime_segment_ends_at_its_wall_time_and_takes_its_last_commands_th
 
     from engine.sim import LawSource, SimConfig, simulate
     from tests.test_sim import _setup
-    from world.process import _Source
+    from world.runtime.sense import SenseLink
+    from world.runtime.source import BusSource
 
     _, model, params, law, x0 = _setup(RING)
     cfg = SimConfig(law, model, params, t_end=1.0, dt=0.01, control_dt=0.05, sample_dt=0.5)
@@ -250,9 +252,11 @@ def test_a_realtime_segment_ends_at_its_wall_time_and_takes_its_last_commands_th
     for clock, want in (("realtime", [2.5, 0.0]), ("lockstep", [])):
         pumped.clear()
         now[0] = 100.0
-        w = SimpleNamespace(cfg=SimpleNamespace(clock=clock, speed=2.0), wall0=92.5,
-                            clock=lambda: now[0], pump=pump)
-        _Source(w, cfg, {}).end(20.0)  # wall time of t = 20 s at speed 2: 92.5 + 10
+        link = SenseLink(SimpleNamespace(clock=lambda: now[0]), None, None, None, pump,
+                         realtime=clock == "realtime", speed=2.0, period=0.05, rt_priority=0)
+        link.wall0 = 92.5
+        w = SimpleNamespace(realtime=clock == "realtime", sense=link)
+        BusSource(w, cfg, {}).end(20.0)  # wall time of t = 20 s at speed 2: 92.5 + 10
         assert pumped == want
 
 
@@ -272,7 +276,9 @@ def built():
     return messages.Command.FAST is not messages._UNBUILT
 assert w.law.pair.Zr == float("inf") and sc["safety"]["d_collision"] > 0
 before = "scipy.optimize" in sys.modules, built(), bool(_cell_list.signatures)
-w._warm_up(initial_state(sc["agents"], w.model, 3, np.random.default_rng(0)))
+from world.runtime.start import warm_up
+warm_up(initial_state(sc["agents"], w.model, 3, np.random.default_rng(0)), w.model, w.law,
+        w.model_params, sc, w.sensed)
 print(*before, "scipy.optimize" in sys.modules, built(), bool(_cell_list.signatures))
 """
 
@@ -343,20 +349,20 @@ def test_a_world_takes_a_router_back_as_a_new_process_for_an_outage_not_lost_age
     router answers with another id than at the start: the router was restarted between two
     looks (it took every token with it), so that is an outage (sim time held), not agent 0's
     death; with the same router there, agent 0 is failed."""
-    from world.process import TOKEN_CONFIRM
+    from world.runtime.membership import TOKEN_CONFIRM
 
     now, router = [50.0], frozenset({"B" if restarted else "memory"})
     bus = MemoryBus()
     w = World(WorldConfig(scenario(RING, ["agents.n=1"]), quiet=True), bus.peer(),
               clock=lambda: now[0])
-    w.agents[0] = _Agent("n0", 1, "host", last_seen=now[0])
+    w.members.agents[0] = Member("n0", 1, "host", last_seen=now[0])
     w.bus.routers = lambda: router
-    w.token_lost[0] = now[0]
+    w.members.token_lost[0] = now[0]
     now[0] += TOKEN_CONFIRM + 0.01
-    w.agents[0].last_seen = now[0] + 0.01  # heard again once the router is back
-    assert w._confirm_tokens() is not restarted
-    assert w.failed == ({} if restarted else {0: "process gone (liveliness token lost)"})
-    assert len(w.stats.outages) == restarted and w.routers == router
+    w.members.agents[0].last_seen = now[0] + 0.01  # heard again once the router is back
+    assert w.confirm_tokens() is not restarted
+    assert w.members.failed == ({} if restarted else {0: "process gone (liveliness token lost)"})
+    assert len(w.stats.outages) == restarted and w.router.routers == router
 
 
 def test_a_realtime_world_announces_its_start_ahead_of_tick_0_with_that_sim_time():
@@ -368,7 +374,7 @@ def test_a_realtime_world_announces_its_start_ahead_of_tick_0_with_that_sim_time
     from agent.process import Agent, AgentConfig
     from swarm_protocol.bus import StampedInbox
     from swarm_protocol.messages import Sense, Tick, decode
-    from world.process import START_LEAD
+    from world.runtime.start import START_LEAD
 
     hub, clock, sense = MemoryBus(), StampedInbox(), StampedInbox()
     hub.subscribe(Keys("default").tick, clock)

@@ -112,3 +112,24 @@ def initial_state(agents: Mapping[str, Any], model: Model, n: int,
     if planar:
         vel[:, 2] = 0.0
     return model.make_state(pos, vel)
+
+
+def rejoin_states(agents: Mapping[str, Any], model: Model, returning: list[NDArray[np.float64]],
+                  n_new: int, flying: NDArray[np.float64], rng: np.random.Generator,
+                  params: Any = None, d_collision: float = 0.0) -> NDArray[np.float64]:
+    """The states of agents joining a flying swarm: each of ``returning`` (a removed agent's
+    last state, (n,)) where it left, unless an agent of ``flying`` (M, n) is within
+    max(min_spacing, 2 d_collision) [m] of it (then drawn afresh), and ``n_new`` new ones
+    drawn as :func:`initial_state` draws them, clear of the flying. Returns
+    (len(returning) + n_new, n)."""
+    pos = model.positions(flying)
+    spacing = max(agents["min_spacing"], 2 * d_collision)
+    rows = []
+    for row in returning:
+        p = model.positions(row[None])[0]
+        if pos.shape[0] and np.sqrt(((pos - p) ** 2).sum(1)).min() < spacing:
+            row = initial_state(agents, model, 1, rng, params, avoid=pos)[0]
+        rows.append(row)
+    if n_new:
+        rows.extend(initial_state(agents, model, n_new, rng, params, avoid=pos))
+    return np.array(rows)
