@@ -24,7 +24,7 @@ as the run's ``runtime.world_lost`` says, exits (code 3) after ``world_timeout``
 seconds without a world, or waits in failsafe and joins the next world that appears.
 A router that restarts is reconnected to by the session itself.
 
-Each sense message takes the compiled path where it can (:mod:`agent.hot`: its decode and
+Each sense message takes the compiled path where it can (:mod:`agent.native`: its decode and
 the pair force in C, the steering and the law in Python, the same bits; a message it
 declines, and every message while a formation is pending, the Python path).
 
@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from agent import hot
+from agent import native
 from agent.core.build import build_law
 from agent.core.control import Law, agent_command_flat
 from swarm_protocol.bus import Bus, Channel, Inbox, Waker
@@ -72,7 +72,6 @@ from swarm_protocol.messages import (
     Welcome,
     decode,
     encode,
-    peek_tick,
 )
 from swarm_protocol.setpoint import to_setpoint
 from swarm_protocol.validate import RunFailure
@@ -108,15 +107,13 @@ RECONNECT_WAIT = 2.0
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """``requested_id`` -1: the world chooses. ``join_timeout`` [s wall]. ``floor``: the
-    runtime benchmark's baseline, not an agent (:meth:`Agent._on_sense_floor`)."""
+    """``requested_id`` -1: the world chooses. ``join_timeout`` [s wall]."""
 
     connect: str = DEFAULT_ENDPOINT
     swarm: str = "default"
     requested_id: int = -1
     join_timeout: float = 60.0
     quiet: bool = False
-    floor: bool = False
 
 
 class Agent:
@@ -212,16 +209,16 @@ class Agent:
         self.bus.put(self.cmd_key, self._command(s))
         self._sensed(s.tick, s.t_now)
 
-    def _on_sense_hot(self, payload: bytes) -> bool:
-        """:meth:`_on_sense` through :mod:`agent.hot` (the codec and the pair force
-        compiled, the steering and the law the Python ones); False when ``_hot`` declines
+    def _on_sense_native(self, payload: bytes) -> bool:
+        """:meth:`_on_sense` through :mod:`agent.native` (the codec and the pair force
+        compiled, the steering and the law the Python ones); False when ``_native`` declines
         the message (not plainly well-formed: the decoder then says what it is)."""
-        got = hot.sense(payload, self.id, self.hot)
+        got = native.sense(payload, self.id, self.native)
         if got is None:
             return False
         tick, t, t_now, _, pos, vel, f = got
         u = self.law.command_at(t, pos, vel, f)
-        self.bus.put(self.cmd_key, hot.command(tick, self.id, u, self.formation))
+        self.bus.put(self.cmd_key, native.command(tick, self.id, u, self.formation))
         self._sensed(tick, t_now)
         return True
 
@@ -241,23 +238,13 @@ class Agent:
         self.next_hb = now + self.heartbeat  # a command says "alive" as well
         self.sensed_wall, self.last_tick = now, tick
 
-    def _on_sense_floor(self, payload: bytes) -> None:
-        """``--floor``, a benchmark's baseline (``swarm bench runtime``): a zero command for
-        the sense message's tick, read with :func:`peek_tick` (nothing decoded or checked,
-        no law, no watchdog): what the bus and a process per agent cost by themselves. Its
-        command encoded as an agent's is (compiled where :mod:`agent.hot` is enabled), so
-        that the baseline costs no more than the agent on that count."""
-        tick = peek_tick(payload)
-        if tick is None:
-            self._bad(DecodeError("sense: tick: missing or not an integer"))
-            return
-        if self.hot is not None:
-            cmd = hot.command(tick, self.id, self.zero_t, self.formation)
-        else:
-            cmd = encode(Command(tick=tick, id=self.id, u=self.zero_u, mode="law",
-                                 formation=self.formation))
-        self.bus.put(self.cmd_key, cmd)
-        self._answered(tick)
+    def _take_sense(self, payload: bytes) -> None:
+        """A sense message: the compiled path where it can, else decoded and checked."""
+        if self.native is None or self.pending or not self._on_sense_native(payload):
+            try:
+                self._on_sense(decode(payload, Sense, flat=True))
+            except DecodeError as exc:
+                self._bad(exc)
 
     def _on_tick(self, tick: Tick) -> None:
         if self.realtime:  # the start: the wall-clock watchdog runs from when it falls due
@@ -267,8 +254,6 @@ class Agent:
             self.sensed_wall = self.clock() + lead
             return
         self.t_seen = max(self.t_seen, tick.t)
-        if self.cfg.floor:  # it reads no sense message's time
-            return
         if self.t_seen - self.t_sensed > self.watchdog + 1e-9:
             self._failsafe(tick.tick)
 
@@ -302,9 +287,6 @@ class Agent:
     def _session(self, w: Welcome) -> int | str:
         """One membership, from a welcome to the end of the run, a leave or a rejoin."""
         self.id, self.model, self.n_input = w.id, w.model, w.n_input
-        if self.cfg.floor and self.model == "uav":
-            raise AgentError("--floor: a benchmark's baseline for swarms without MAVLink "
-                             "(a UAV's command is a MAVLink frame)")
         self.zero_u = np.zeros(self.n_input)
         self.zero_t = (0.0,) * self.n_input
         # a UAV's companion computer talks MAVLink 2 to its autopilot (DESIGN.md section 7)
@@ -343,8 +325,8 @@ class Agent:
         # law pages their code in: a swarm doing that at once would hold up the first
         # ticks): the first heartbeat says "ready"
         self._warm_up(w)
-        if self.hot is None and self.mav is None:  # said once: this agent runs slower
-            self._log(f"the Python path for every message: {hot.why_not()}")
+        if self.native is None and self.mav is None:  # said once: this agent runs slower
+            self._log(f"the Python path for every message: {native.why_not()}")
         self._log(f"joined (pid {os.getpid()}, {w.clock})")
         self._heartbeat(force=True)
         channel = self.channels[self.id]
@@ -361,7 +343,7 @@ class Agent:
         """The law in force, and the compiled path's constants for it (None: the Python
         path; a UAV's command is a MAVLink frame, which only the Python path makes)."""
         self.law = law
-        self.hot = (hot.pair_constants(law.pair) if self.mav is None and hot.enabled()
+        self.native = (native.pair_constants(law.pair) if self.mav is None and native.enabled()
                     else None)
 
     def _command(self, s: Sense, frame: bool = True) -> bytes:
@@ -386,9 +368,9 @@ class Agent:
             nbr_ids=np.array([self.id + 1]), nbr_pos=np.ones((1, 3)), nbr_vel=np.zeros((1, 3)),
             formation=w.formation))
         self._command(decode(payload, Sense, flat=True), frame=False)
-        if self.hot is not None:
-            tick, t, _, _, pos, vel, f = hot.sense(payload, self.id, self.hot)
-            hot.command(tick, self.id, self.law.command_at(t, pos, vel, f), self.formation)
+        if self.native is not None:
+            tick, t, _, _, pos, vel, f = native.sense(payload, self.id, self.native)
+            native.command(tick, self.id, self.law.command_at(t, pos, vel, f), self.formation)
 
     def _loop(self, channel: Channel, waker: Waker) -> int | str:
         while True:
@@ -403,14 +385,7 @@ class Agent:
                     if code is not None:
                         return code
             if payload:
-                if self.cfg.floor:
-                    self._on_sense_floor(payload)
-                elif (self.hot is None or self.pending
-                      or not self._on_sense_hot(payload)):
-                    try:
-                        self._on_sense(decode(payload, Sense, flat=True))
-                    except DecodeError as exc:
-                        self._bad(exc)
+                self._take_sense(payload)
             if self.token_due is not None:
                 self._check_world()
             if self.realtime or self.world_gone is not None:
@@ -521,20 +496,25 @@ class Agent:
         return None
 
 
-def run(cfg: AgentConfig, bus: Bus, clock: Callable[[], float] = time.monotonic) -> int:
-    return Agent(cfg, bus, clock).run()
+def run(cfg: AgentConfig, bus: Bus, clock: Callable[[], float] = time.monotonic,
+        kind: type[Agent] | None = None) -> int:
+    """One agent's run to its exit code (``kind``: an Agent subclass, a benchmark's)."""
+    return (kind or Agent)(cfg, bus, clock).run()
 
 
-def main(args: argparse.Namespace) -> int:
+def config_from_args(args: argparse.Namespace) -> AgentConfig:
+    return AgentConfig(args.connect, args.swarm, args.id, args.join_timeout, args.quiet)
+
+
+def main(args: argparse.Namespace, kind: type[Agent] | None = None) -> int:
     from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
 
     signal.signal(signal.SIGTERM, _exit)
-    cfg = AgentConfig(args.connect, args.swarm, args.id, args.join_timeout, args.quiet,
-                      args.floor)
+    cfg = config_from_args(args)
     say = (lambda line: None) if args.quiet else (
         lambda line: print(f"agent: {line}", file=sys.stderr, flush=True))
     with ZenohBus(cfg.connect, auth=auth_from_args(args, confine=say)) as bus:
-        return run(cfg, bus)
+        return run(cfg, bus, kind=kind)
 
 
 def _exit(*_: Any) -> None:

@@ -10,7 +10,7 @@ returns per target: inputs, accepted, rejected (by the first words of the reason
 crashes (with their inputs) and the slowest input [ms].
 
 Targets: every bus message type (``swarm_protocol.messages.decode``), an agent's compiled
-sense decoder (``agent.hot.sense``: what it accepts must be what ``decode`` accepts, with the
+sense decoder (``agent.native.sense``: what it accepts must be what ``decode`` accepts, with the
 same values), scenario files (``parse_scenario``), mission files (``parse_mission``),
 console lines (``ground_station.core.commands.parse``), flight records as ``swarm replay``
 reads them (``parse_record``, the summary and ``--json``; each frame's checksum made right
@@ -230,15 +230,15 @@ def _no_raise(fn: Callable[[Any], Any], x: Any) -> Any:
 def _hot_sense(payload: bytes) -> Any:
     """The compiled sense decoder and pair force as the example's agent runs them (every
     pair term on): where it reads a message otherwise than the Python path
-    (:func:`agent.hot.mismatch`), a crash; the verdict is ``decode``'s, as in the agent."""
-    from agent import hot
+    (:func:`agent.native.mismatch`), a crash; the verdict is ``decode``'s, as in the agent."""
+    from agent import native
     from agent.core.pairwise import PairParams
     from swarm_protocol.messages import EXAMPLES, Sense, decode
 
     params = PairParams(Cr=1.0, Lr=0.5, Zr=3.0, Ca=0.2, Co=0.3)
-    reason = hot.mismatch(payload, EXAMPLES["sense"].id, params) if hot.enabled() else None
+    reason = native.mismatch(payload, EXAMPLES["sense"].id, params) if native.enabled() else None
     if reason is not None:
-        raise AssertionError(f"agent.hot.sense: {reason}")
+        raise AssertionError(f"agent.native.sense: {reason}")
     return decode(payload, Sense, flat=True)
 
 

@@ -106,7 +106,9 @@ class Launch:
     tls: bool = False
     mtls: bool = False
     credentials: Path | None = None  # the user's credentials folder (else made for the run)
-    agent_args: tuple[str, ...] = ()  # more arguments of every `swarm agent` (a benchmark's)
+    #: a benchmark's stand-in for `swarm agent`: every agent process is `python -m MODULE`
+    #: with the agent's flags (None: swarm agent)
+    agent_module: str | None = None
 
 
 #: a Signal request's ``how`` as the signal the launcher sends
@@ -276,8 +278,10 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
             agent = ["nice", "-n", str(cfg.agent_nice)] if cfg.agent_nice else []
 
             def start_agent(a: int) -> None:
-                procs.start(f"agent-{a}", agent + _cmd("agent", *common, "--id", str(a),
-                                                       *auth(agent_user(a)), *cfg.agent_args))
+                program = ([sys.executable, "-m", cfg.agent_module] if cfg.agent_module
+                           else _cmd("agent"))
+                procs.start(f"agent-{a}", agent + program + [*common, "--id", str(a),
+                                                             *auth(agent_user(a))])
 
             for i in range(n):
                 start_agent(i)

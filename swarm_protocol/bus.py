@@ -31,7 +31,7 @@ import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
-__all__ = ["Bus", "Channel", "Inbox", "MemoryBus", "StampedInbox", "Waker", "key_matches"]
+__all__ = ["Bus", "Channel", "Inbox", "MemoryBus", "Waker", "key_matches"]
 
 
 class Inbox:
@@ -86,14 +86,6 @@ class Inbox:
 
     def __len__(self) -> int:
         return len(self._q)
-
-
-class StampedInbox(Inbox):
-    """An inbox whose items are ``(when it came [s, perf_counter], item)``, stamped on the
-    thread that delivers it (a benchmark's or a test's listener)."""
-
-    def put(self, item: Any) -> None:
-        super().put((time.perf_counter(), item))
 
 
 class Channel(Protocol):

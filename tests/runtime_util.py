@@ -13,6 +13,7 @@ import scenarios
 from agent.process import AgentConfig
 from agent.process import run as run_agent
 from engine.run import run_scenario
+from swarm.bench.floor import FloorAgent
 from swarm.up import Processes, _cmd, up_scenario
 from swarm_protocol.bus import Inbox, MemoryBus
 from swarm_protocol.keys import Keys
@@ -32,13 +33,13 @@ def batch_json(name, overrides=()):
 
 def in_memory(name, overrides=(), clock="lockstep", floor=False, hub=None, **world_options):
     """(result JSON, world) of a distributed run over MemoryBus, agents as threads
-    (``floor``: `swarm agent --floor`'s, the benchmark baseline; ``hub``: the bus, for a
+    (``floor``: the benchmark's floor agents, swarm.bench.floor; ``hub``: the bus, for a
     test that listens too); ``world_options`` are WorldConfig's."""
     sc = scenario(name, overrides)
     hub = MemoryBus() if hub is None else hub
     threads = [threading.Thread(target=run_agent, daemon=True,
-                                args=(AgentConfig(requested_id=i, quiet=True, floor=floor),
-                                      hub.peer()))
+                                args=(AgentConfig(requested_id=i, quiet=True), hub.peer()),
+                                kwargs={"kind": FloorAgent if floor else None})
                for i in range(sc["agents"]["n"])]
     for th in threads:
         th.start()

@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_protocol import messages
+from swarm_protocol import codec
 from swarm_protocol.bus import Inbox, MemoryBus, key_matches
 from swarm_protocol.keys import Keys, id_from_key
 from swarm_protocol.messages import (
@@ -176,7 +176,7 @@ _FAST_NAMES = sorted(n for n, m in EXAMPLES.items() if fast_decoder(type(m))
 @settings(max_examples=600)
 @given(st.sampled_from(_FAST_NAMES), st.data())
 def test_the_one_pass_decoder_agrees_with_the_field_by_field_one(name, data):
-    """decode's one-pass path (messages._fast_decoder) either declines a map or decodes it
+    """decode's one-pass path (codec._fast_decoder) either declines a map or decodes it
     to what the field-by-field path gives, value, type and dtype, both ways (numpy arrays
     and flat); on examples with up to two fields replaced by arbitrary data or an
     arbitrary array of the field's kind (NaN, inf, sums that overflow, negative or huge
@@ -202,7 +202,7 @@ def test_the_one_pass_decoder_agrees_with_the_field_by_field_one(name, data):
         got = fast(raw)
         if got is None:
             continue
-        want = messages._decode_fields(cls, raw, flat)
+        want = codec._decode_fields(cls, raw, flat)
         for f in cls.FIELDS:
             a, b = getattr(got, f), getattr(want, f)
             assert type(a) is type(b), f
@@ -289,13 +289,15 @@ def test_a_ticks_sense_messages_are_each_the_encode_of_its_sense(n, seed, tick, 
 
 
 def test_peek_tick_reads_the_tick_and_nothing_else():
-    """`swarm agent --floor`'s only read of a sense message: its tick (any other message's
-    too); None, never an exception, for anything without an integer tick."""
-    assert messages.peek_tick(encode(_sense(3, tick=77))) == 77
-    assert messages.peek_tick(encode(EXAMPLES["tick"])) == EXAMPLES["tick"].tick
+    """The benchmark's floor agent's only read of a sense message: its tick (any other
+    message's too); None, never an exception, for anything without an integer tick."""
+    from swarm.bench.floor import peek_tick
+
+    assert peek_tick(encode(_sense(3, tick=77))) == 77
+    assert peek_tick(encode(EXAMPLES["tick"])) == EXAMPLES["tick"].tick
     for junk in (b"", b"\xc1", msgpack.packb([1]), msgpack.packb({"tick": True}),
                  msgpack.packb({"tick": 1.5}), msgpack.packb({"t": 1}), b"\x00" * 64):
-        assert messages.peek_tick(junk) is None
+        assert peek_tick(junk) is None
 
 
 @given(st.lists(st.integers(-5, 5), max_size=8))

@@ -270,10 +270,10 @@ from world.process import World, WorldConfig
 bounded = 'steering={kind="bounded_ring", r=10.0, Ch=2.0, Cz=2.0}'
 sc = scenario("fig4_14_ring", ["agents.n=3", bounded])
 w = World(WorldConfig(sc, quiet=True), MemoryBus().peer())
-from swarm_protocol import messages
+from swarm_protocol import codec, messages
 from world.core.neighbours import _cell_list
 def built():
-    return messages.Command.FAST is not messages._UNBUILT
+    return messages.Command.FAST is not codec._UNBUILT
 assert w.law.pair.Zr == float("inf") and sc["safety"]["d_collision"] > 0
 before = "scipy.optimize" in sys.modules, built(), bool(_cell_list.signatures)
 from world.runtime.start import warm_up
@@ -372,7 +372,7 @@ def test_a_realtime_world_announces_its_start_ahead_of_tick_0_with_that_sim_time
     start's data had come then (the rehearsal's tick, whose time is the data's, arms it at
     once)."""
     from agent.process import Agent, AgentConfig
-    from swarm_protocol.bus import StampedInbox
+    from swarm.bench.runtime import StampedInbox
     from swarm_protocol.messages import Sense, Tick, decode
     from world.runtime.start import START_LEAD
 

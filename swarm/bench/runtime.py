@@ -17,7 +17,7 @@
   realtime mode keeps every command (none late, none lost) with p99 loop latency under one
   period; ``max_agents_realtime`` the largest that does (tried up to 150, past the target
   of 100: ``REALTIME_NS``). ``max_agents_realtime_floor``: the
-  same with ``swarm agent --floor`` processes, which answer each sense message with a zero
+  same with ``swarm.bench.floor`` processes, which answer each sense message with a zero
   command and do nothing else (no decoding, no law): the baseline of the bus, the world
   and one process per agent on this machine, tried from the size the agents reached.
   ``max_agents_realtime_raw_zenoh``: the same criterion for raw zenoh-python alone, the
@@ -45,9 +45,18 @@ import numpy as np
 
 from swarm.bench import latency_stats, peers
 from swarm.up import free_endpoint, up_scenario
-from swarm_protocol.bus import Inbox, StampedInbox
+from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import EXAMPLES, Command, Join, Sense, Welcome, decode, encode
+
+
+class StampedInbox(Inbox):
+    """An inbox whose items are ``(when it came [s, perf_counter], item)``, stamped on the
+    thread that delivers it (a benchmark's or a test's listener)."""
+
+    def put(self, item: Any) -> None:
+        super().put((time.perf_counter(), item))
+
 
 ROUNDS = 5  # the round-trip figures are gathered in this many interleaved rounds
 
@@ -358,7 +367,7 @@ def _steady_cpu(procs: Any, run_dir: Path, n: int, t_end: float, out: dict) -> N
 def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0, floor: bool = False) -> dict[str, Any]:
     """Realtime at 20 Hz: every command back (none unanswered before the last tick), p99
     loop latency (sense sent -> command back) under one period. Stops at the first N that
-    fails. ``floor``: with ``swarm agent --floor`` processes instead of agents (each
+    fails. ``floor``: with ``swarm.bench.floor`` processes instead of agents (each
     answers a zero command, decoding nothing, no law), the baseline: what the bus, the
     world and a process per agent sustain with no agent work. Each run's steady state:
     :func:`_steady_cpu`."""
@@ -376,7 +385,7 @@ def bench_realtime(ns=REALTIME_NS, t_end: float = 10.0, floor: bool = False) -> 
                 thread.start()
 
             res = _up(n, [f"t_end={t_end}", *BOUNDED_20HZ], "realtime", Path(d), measure,
-                      agent_args=("--floor",) if floor else ())
+                      agent_module="swarm.bench.floor" if floor else None)
             if thread is not None:
                 thread.join(10.0)
         rt = res["runtime"]

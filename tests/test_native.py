@@ -1,4 +1,4 @@
-"""_agent_hot, an agent's compiled per-message path (agent/hot.py), held to the Python
+"""_agent_native, an agent's compiled per-message path (agent/native.py), held to the Python
 code it stands for, bit for bit:
 
 * ``sense`` on a well-formed sense message gives the values the Python decoder gives and
@@ -21,24 +21,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent import hot
+from agent import native
 from agent.core.pairwise import PairParams
-from swarm_protocol.messages import (
-    MAX_ID,
-    SCHEMA_VERSION,
-    Command,
-    Sense,
-    encode,
-)
+from swarm_protocol.codec import MAX_ID
+from swarm_protocol.messages import SCHEMA_VERSION, Command, Sense, encode
 from tests.runtime_util import batch_json, in_memory
 from tests.test_protocol import arrays, plain
 
 
 def test_the_compiled_path_is_built_and_agrees_with_the_python_one_here():
-    """What agents run here: _agent_hot built (pip install compiles it) and enabled by its
-    own check (agent.hot.why_not, generated cases); else they would take the Python path
+    """What agents run here: _agent_native built (pip install compiles it) and enabled by its
+    own check (agent.native.why_not, generated cases); else they would take the Python path
     and this benchmark's figures would be the Python path's."""
-    assert hot.why_not() is None
+    assert native.why_not() is None
 
 
 coords = (st.floats(-50.0, 50.0, allow_nan=False) | st.sampled_from([0.0, -0.0, 1e-300, 1e3])
@@ -80,10 +75,10 @@ def senses(draw):
 @given(senses(), pair_params())
 def test_sense_is_the_python_decode_and_pair_force_bit_for_bit(msg, params):
     payload = encode(msg)
-    got = hot.sense(payload, msg.id, hot.pair_constants(params))
-    want = hot.expected(payload, msg.id, params)
+    got = native.sense(payload, msg.id, native.pair_constants(params))
+    want = native.expected(payload, msg.id, params)
     assert want is not None and repr(got) == repr(want)
-    assert hot.sense(payload, msg.id + 1, hot.pair_constants(params)) is None  # not its own
+    assert native.sense(payload, msg.id + 1, native.pair_constants(params)) is None  # not its own
 
 
 _PARAMS = PairParams(Cr=1.0, Lr=0.5, Ca=0.2, Co=0.3)
@@ -91,9 +86,9 @@ _PARAMS = PairParams(Cr=1.0, Lr=0.5, Ca=0.2, Co=0.3)
 
 def _judge(payload, own_id=0, params=_PARAMS):
     """The compiled path accepts only what the Python path accepts, with the same values
-    (agent.hot.mismatch); what it returns."""
-    assert hot.mismatch(payload, own_id, params) is None
-    return hot.sense(payload, own_id, hot.pair_constants(params))
+    (agent.native.mismatch); what it returns."""
+    assert native.mismatch(payload, own_id, params) is None
+    return native.sense(payload, own_id, native.pair_constants(params))
 
 
 def _example(k=3):
@@ -178,8 +173,8 @@ def test_each_way_off_the_plain_form_is_declined_and_left_to_the_decoder(case):
         payload = msgpack.packb(wire, use_bin_type=True, use_single_float=True)
     elif case == "trailing":
         payload += b"\x00"
-    assert hot.sense(payload, own, hot.pair_constants(PairParams(Cr=1.0, Lr=0.5))) is None
-    accepted = hot.expected(payload, own, PairParams(Cr=1.0, Lr=0.5)) is not None
+    assert native.sense(payload, own, native.pair_constants(PairParams(Cr=1.0, Lr=0.5))) is None
+    accepted = native.expected(payload, own, PairParams(Cr=1.0, Lr=0.5)) is not None
     assert accepted == (case in ("float32", "int for float", "twice"))
 
 
@@ -188,7 +183,7 @@ def test_each_way_off_the_plain_form_is_declined_and_left_to_the_decoder(case):
        st.lists(st.floats(allow_nan=True) | st.sampled_from([-0.0, math.inf]), max_size=6))
 def test_command_gives_the_bytes_encode_gives(tick, id_, formation, u):
     u = tuple(u)
-    assert hot.command(tick, id_, u, formation) == encode(Command(
+    assert native.command(tick, id_, u, formation) == encode(Command(
         tick=tick, id=id_, u=u, mode="law", formation=formation))
 
 
@@ -202,11 +197,11 @@ def test_lockstep_equals_the_batch_run_bit_for_bit_on_either_path(compiled, monk
 
     answered = []  # sense messages answered on the compiled path
     if compiled:
-        on_hot = Agent._on_sense_hot
-        monkeypatch.setattr(Agent, "_on_sense_hot",
-                            lambda self, p: answered.append(1) or on_hot(self, p))
+        on_native = Agent._on_sense_native
+        monkeypatch.setattr(Agent, "_on_sense_native",
+                            lambda self, p: answered.append(1) or on_native(self, p))
     else:
-        monkeypatch.setattr(hot, "enabled", lambda: False)
+        monkeypatch.setattr(native, "enabled", lambda: False)
     commands = 0
     change = "schedule=[{t = 1.0, steering = {mu = -5.0, r = 0.0}}]"  # double ring -> cluster
     for name, over in (("fig4_32_pitchfork", ["t_end=2.0", change]),
@@ -220,3 +215,35 @@ def test_lockstep_equals_the_batch_run_bit_for_bit_on_either_path(compiled, monk
         commands += world.stats.cmd_received
     # compiled: all but those that came with the formation pending (a few per agent)
     assert (commands - 8 * 5 <= len(answered) < commands) if compiled else not answered
+
+
+@pytest.mark.skipif(not native.enabled(), reason=native.why_not() or "")
+def test_the_c_path_reads_its_field_names_and_limits_from_the_python_schema():
+    """One schema: configured with a field renamed, the C reads the new name (and declines
+    the old); a schema whose field it does not read as declared (a kind changed, a field
+    added) is refused, naming the field, and the agents would take the Python path."""
+    from swarm_protocol.codec import SCHEMA_VERSION as V
+
+    c = native._native
+    payload, own, params = next(native._cases())
+    good = c.sense(payload, own, native.pair_constants(params))
+    assert good is not None
+    raw = msgpack.unpackb(payload)
+    renamed = msgpack.packb({("arrival" if k == "t_now" else k): v for k, v in raw.items()})
+    schema = native.schema()
+    try:
+        c.configure({**schema, "sense_fields": tuple(
+            ("arrival" if n == "t_now" else n, k) for n, k in schema["sense_fields"])})
+        assert c.sense(renamed, own, native.pair_constants(params)) == good
+        assert c.sense(payload, own, native.pair_constants(params)) is None
+        c.configure({**schema, "version": V + 1})  # a message of version V: not this one's
+        assert c.sense(payload, own, native.pair_constants(params)) is None
+        retyped = tuple((n, "int" if n == "t" else k) for n, k in schema["sense_fields"])
+        with pytest.raises(ValueError, match=r"sense_fields\[1\] \(t\): kind int"):
+            c.configure({**schema, "sense_fields": retyped})
+        assert c.sense(payload, own, native.pair_constants(params)) is None  # unconfigured
+        with pytest.raises(ValueError, match="reads 6 fields"):
+            c.configure({**schema, "command_fields": (*schema["command_fields"], ("x", "int"))})
+    finally:
+        c.configure(schema)
+    assert c.sense(payload, own, native.pair_constants(params)) == good

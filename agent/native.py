@@ -1,23 +1,27 @@
-"""An agent's per-message path compiled: ``_agent_hot`` (C, ``agent/_hot.c``, built by
-``pip install``; a top-level module, see ``setup.py``), called ``_hot`` here.
+"""An agent's per-message path compiled: ``_agent_native`` (C, ``agent/_native.c``, built by
+``pip install``; a top-level module, see ``setup.py``), called ``_native`` here.
 
 Why: a 20 Hz agent sleeps 50 ms between sense messages, so every message finds the caches
 cold, and then what a message costs is how much the process touches, not how many
 instructions it runs. The Python decode, pair force and encode touch many objects (each a
-cache miss); two calls replace them: ``_hot.sense`` decodes a well-formed sense message
+cache miss); two calls replace them: ``_native.sense`` decodes a well-formed sense message
 and computes the pair force (:func:`pair_force_flat`'s operations, in its order),
-``_hot.command`` encodes the command. The steering term and the law's ``command_at`` stay
+``_native.command`` encodes the command. The steering term and the law's ``command_at`` stay
 the Python ones (every kind, one implementation). ``swarm bench runtime`` measures what a
 message costs the whole agent process against a raw zenoh pong (docs/benchmarks.md).
 
 The contracts stay where they are: :func:`swarm_protocol.messages.decode` decides what a
-message is (``_hot.sense`` returns None for anything not plainly right, and the agent then
+message is (``_native.sense`` returns None for anything not plainly right, and the agent then
 decodes it there, which accepts or refuses it and says why), and :mod:`agent.core.pairwise`
-is the pair force (``tests/test_hot.py`` holds the C to both, bit for bit, on generated and
+is the pair force (``tests/test_native.py`` holds the C to both, bit for bit, on generated and
 mangled messages). :func:`enabled` checks the C against them here too, once per process,
 on generated cases (the C takes libm's ``exp``, numpy's can differ in the last bit on
 other CPUs): where a bit differs, or the module was not built (no C compiler at install),
 agents take the Python path, with the same results.
+
+There is one schema: the C reads its field names, type names, array keys and limits from
+the Python definitions (:func:`schema`, given to ``_native.configure`` at import), and
+refuses a schema whose fields' kinds it does not read (then :func:`why_not` says so).
 """
 
 from __future__ import annotations
@@ -27,26 +31,58 @@ import math
 
 import numpy as np
 
-from agent.core.pairwise import PairParams, pair_force_flat
+from agent.core.pairwise import _EXP_FLOOR, PairParams, pair_force_flat
+from swarm_protocol import codec
 from swarm_protocol.messages import Command, DecodeError, Sense, decode, encode
 
 try:
-    import _agent_hot as _hot
+    import _agent_native as _native
 except ImportError:  # not built: the Python path
-    _hot = None
+    _native = None
 
-__all__ = ["command", "enabled", "expected", "mismatch", "pair_constants", "sense", "why_not"]
+__all__ = ["command", "enabled", "expected", "mismatch", "pair_constants", "schema", "sense",
+           "why_not"]
+
+
+def _kind(k) -> str:
+    """A field kind as the C names it: int, id, float, choice, bytes, array<f8>[?,3]."""
+    if k.name != "array":
+        return k.name
+    return f"array<{k.dtype[1:]}>[" + ",".join("?" if d is None else str(d)
+                                                for d in k.shape) + "]"
+
+
+def schema() -> dict:
+    """The wire schema as the C path takes it (``_native.configure``): the sense and
+    command messages' fields (name, kind) in their order, their type names, the keys of a
+    message's version and type and of an array's map, a law command's mode, the limits."""
+    return {"version": codec.SCHEMA_VERSION, "max_id": codec.MAX_ID,
+            "int_limit": codec._INT_RANGE["int"][1], "max_bytes": codec.MAX_BYTES,
+            "exp_floor": _EXP_FLOOR, "v_key": codec.V_KEY, "type_key": codec.TYPE_KEY,
+            "sense_type": Sense.TYPE, "command_type": Command.TYPE,
+            "shape_key": codec.SHAPE_KEY, "data_key": codec.DATA_KEY,
+            "law_mode": "law",
+            "sense_fields": tuple((n, _kind(k)) for n, k in Sense.FIELDS.items()),
+            "command_fields": tuple((n, _kind(k)) for n, k in Command.FIELDS.items())}
+
+
+_refused: str | None = None  # why _native.configure refused the schema
+if _native is not None:
+    try:
+        _native.configure(schema())
+    except (TypeError, ValueError) as exc:
+        _refused = str(exc)
 
 #: the compiled calls (None where not built; agents call them only when :func:`enabled`):
 #: ``sense(payload, own_id, pair_constants) -> (tick, t, t_now, formation, pos, vel,
 #: f_pair) | None`` (pos, vel [m, m/s], f_pair [N] as 3 floats each), ``command(tick, id,
 #: u, formation) -> bytes``
-sense = getattr(_hot, "sense", None)
-command = getattr(_hot, "command", None)
+sense = getattr(_native, "sense", None)
+command = getattr(_native, "command", None)
 
 
 def pair_constants(p: PairParams) -> tuple:
-    """What ``_hot.sense`` reads of the pair parameters: the weight kernel's constants
+    """What ``_native.sense`` reads of the pair parameters: the weight kernel's constants
     (:attr:`PairParams.kernel_tuple`), the three length scales, which terms are on."""
     return (*p.kernel_tuple, p.Lr, p.La, p.Lo, p.has_attraction, p.has_alignment)
 
@@ -91,17 +127,17 @@ def expected(payload: bytes, own_id: int, params: PairParams) -> tuple | None:
 
 
 def mismatch(payload: bytes, own_id: int, params: PairParams) -> str | None:
-    """Where ``_hot`` reads ``payload`` otherwise than the Python path it stands for (it
+    """Where ``_native`` reads ``payload`` otherwise than the Python path it stands for (it
     accepts what that refuses, or gives other values, pair force or command bytes), or
     None. Declining is no mismatch: the Python path then takes the message."""
-    got = _hot.sense(payload, own_id, pair_constants(params))
+    got = _native.sense(payload, own_id, pair_constants(params))
     if got is None:
         return None
     want = expected(payload, own_id, params)
     if repr(got) != repr(want):  # repr: -0.0 and 0.0 differ too
         return f"sense: {got!r} != {want!r}"
     tick, _, _, formation, _, _, u = want  # the pair force as a command's three floats
-    if _hot.command(tick, own_id, u, formation) != encode(Command(
+    if _native.command(tick, own_id, u, formation) != encode(Command(
             tick=tick, id=own_id, u=u, mode="law", formation=formation)):
         return "command: other bytes than encode()"
     return None
@@ -109,17 +145,19 @@ def mismatch(payload: bytes, own_id: int, params: PairParams) -> str | None:
 
 @functools.cache
 def why_not() -> str | None:
-    """Why agents take the Python path in this process (None: they take ``_hot``'s)."""
-    if _hot is None:
-        return "_agent_hot is not built (no C compiler when the package was installed)"
-    if not _hot.LITTLE_ENDIAN:
-        return "_agent_hot: a big-endian host (the wire's arrays are little-endian)"
+    """Why agents take the Python path in this process (None: they take ``_native``'s)."""
+    if _native is None:
+        return "_agent_native is not built (no C compiler when the package was installed)"
+    if _refused is not None:
+        return f"_agent_native reads another schema than this one's: {_refused}"
+    if not _native.LITTLE_ENDIAN:
+        return "_agent_native: a big-endian host (the wire's arrays are little-endian)"
     for payload, own, params in _cases():
-        if _hot.sense(payload, own, pair_constants(params)) is None:
-            return "_agent_hot declined a well-formed sense message"
+        if _native.sense(payload, own, pair_constants(params)) is None:
+            return "_agent_native declined a well-formed sense message"
         reason = mismatch(payload, own, params)
         if reason is not None:
-            return f"_agent_hot differs from the Python path here: {reason}"
+            return f"_agent_native differs from the Python path here: {reason}"
     return None
 
 

@@ -1,4 +1,4 @@
-/* _agent_hot: an agent process's per-message path, compiled (see agent/hot.py).
+/* _agent_native: an agent process's per-message path, compiled (see agent/native.py).
  *
  * sense(payload, own_id, pair) decodes a `sense` message (swarm_protocol.messages, schema 2)
  * for the well-formed case only and computes the pair force of agent.core.pairwise's flat
@@ -12,8 +12,14 @@
  * command(tick, id, u, formation) encodes a `command` (mode "law", no MAVLink frame) to
  * the bytes swarm_protocol.messages.encode gives (msgpack-python's smallest encodings).
  *
- * Both are checked against the Python code they stand for: tests/test_hot.py on generated
- * and mangled messages, and agent/hot.py on generated cases each time it enables them.
+ * The schema is the Python one's: configure(schema), which agent/native.py calls at import,
+ * gives the field names, the type names, the array keys and the limits, from
+ * swarm_protocol's definitions; it refuses a schema whose fields' kinds are not the ones
+ * this code reads (a field added, removed, moved or retyped in Python: the agents then take
+ * the Python path and say why). Until configured, sense() declines everything.
+ *
+ * Both are checked against the Python code they stand for: tests/test_native.py on generated
+ * and mangled messages, and agent/native.py on generated cases each time it enables them.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -21,11 +27,17 @@
 #include <stdint.h>
 #include <string.h>
 
-#define SCHEMA_VERSION 2
-#define MAX_ID 2147483647LL
-#define INT_LIMIT 9007199254740992LL /* 2**53: the "int" kind's range is [-2**53, 2**53] */
-#define EXP_FLOOR (-700.0)          /* agent.core.pairwise._EXP_FLOOR */
-#define MAX_BYTES (8 * 1024 * 1024) /* swarm_protocol.messages.MAX_BYTES */
+/* the schema's constants (configure): */
+static int64_t SCHEMA_VERSION = -1; /* swarm_protocol.codec.SCHEMA_VERSION */
+static int64_t MAX_ID = 0;          /* codec.MAX_ID */
+static int64_t INT_LIMIT = 0;       /* the "int" kind's range is [-INT_LIMIT, INT_LIMIT] */
+static int64_t MAX_BYTES = 0;       /* codec.MAX_BYTES */
+static double EXP_FLOOR = 0.0;      /* agent.core.pairwise._EXP_FLOOR */
+static int CONFIGURED = 0;
+
+#define NAME_MAX 31 /* a name put with one fixstr byte */
+typedef char Name[NAME_MAX + 1];
+static Name SENSE_TYPE, COMMAND_TYPE, SHAPE_KEY, DATA_KEY, LAW_MODE, V_KEY, TYPE_KEY;
 
 #if !defined(__BYTE_ORDER__) || __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
 #define HOT_LITTLE_ENDIAN 0 /* the wire's arrays are little-endian: sense() always declines */
@@ -189,7 +201,7 @@ static int read_array(Cursor *c, int dims, int64_t want0, int64_t cols, int is_f
     for (int e = 0; e < 2; e++) {
         if (!read_str(c, &k, &kn))
             return 0;
-        if (is(k, kn, "shape") && !have_shape) {
+        if (is(k, kn, SHAPE_KEY) && !have_shape) {
             if (!read_container(c, 0x90, 0xdc, &ndim) || ndim != (uint64_t)dims)
                 return 0;
             for (int i = 0; i < dims; i++)
@@ -197,7 +209,7 @@ static int read_array(Cursor *c, int dims, int64_t want0, int64_t cols, int is_f
                     return 0;
             have_shape = 1;
         }
-        else if (is(k, kn, "data") && *data == NULL) {
+        else if (is(k, kn, DATA_KEY) && *data == NULL) {
             if (!read_bin(c, data, &dn))
                 return 0;
         }
@@ -219,11 +231,18 @@ static int read_array(Cursor *c, int dims, int64_t want0, int64_t cols, int is_f
     return 1;
 }
 
+/* a sense message's fields, in Sense.FIELDS's order after v and type; the names are the
+ * schema's, the kinds the ones read here (configure checks the schema has them) */
 enum { F_V, F_TYPE, F_TICK, F_T, F_TNOW, F_ID, F_POS, F_VEL, F_IDS, F_NPOS, F_NVEL, F_FORM,
        N_FIELDS };
-static const char *FIELD_NAMES[N_FIELDS] = {"v", "type", "tick", "t", "t_now", "id", "pos",
-                                            "vel", "nbr_ids", "nbr_pos", "nbr_vel",
-                                            "formation"};
+static Name FIELD_NAMES[N_FIELDS];
+static const char *SENSE_KINDS[N_FIELDS - 2] = {
+    "int", "float", "float", "id", "array<f8>[3]", "array<f8>[3]", "array<i8>[?]",
+    "array<f8>[?,3]", "array<f8>[?,3]", "int"};
+/* a command's fields, in Command.FIELDS's order */
+enum { C_TICK, C_ID, C_U, C_MODE, C_FORM, C_MAV, N_CMD };
+static Name CMD_NAMES[N_CMD];
+static const char *CMD_KINDS[N_CMD] = {"int", "id", "array<f8>[?]", "choice", "int", "bytes"};
 
 typedef struct {
     int64_t tick, id, formation, k;
@@ -239,7 +258,7 @@ static int parse_sense(const unsigned char *buf, Py_ssize_t len, SenseMsg *m)
     int64_t version, rows, k_pos = -1, k_vel = -1;
     const unsigned char *key;
     Py_ssize_t kn;
-    if (!HOT_LITTLE_ENDIAN || len > MAX_BYTES || !read_container(&c, 0x80, 0xde, &n)
+    if (!HOT_LITTLE_ENDIAN || !CONFIGURED || len > MAX_BYTES || !read_container(&c, 0x80, 0xde, &n)
         || n != N_FIELDS)
         return 0;
     m->k = -1;
@@ -260,7 +279,7 @@ static int parse_sense(const unsigned char *buf, Py_ssize_t len, SenseMsg *m)
         case F_TYPE: {
             const unsigned char *s;
             Py_ssize_t sn;
-            ok = read_str(&c, &s, &sn) && is(s, sn, "sense");
+            ok = read_str(&c, &s, &sn) && is(s, sn, SENSE_TYPE);
             break;
         }
         case F_TICK:
@@ -454,27 +473,31 @@ static PyObject *hot_command(PyObject *self, PyObject *args)
     PyObject *u;
     if (!PyArg_ParseTuple(args, "LLOL", &tick, &id, &u, &formation))
         return NULL;
+    if (!CONFIGURED) {
+        PyErr_SetString(PyExc_RuntimeError, "command: configure() first");
+        return NULL;
+    }
     if (!PyTuple_Check(u) || PyTuple_GET_SIZE(u) > 15) {
         PyErr_SetString(PyExc_TypeError, "u: a tuple of at most 15 floats");
         return NULL;
     }
     Py_ssize_t n = PyTuple_GET_SIZE(u);
-    unsigned char out[256], *o = out;
+    unsigned char out[512], *o = out; /* 10 names of at most 32 bytes, 15 doubles, ints */
     *o++ = 0x88; /* a map of 8: v, type, the six fields (to_wire's order) */
-    o = put_str(o, "v");
+    o = put_str(o, V_KEY);
     o = put_int(o, SCHEMA_VERSION);
-    o = put_str(o, "type");
-    o = put_str(o, "command");
-    o = put_str(o, "tick");
+    o = put_str(o, TYPE_KEY);
+    o = put_str(o, COMMAND_TYPE);
+    o = put_str(o, CMD_NAMES[C_TICK]);
     o = put_int(o, tick);
-    o = put_str(o, "id");
+    o = put_str(o, CMD_NAMES[C_ID]);
     o = put_int(o, id);
-    o = put_str(o, "u");
+    o = put_str(o, CMD_NAMES[C_U]);
     *o++ = 0x82;
-    o = put_str(o, "shape");
+    o = put_str(o, SHAPE_KEY);
     *o++ = 0x91;
     o = put_int(o, n);
-    o = put_str(o, "data");
+    o = put_str(o, DATA_KEY);
     *o++ = 0xc4; /* bin 8 */
     *o++ = (unsigned char)(8 * n);
     for (Py_ssize_t i = 0; i < n; i++) {
@@ -484,28 +507,119 @@ static PyObject *hot_command(PyObject *self, PyObject *args)
         memcpy(o, &v, 8); /* little-endian, as struct.pack("<d") (sense() needs such a host) */
         o += 8;
     }
-    o = put_str(o, "mode");
-    o = put_str(o, "law");
-    o = put_str(o, "formation");
+    o = put_str(o, CMD_NAMES[C_MODE]);
+    o = put_str(o, LAW_MODE);
+    o = put_str(o, CMD_NAMES[C_FORM]);
     o = put_int(o, formation);
-    o = put_str(o, "mavlink");
+    o = put_str(o, CMD_NAMES[C_MAV]);
     *o++ = 0xc4;
     *o++ = 0x00;
     return PyBytes_FromStringAndSize((const char *)out, o - out);
 }
 
+/* one str of the schema into a Name (at most NAME_MAX bytes of UTF-8) */
+static int get_name(PyObject *schema, const char *key, Name out)
+{
+    PyObject *v = PyDict_GetItemString(schema, key);
+    Py_ssize_t n;
+    const char *s = v != NULL && PyUnicode_Check(v) ? PyUnicode_AsUTF8AndSize(v, &n) : NULL;
+    if (s == NULL || n > NAME_MAX) {
+        PyErr_Format(PyExc_ValueError, "schema: %s: a str of at most %d bytes", key, NAME_MAX);
+        return 0;
+    }
+    memcpy(out, s, n + 1);
+    return 1;
+}
+
+static int get_int(PyObject *schema, const char *key, int64_t *out)
+{
+    PyObject *v = PyDict_GetItemString(schema, key);
+    if (v == NULL || !PyLong_Check(v)) {
+        PyErr_Format(PyExc_ValueError, "schema: %s: an int", key);
+        return 0;
+    }
+    *out = PyLong_AsLongLong(v);
+    return !PyErr_Occurred();
+}
+
+/* the (name, kind) pairs of a message's fields: each kind the one this code reads */
+static int get_fields(PyObject *schema, const char *key, int n, const char **kinds, Name *names)
+{
+    PyObject *v = PyDict_GetItemString(schema, key);
+    if (v == NULL || !PyTuple_Check(v) || PyTuple_GET_SIZE(v) != n) {
+        PyErr_Format(PyExc_ValueError, "schema: %s: the C path reads %d fields", key, n);
+        return 0;
+    }
+    for (int i = 0; i < n; i++) {
+        PyObject *f = PyTuple_GET_ITEM(v, i);
+        const char *name, *kind;
+        Py_ssize_t nn;
+        if (!PyTuple_Check(f) || PyTuple_GET_SIZE(f) != 2
+            || !PyUnicode_Check(PyTuple_GET_ITEM(f, 0)) || !PyUnicode_Check(PyTuple_GET_ITEM(f, 1))) {
+            PyErr_Format(PyExc_ValueError, "schema: %s[%d]: a (name, kind) pair", key, i);
+            return 0;
+        }
+        name = PyUnicode_AsUTF8AndSize(PyTuple_GET_ITEM(f, 0), &nn);
+        kind = PyUnicode_AsUTF8(PyTuple_GET_ITEM(f, 1));
+        if (name == NULL || kind == NULL)
+            return 0;
+        if (nn > NAME_MAX || strcmp(kind, kinds[i]) != 0) {
+            PyErr_Format(PyExc_ValueError, "schema: %s[%d] (%s): kind %s; the C path reads %s",
+                         key, i, name, kind, kinds[i]);
+            return 0;
+        }
+        memcpy(names[i], name, nn + 1);
+    }
+    return 1;
+}
+
+static PyObject *hot_configure(PyObject *self, PyObject *schema)
+{
+    double floor;
+    PyObject *ef;
+    if (!PyDict_Check(schema)) {
+        PyErr_SetString(PyExc_TypeError, "configure(schema): a dict");
+        return NULL;
+    }
+    CONFIGURED = 0;
+    ef = PyDict_GetItemString(schema, "exp_floor");
+    floor = ef != NULL ? PyFloat_AsDouble(ef) : -1.0;
+    if (ef == NULL || (floor == -1.0 && PyErr_Occurred())) {
+        PyErr_Clear();
+        PyErr_SetString(PyExc_ValueError, "schema: exp_floor: a float");
+        return NULL;
+    }
+    if (!get_int(schema, "version", &SCHEMA_VERSION) || !get_int(schema, "max_id", &MAX_ID)
+        || !get_int(schema, "int_limit", &INT_LIMIT) || !get_int(schema, "max_bytes", &MAX_BYTES)
+        || !get_name(schema, "v_key", V_KEY) || !get_name(schema, "type_key", TYPE_KEY)
+        || !get_name(schema, "sense_type", SENSE_TYPE)
+        || !get_name(schema, "command_type", COMMAND_TYPE)
+        || !get_name(schema, "shape_key", SHAPE_KEY) || !get_name(schema, "data_key", DATA_KEY)
+        || !get_name(schema, "law_mode", LAW_MODE)
+        || !get_fields(schema, "sense_fields", N_FIELDS - 2, SENSE_KINDS, FIELD_NAMES + 2)
+        || !get_fields(schema, "command_fields", N_CMD, CMD_KINDS, CMD_NAMES))
+        return NULL;
+    memcpy(FIELD_NAMES[F_V], V_KEY, sizeof(Name));
+    memcpy(FIELD_NAMES[F_TYPE], TYPE_KEY, sizeof(Name));
+    EXP_FLOOR = floor;
+    CONFIGURED = 1;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
+    {"configure", hot_configure, METH_O,
+     "configure(schema): the wire schema's names and limits (agent/native.py gives them)"},
     {"sense", hot_sense, METH_VARARGS,
      "sense(payload, own_id, pair) -> (tick, t, t_now, formation, pos, vel, f_pair) or None"},
     {"command", hot_command, METH_VARARGS,
      "command(tick, id, u, formation) -> bytes: a law command, as encode() gives it"},
     {NULL, NULL, 0, NULL}};
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_agent_hot",
-                                    "An agent's per-message path, compiled (agent/hot.py).",
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_agent_native",
+                                    "An agent's per-message path, compiled (agent/native.py).",
                                     -1, methods, NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__agent_hot(void)
+PyMODINIT_FUNC PyInit__agent_native(void)
 {
     PyObject *m = PyModule_Create(&module);
     if (m != NULL && PyModule_AddIntConstant(m, "LITTLE_ENDIAN", HOT_LITTLE_ENDIAN) < 0) {

@@ -1,0 +1,97 @@
+"""``swarm sim``: a scenario in the batch simulator, one process."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from swarm.cli import common
+from swarm.sinks import add_sink_args
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "sim", help="run a scenario in the batch simulator (one process)",
+        description="Run a scenario in one process: the reference simulator. SCENARIO is a "
+        "name from scenarios/ (see --list) or a path to a TOML file; default "
+        f"{common.DEFAULT_SCENARIO}.")
+    p.add_argument("scenario", nargs="?", default=common.DEFAULT_SCENARIO, metavar="SCENARIO")
+    common.scenario_args(p)
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--plot", metavar="FILE.png", help="save the figure the thesis shows")
+    p.add_argument("--out", metavar="DIR", help="save the trajectory (npz) and metrics (json)")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_sink_args(p)
+    p.set_defaults(func=main)
+
+
+class _Progress:
+    """A one-line progress bar on stderr, shown once a run has taken over a second."""
+
+    def __init__(self, t_end: float):
+        self.t_end, self.t0, self.shown = t_end, time.perf_counter(), False
+
+    def __call__(self, t: float) -> None:
+        if time.perf_counter() - self.t0 < 1.0:
+            return
+        self.shown = True
+        frac = min(1.0, t / self.t_end)
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  t = {t:8.2f} / {self.t_end:g} s")
+        sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.shown:
+            sys.stderr.write("\r" + " " * 70 + "\r")
+            sys.stderr.flush()
+
+
+def main(args: argparse.Namespace) -> int:
+    import scenarios
+    from engine.run import run_scenario
+    from swarm.report import human_summary, save_run
+    from swarm_protocol.scenario import list_scenarios, load_scenario
+
+    if args.list:
+        for path in list_scenarios(scenarios.folder()):
+            sc = load_scenario(path)
+            print(f"{sc.name:<34} {sc['']['reproduces']:<14} {sc['']['title']}")
+        return 0
+    sc = common.load(args.scenario, args.overrides)
+    if args.plot:
+        from swarm.plot import check_plot_path
+
+        check_plot_path(args.plot)
+    progress = None if (args.quiet or args.json or not sys.stderr.isatty()) else _Progress(sc.t_end)
+    view = common.view(args, sc.name)
+    if view is not None:
+        view.setup_for(sc, link=False)
+    wall0 = time.perf_counter()
+    try:
+        result = run_scenario(sc, progress=progress, telemetry=view)
+    except BaseException:
+        if view is not None:
+            view.close()
+        raise
+    wall = time.perf_counter() - wall0
+    if view is not None:
+        view.close(serving=True)  # the recording complete; a web viewer keeps showing it
+    if progress is not None:
+        progress.done()
+    if args.plot:
+        from swarm.plot import plot_run
+
+        plot_run(result, args.plot)
+        print(f"swarm sim: wrote {args.plot}", file=sys.stderr)
+    if args.out:
+        save_run(result, args.out)
+    if args.json:
+        print(json.dumps(result.to_json()), flush=True)
+    else:
+        print(human_summary(result, wall), flush=True)
+    if view is not None:
+        view.serve_until_interrupted("swarm sim")
+    return 0
