@@ -115,6 +115,11 @@ class AgentConfig:
     join_timeout: float = 60.0
     quiet: bool = False
 
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> AgentConfig:
+        """``swarm agent``'s flags."""
+        return cls(args.connect, args.swarm, args.id, args.join_timeout, args.quiet)
+
 
 class Agent:
     """One agent's loop (see the module docstring); ``run()`` returns the exit code."""
@@ -140,7 +145,7 @@ class Agent:
         self.mav: Endpoint | None = None
         self.world_gone: float | None = None  # [s wall] when the world was found lost
         #: [s wall] the world's token gone: when its absence is looked at (_check_world)
-        self.token_due: float | None = None
+        self.check_world_at: float | None = None
         self.routers_then: frozenset[str] = frozenset()  # the router's id since then
         self.rejoin_due = False  # a new world is there (after the old one was lost)
         self.channels: dict[int, Channel] = {}  # id -> its sense channel (keys declared)
@@ -300,7 +305,7 @@ class Agent:
         self.world_lost, self.world_timeout = w.world_lost, w.world_timeout
         self.router_timeout = w.router_timeout
         self.router_gone: float | None = None  # [s wall] since when the router is away
-        self.world_gone = self.token_due = None
+        self.world_gone = self.check_world_at = None
         self.t_seen = self.t_sensed = w.t
         self.realtime, self.speed = w.clock == "realtime", w.speed
         self.sensed_wall: float | None = None  # realtime: armed by the world's start
@@ -386,7 +391,7 @@ class Agent:
                         return code
             if payload:
                 self._take_sense(payload)
-            if self.token_due is not None:
+            if self.check_world_at is not None:
                 self._check_world()
             if self.realtime or self.world_gone is not None:
                 self._watch_wall_clock()
@@ -422,11 +427,11 @@ class Agent:
 
     def _on_world(self, present: bool) -> None:
         if not present:
-            if self.token_due is None:
-                self.token_due = self.clock() + TOKEN_CONFIRM
+            if self.check_world_at is None:
+                self.check_world_at = self.clock() + TOKEN_CONFIRM
                 self.routers_then = self.bus.routers()
             return
-        self.token_due = self.router_gone = None
+        self.check_world_at = self.router_gone = None
         if self.world_gone is not None:
             self._log("a world is there again: joining it")
             self.world_gone = None
@@ -438,21 +443,21 @@ class Agent:
         world's loss, and sim time holds until the router is back; a router back as a
         new process (another id) gives the world's session RECONNECT_WAIT to find it."""
         now = self.clock()
-        if now < self.token_due or self.world_gone is not None:
+        if now < self.check_world_at or self.world_gone is not None:
             return
         routers = self.bus.routers()
         if not routers:
             self.router_gone = self.router_gone or now
             if now - self.router_gone <= self.router_timeout:
                 self.routers_then = routers
-                self.token_due = now + TOKEN_CONFIRM  # the router is away: ask again later
+                self.check_world_at = now + TOKEN_CONFIRM  # the router is away: ask again later
                 return
             self._log(f"the router has been gone for {self.router_timeout:g} s "
                       "(runtime.router_timeout): the world is lost")
         elif routers != self.routers_then:
             self.router_gone = None
             self.routers_then = routers
-            self.token_due = now + RECONNECT_WAIT
+            self.check_world_at = now + RECONNECT_WAIT
             return
         self.router_gone = None
         self.world_gone = now
@@ -502,15 +507,11 @@ def run(cfg: AgentConfig, bus: Bus, clock: Callable[[], float] = time.monotonic,
     return (kind or Agent)(cfg, bus, clock).run()
 
 
-def config_from_args(args: argparse.Namespace) -> AgentConfig:
-    return AgentConfig(args.connect, args.swarm, args.id, args.join_timeout, args.quiet)
-
-
 def main(args: argparse.Namespace, kind: type[Agent] | None = None) -> int:
     from swarm_protocol.zenoh_bus import ZenohBus, auth_from_args
 
     signal.signal(signal.SIGTERM, _exit)
-    cfg = config_from_args(args)
+    cfg = AgentConfig.from_args(args)
     say = (lambda line: None) if args.quiet else (
         lambda line: print(f"agent: {line}", file=sys.stderr, flush=True))
     with ZenohBus(cfg.connect, auth=auth_from_args(args, confine=say)) as bus:

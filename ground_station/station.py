@@ -14,11 +14,9 @@ has acknowledged it, or ``deadline`` passes. The world relays a formation to eac
 over that agent's command path and re-sends it until acknowledged; the agents apply it at
 its sim time, once.
 
-UAVs (``dynamics.model = "uav"``) also speak MAVLink 2 (:mod:`swarm_protocol.mavlink`):
-``setpoint`` sends a SET_POSITION_TARGET_LOCAL_NED to a UAV's autopilot (re-sent until its
-HEARTBEAT reports GUIDED), ``guidance`` a COMMAND_LONG under the MAVLink command protocol
-(re-sent with a rising ``confirmation`` until a COMMAND_ACK comes); the station keeps each
-UAV's latest HEARTBEAT mode for ``status``.
+UAVs (``dynamics.model = "uav"``) also speak MAVLink 2: ``setpoint`` and ``guidance`` go
+to a UAV's autopilot through :class:`ground_station.uav.UavLink`, which keeps each UAV's
+latest HEARTBEAT mode for ``status``.
 
 A background thread drains the bus into the station's state (never zenoh calls in a
 callback); :meth:`run` is called from one thread (the console's).
@@ -37,32 +35,16 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.core.commands import (
-    COMMANDS,
-    PATTERN_NAMES,
-    PATTERNS,
-    CommandError,
-    Parsed,
-    parameter_names,
-    parse,
-)
+from ground_station.core.commands import CommandError, Outcome, Parsed, help_text, parse
 from ground_station.core.mission import Mission, load_mission
 from ground_station.core.preflight import Report, preflight
+from ground_station.uav import UavLink
+from scenarios.schema import ScenarioError
+from scenarios.stages import merge_change
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import Keys, leaf
 from swarm_protocol.mavlink import (
-    AUTOPILOT,
-    GCS_COMP,
-    GCS_SYSID,
-    MODES,
-    POSITION_XY,
-    VELOCITY,
-    VELOCITY_YAW,
-    Endpoint,
     Retry,
-    agent_of,
-    mav2,
-    sysid,
 )
 from swarm_protocol.messages import (
     DecodeError,
@@ -75,7 +57,6 @@ from swarm_protocol.messages import (
     encode,
     plain,
 )
-from swarm_protocol.scenario import ScenarioError, merge_change
 from swarm_protocol.validate import ParameterError, RunFailure
 
 __all__ = ["Outcome", "Station", "StationError"]
@@ -104,16 +85,6 @@ def _safe(rep: Report, pred: Any) -> bool:
 
 class StationError(RunFailure):
     """No world answered: one line for the user."""
-
-
-@dataclass
-class Outcome:
-    """What a command came to: ``ok``, the text shown, ``quit`` the console."""
-
-    ok: bool
-    text: str
-    quit: bool = False
-    order: int | None = None  # the order it sent, if one
 
 
 @dataclass
@@ -152,15 +123,12 @@ class Station:
         self.bad = 0
         self.seq = 0
         self._stop = threading.Event()
-        self.mav = Endpoint(GCS_SYSID, GCS_COMP, mavlink_key)
-        self.mav_rx = Endpoint(GCS_SYSID, GCS_COMP, mavlink_key)
-        self.retry = retry or Retry()
         #: a rerun view (swarm.viewer.SwarmView) fed from the bus by the drain thread
         self.view = view
         self._law_shown: int | None = None
-        #: agent id -> (wall time, HEARTBEAT custom mode name) of each UAV heard
-        self.uav_mode: dict[int, tuple[float, str]] = {}
-        self.acks: list[tuple[float, int, Any]] = []  # (wall, agent, COMMAND_ACK)
+        #: the UAVs' MAVLink: setpoints, guidance, each one's HEARTBEAT mode
+        self.uavs = UavLink(bus, self.keys, clock, self.cond, mavlink_key, retry or Retry(),
+                            resend, deadline)
         k = self.keys
         for key in (k.status, k.order, k.event, k.telemetry, k.mavlink("*", "up")):
             bus.subscribe(key, self.inbox)
@@ -183,7 +151,8 @@ class Station:
             if item is None:
                 continue
             if leaf(item[0]) == "up":
-                self._on_mavlink(*item)
+                with self.cond:
+                    self.bad += self.uavs.on_up(item[1])
                 continue
             try:
                 msg = decode(item[1], (Status, OrderStatus, Event, Telemetry))
@@ -210,21 +179,6 @@ class Station:
             if (isinstance(msg, Event) and self.on_event is not None
                     and msg.origin != self.origin):
                 self.on_event(msg)
-
-    def _on_mavlink(self, key: str, payload: bytes) -> None:
-        msgs, bad = self.mav_rx.parse(payload)
-        now = self.clock()
-        with self.cond:
-            self.bad += len(bad)
-            for m in msgs:
-                a = agent_of(m.get_srcSystem())
-                if a is None:
-                    continue
-                if m.get_type() == "HEARTBEAT":
-                    self.uav_mode[a] = (now, MODES.get(m.custom_mode, str(m.custom_mode)))
-                elif m.get_type() == "COMMAND_ACK" and m.target_system == GCS_SYSID:
-                    self.acks.append((now, a, m))
-            self.cond.notify_all()
 
     def _show(self, msg: Any) -> None:
         """The swarm as the bus tells it, into the rerun view (the drain thread only)."""
@@ -292,7 +246,7 @@ class Station:
             return Outcome(True, "bye: stopping the swarm" if self.owner else
                            "bye (the swarm runs on)", quit=True)
         if p.verb == "help":
-            return Outcome(True, _help(p.args.get("topic"),
+            return Outcome(True, help_text(p.args.get("topic"),
                                        self.status.tables if self.status is not None else None))
         if p.verb == "history":
             return Outcome(True, "\n".join(f"{i + 1:3d}  {h}" for i, h in
@@ -320,91 +274,11 @@ class Station:
         if p.is_formation:
             return self._formation(p, st, at)
         if p.verb in ("setpoint", "guidance"):
-            return self._uav(p, st)
+            return self.uavs.order(p, st)
         # net, kill, hang, cont, add, crash, router, pause, resume
         return self._send(p, p.verb, 0.0, p.args, False)
 
     # ---------------------------------------------------------------- MAVLink
-
-    def _uav(self, p: Parsed, st: Status) -> Outcome:
-        a = p.args["id"]
-        if st.model != "uav":
-            return Outcome(False, f"error: {p.verb}: the swarm flies {st.model} vehicles; "
-                           "MAVLink setpoints and commands are for UAVs (model uav)")
-        live = {int(x[0]) for x in st.fleet.get("agents", []) if x[1] in ("ok", "failsafe")}
-        if a not in live:
-            return Outcome(False, f"error: {p.verb}: no live UAV with agent id {a} (live: "
-                           f"{sorted(live)})")
-        key = self.keys.mavlink(sysid(a), "down")
-        if p.verb == "guidance":
-            out = self.command_long(a, mav2.MAV_CMD_NAV_GUIDED_ENABLE,
-                                    [1.0 if p.args["on"] else 0.0], p.text)
-            if out.ok:  # and the vehicle says so in its HEARTBEAT
-                mode = "formation" if p.args["on"] else "hold"
-                out.ok = self._heard(a, mode, self.clock(), self.clock() + self.deadline)
-                out.text += (f"; HEARTBEAT: {mode.upper()}" if out.ok else
-                             f"; its HEARTBEAT did not report {mode.upper()} within "
-                             f"{self.deadline:g} s")
-            return out
-        if "velocity" in p.args:
-            vx, vy = p.args["velocity"]
-            yaw = p.args["yaw"]
-            frame = self.mav.setpoint(st.t, sysid(a), [vx, vy, 0.0, yaw or 0.0],
-                                      VELOCITY if yaw is None else VELOCITY_YAW)
-        else:
-            x, y = p.args["position"]
-            frame = self.mav.setpoint(st.t, sysid(a), [0.0] * 4, POSITION_XY, (x, y, 0.0))
-        sent = self.clock()
-        end = sent + self.deadline
-        copies = 0
-        while self.clock() < end:
-            self.bus.put(key, frame)  # setpoints are idempotent: re-sent until seen
-            copies += 1
-            if self._heard(a, "guided", sent, min(end, self.clock() + self.resend)):
-                return Outcome(True, f"UAV {a} (system {sysid(a)}) GUIDED: flying "
-                               f"{p.text.split(maxsplit=2)[2]} ({copies} copies sent)")
-        return Outcome(False, f"setpoint to UAV {a}: its HEARTBEAT did not report GUIDED "
-                       f"within {self.deadline:g} s ({copies} copies sent"
-                       f"{'; the swarm is paused' if st.paused else ''})")
-
-    def _heard(self, a: int, mode: str, since: float, until: float) -> bool:
-        """Whether UAV a's HEARTBEAT reports ``mode`` after wall time since, by until."""
-        with self.cond:
-            while True:
-                heard = self.uav_mode.get(a)
-                if heard is not None and heard[0] > since and heard[1] == mode:
-                    return True
-                left = until - self.clock()
-                if left <= 0:
-                    return False
-                self.cond.wait(left)
-
-    def command_long(self, a: int, command: int, params: list[float], text: str) -> Outcome:
-        """COMMAND_LONG to UAV ``a``'s autopilot under the MAVLink command protocol: sent,
-        and re-sent with confirmation + 1 after each ``retry.timeout`` without a
-        COMMAND_ACK, ``retry.attempts`` times in all."""
-        key = self.keys.mavlink(sysid(a), "down")
-        start = self.clock()
-        for confirmation in range(self.retry.attempts):
-            sent = self.clock()
-            self.bus.put(key, self.mav.command_long(sysid(a), AUTOPILOT, command, params,
-                                                    confirmation))
-            end = sent + self.retry.timeout
-            with self.cond:
-                while True:
-                    ack = next((m for t, x, m in self.acks if x == a and t >= start
-                                and m.command == command), None)
-                    if ack is not None:
-                        name = mav2.enums["MAV_RESULT"][ack.result].name
-                        ok = ack.result == mav2.MAV_RESULT_ACCEPTED
-                        return Outcome(ok, f"{text}: UAV {a} answered {name} (attempt "
-                                       f"{confirmation + 1})")
-                    left = end - self.clock()
-                    if left <= 0:
-                        break
-                    self.cond.wait(left)
-        return Outcome(False, f"{text}: no COMMAND_ACK from UAV {a} after "
-                       f"{self.retry.attempts} attempts, {self.retry.timeout:g} s apart")
 
     def now(self, st: Status) -> float:
         """[s sim] the freshest world time heard: the status's or the telemetry's."""
@@ -609,7 +483,7 @@ class Station:
         for a, state, age, formation in agents:
             p = where.get(int(a))
             pos = " ".join(f"{v:9.3f}" for v in p) if p is not None else f"{'-':>29}"
-            mode = self.uav_mode.get(int(a), (0.0, "-"))[1] if uav else ""
+            mode = self.uavs.mode.get(int(a), (0.0, "-"))[1] if uav else ""
             rows.append(f"{a:>4}  {state:<9} {pos}  {age:6.2f}s  {formation:>9}  "
                         f"{mode}".rstrip())
         mine = [t for t in self.tracks.values()]
@@ -623,36 +497,7 @@ class Station:
         return "\n".join(rows)
 
 
-EXAMPLES = {"set": "set mu=0.5 at=+2s", "pattern": "pattern double_ring mu=3",
-            "orient": "orient phi=45 theta=0", "analyze": "analyze mu=0.5",
-            "net": "net latency=100ms loss=0.2 agent=3", "hang": "hang 5 for=4s",
-            "kill": "kill 3", "add": "add 2", "obstacle": "obstacle add 10,0,0 C=2 L=1",
-            "setpoint": "setpoint 2 vx=0 vy=14 yaw=90", "guidance": "guidance 2 on"}
-
-
 def _entry(text: str, out: Outcome) -> str:
     """A history line: what was typed, and how it ended (a failure marked)."""
     first = out.text.splitlines()[0] if out.text else ""
     return f"{text}  ->  {first}" if out.ok else f"{text}  FAILED: {first}"
-
-
-def _help(topic: str | None, tables: Mapping[str, Any] | None = None) -> str:
-    """The commands, or one with its syntax, an example and, for those that change the
-    law, the names valid for the law in force (``tables``; None: not known yet)."""
-    if topic:
-        args, text = COMMANDS[topic]
-        out = [f"{topic} {args}", f"  {text}"]
-        if topic in ("set", "analyze"):
-            names = sorted(parameter_names(tables), key=str.lower) if tables else []
-            kind = (tables or {}).get("steering", {}).get("kind")
-            out.append(f"  parameters of the law in force ({kind}): {', '.join(names)}"
-                       if names else "  parameters: (no world heard yet)")
-        if topic == "pattern":
-            out.append("  patterns: " + ", ".join(PATTERN_NAMES))
-            out.append("  or a steering kind: " + ", ".join(
-                k for k in PATTERNS if k not in PATTERN_NAMES))
-        if topic in EXAMPLES:
-            out.append(f"  example: {EXAMPLES[topic]}")
-        return "\n".join(out)
-    w = max(len(k) for k in COMMANDS)
-    return "\n".join(f"{k:<{w}}  {a}\n{'':<{w}}    {t}" for k, (a, t) in COMMANDS.items())

@@ -13,12 +13,12 @@ import scenarios
 from agent.process import AgentConfig
 from agent.process import run as run_agent
 from engine.run import run_scenario
+from scenarios.loader import load_scenario
 from swarm.bench.floor import FloorAgent
 from swarm.up import Processes, _cmd, up_scenario
 from swarm_protocol.bus import Inbox, MemoryBus
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import DecodeError, Event, Telemetry, decode
-from swarm_protocol.scenario import load_scenario
 from world.process import WorldConfig, result_json
 from world.process import run as run_world
 

@@ -15,8 +15,8 @@ import pytest
 
 import scenarios
 from engine.run import run_scenario
+from scenarios.loader import load_scenario
 from swarm_protocol.constants import MU_EARTH
-from swarm_protocol.scenario import load_scenario
 from world.core.dynamics import Orbit, hcw, relative_two_body
 from world.core.integrate import dopri5
 from world.core.orbital import hcw_closed_form, mean_motion, pco_state

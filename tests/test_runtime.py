@@ -91,12 +91,13 @@ def test_a_world_of_its_own_freezes_what_lives_as_long_as_the_run():
 
 
 def test_a_floor_agent_refuses_a_uav_swarm_in_one_line():
-    from agent.process import Agent, AgentConfig, AgentError
+    from agent.process import AgentConfig, AgentError
+    from swarm.bench.floor import FloorAgent
 
-    agent = Agent(AgentConfig(quiet=True, floor=True), MemoryBus())
+    agent = FloorAgent(AgentConfig(quiet=True), MemoryBus())
     w = EXAMPLES["welcome"]
     uav = type(w)(**{**{f: getattr(w, f) for f in w.FIELDS}, "model": "uav"})
-    with pytest.raises(AgentError, match="--floor: .*UAV"):
+    with pytest.raises(AgentError, match="floor agent: .*UAV"):
         agent._session(uav)
 
 
@@ -316,7 +317,7 @@ def test_an_agent_takes_its_worlds_lost_token_for_a_lost_world_only_with_the_sam
     there TOKEN_CONFIRM (0.5 s) later, the world is lost; a router that went away took the
     token with it (looked at again each 0.5 s); a router back with a new id (a restarted
     process) gives the world's session RECONNECT_WAIT (2 s) to reconnect and bring its token
-    back. The looks come at the times _check_world asks for (token_due)."""
+    back. The looks come at the times _check_world asks for (check_world_at)."""
     from agent.process import RECONNECT_WAIT, TOKEN_CONFIRM, Agent, AgentConfig
 
     assert (TOKEN_CONFIRM, RECONNECT_WAIT) == (0.5, 2.0)
@@ -330,7 +331,7 @@ def test_an_agent_takes_its_worlds_lost_token_for_a_lost_world_only_with_the_sam
     agent.world_lost, agent.world_timeout, agent.formation = "exit", 3.0, 0
     agent._on_world(False)
     for r in routers[1:]:
-        now[0] = agent.token_due
+        now[0] = agent.check_world_at
         if r == "world":
             agent._on_world(True)
             break

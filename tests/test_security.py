@@ -292,7 +292,8 @@ def test_credentials_across_hosts_are_one_folder_and_mistakes_are_one_line(tmp_p
     --credentials DIR (each reads only its own file); it will not overwrite a folder
     without --force. Without the file a process needs, or an agent without --id, or
     `swarm up --no-router` with credentials the external router cannot know: one line."""
-    from swarm_protocol.access import agents_in, existing_credentials
+    from swarm.credentials import existing_credentials
+    from swarm_protocol.access import agents_in
 
     folder = tmp_path / "c"
 

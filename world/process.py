@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 from agent.core.build import build_law
 from engine.run import RunResult, build_plan, json_finite, run_scenario
 from engine.sim import SimConfig
+from scenarios.schema import Scenario
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import Keys, leaf
 from swarm_protocol.mavlink import sysid
@@ -64,7 +65,6 @@ from swarm_protocol.messages import (
     plain,
 )
 from swarm_protocol.record import RecordWriter
-from swarm_protocol.scenario import Scenario
 from swarm_protocol.validate import ParameterError, RunFailure, check_nonnegative, quote
 from world.autopilot import Autopilots
 from world.core.build import rejoin_states
@@ -264,9 +264,10 @@ class World:
             self.pump(s)
         self.members.admit(wanted, self.rt["join_timeout"], what, self.formation, wait)
 
-    def check_failures(self) -> bool:
-        """Whether the router is there (failures can be judged); False when it had gone:
-        the outage has been waited out (RouterWatch), and was no agent's failure."""
+    def router_there(self) -> bool:
+        """Whether the router is there as it was (failures can be judged); False when it
+        had gone: the outage has been waited out (RouterWatch), and was no agent's
+        failure."""
         outage = self.router.there()
         if outage is None:
             return True
@@ -283,7 +284,7 @@ class World:
     def confirm_tokens(self) -> bool:
         """Tokens gone, with the router there: those agents failed. False when the router
         had gone (the outage has been waited out)."""
-        if not self.check_failures():
+        if not self.router_there():
             return False
         self.members.confirm_tokens()
         return True

@@ -54,8 +54,8 @@ from agent.core.steering import (
     Transcritical,
     Walls,
     Zero,
-    _Radial,
 )
+from agent.core.steering.radial import Radial
 from swarm_protocol.validate import ParameterError, check_nonnegative, check_positive
 
 Array = NDArray[np.float64]
@@ -141,7 +141,7 @@ def _is_min_1d(profile, s: float, k: float) -> bool:
     return bool(u[0] > u[1] and u[2] > u[1])
 
 
-def _radial_set(term: _Radial, roots_s: list[float]) -> list[Equilibrium]:
+def _radial_set(term: Radial, roots_s: list[float]) -> list[Equilibrium]:
     """Equilibrium radii R = r + s >= 0 of a radial potential, with their curvatures.
 
     A ring's plane term with zero curvature (Cz = 0: a planar vehicle) leaves z neutral and

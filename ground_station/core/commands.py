@@ -31,11 +31,21 @@ from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 from agent.core.steering import STEERING_KINDS
-from swarm_protocol.scenario import IMPAIRMENT_KEYS, IMPAIRMENT_TIMES, SCHEDULE_DYNAMICS
+from scenarios.schema import IMPAIRMENT_KEYS, IMPAIRMENT_TIMES, SCHEDULE_DYNAMICS
 from swarm_protocol.validate import quote
 
-__all__ = ["COMMANDS", "PATTERNS", "PATTERN_NAMES", "CommandError", "Parsed", "parameter_names",
-           "parse"]
+__all__ = ["COMMANDS", "EXAMPLES", "PATTERNS", "PATTERN_NAMES", "CommandError", "Outcome", "Parsed",
+           "help_text", "parameter_names", "parse"]
+
+
+@dataclass
+class Outcome:
+    """What a command came to: ``ok``, the text shown, ``quit`` the console."""
+
+    ok: bool
+    text: str
+    quit: bool = False
+    order: int | None = None  # the order it sent, if one
 
 
 class CommandError(ValueError):
@@ -475,3 +485,33 @@ def _obstacle(text: str, rest: list[str], tables, force: bool) -> Parsed:
             raise CommandError(f"obstacle add: {k}: unknown; use C= and L=")
         ob[key] = number(k, v)
     return Parsed("obstacle", text, {"obstacles": [*current, ob]}, at, force)
+
+
+#: one example per command, shown by ``help COMMAND``
+EXAMPLES = {"set": "set mu=0.5 at=+2s", "pattern": "pattern double_ring mu=3",
+            "orient": "orient phi=45 theta=0", "analyze": "analyze mu=0.5",
+            "net": "net latency=100ms loss=0.2 agent=3", "hang": "hang 5 for=4s",
+            "kill": "kill 3", "add": "add 2", "obstacle": "obstacle add 10,0,0 C=2 L=1",
+            "setpoint": "setpoint 2 vx=0 vy=14 yaw=90", "guidance": "guidance 2 on"}
+
+
+def help_text(topic: str | None, tables: Mapping[str, Any] | None = None) -> str:
+    """The commands, or one with its syntax, an example and, for those that change the
+    law, the names valid for the law in force (``tables``; None: not known yet)."""
+    if topic:
+        args, text = COMMANDS[topic]
+        out = [f"{topic} {args}", f"  {text}"]
+        if topic in ("set", "analyze"):
+            names = sorted(parameter_names(tables), key=str.lower) if tables else []
+            kind = (tables or {}).get("steering", {}).get("kind")
+            out.append(f"  parameters of the law in force ({kind}): {', '.join(names)}"
+                       if names else "  parameters: (no world heard yet)")
+        if topic == "pattern":
+            out.append("  patterns: " + ", ".join(PATTERN_NAMES))
+            out.append("  or a steering kind: " + ", ".join(
+                k for k in PATTERNS if k not in PATTERN_NAMES))
+        if topic in EXAMPLES:
+            out.append(f"  example: {EXAMPLES[topic]}")
+        return "\n".join(out)
+    w = max(len(k) for k in COMMANDS)
+    return "\n".join(f"{k:<{w}}  {a}\n{'':<{w}}    {t}" for k, (a, t) in COMMANDS.items())

@@ -31,8 +31,8 @@ from pathlib import Path
 from typing import Any
 
 import scenarios
+from scenarios.loader import find_scenario, load_scenario
 from swarm.up import up_scenario
-from swarm_protocol.scenario import find_scenario, load_scenario
 
 __all__ = ["bench_launch", "table"]
 

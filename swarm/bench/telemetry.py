@@ -24,9 +24,9 @@ import numpy as np
 
 import scenarios
 from engine.run import run_scenario
+from scenarios.loader import find_scenario, load_scenario
 from swarm.sinks import Sinks
 from swarm_protocol.record import RecordWriter
-from swarm_protocol.scenario import find_scenario, load_scenario
 
 SCENARIO = "table5_1_bounded"
 

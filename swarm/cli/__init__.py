@@ -14,6 +14,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from scenarios.schema import ScenarioError
 from swarm.cli import (
     agent,
     bench,
@@ -27,7 +28,6 @@ from swarm.cli import (
     world,
 )
 from swarm.supervise import die_with_launcher
-from swarm_protocol.scenario import ScenarioError
 from swarm_protocol.validate import ParameterError, RunFailure
 
 __all__ = ["build_parser", "main"]

@@ -26,7 +26,8 @@ def add_parser(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from swarm_protocol.access import USERS_FILE, make_credentials
+    from swarm.credentials import make_credentials
+    from swarm_protocol.access import USERS_FILE
     from swarm_protocol.keys import Keys
 
     folder = Path(args.folder)

@@ -52,8 +52,8 @@ class _Progress:
 def main(args: argparse.Namespace) -> int:
     import scenarios
     from engine.run import run_scenario
+    from scenarios.loader import list_scenarios, load_scenario
     from swarm.report import human_summary, save_run
-    from swarm_protocol.scenario import list_scenarios, load_scenario
 
     if args.list:
         for path in list_scenarios(scenarios.folder()):

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from scenarios.schema import FAULT_NET, IMPAIRMENT_KEYS
 from swarm_protocol.messages import Restart, Signal, encode
 from swarm_protocol.record import RecordWriter
-from swarm_protocol.scenario import FAULT_NET, IMPAIRMENT_KEYS
 from swarm_protocol.validate import ParameterError, check_positive, quote
 from world.core.impairment import CMD_DOWN, CMD_UP, DOWN, UP, LinkSpec, Network
 from world.runtime.context import Context
@@ -44,20 +44,20 @@ class Faults:
         The world finds out as it would about a real failure."""
         sig = {"kill": signal.SIGKILL, "hang": signal.SIGSTOP, "cont": signal.SIGCONT}[how]
         owned = [i for i in ids if self.members.owned(i)]
-        told = [i for i in ids if i not in owned]
+        to_leave = [i for i in ids if i not in owned]
         if owned:
             self._ask_signal("stop" if how == "hang" else how, owned)
             if how == "kill":  # a process still there then was not its asker's to kill
                 self.members.kill_asked(owned)
-        for i in told:  # removed at the next tick, and told to leave then (membership)
+        for i in to_leave:  # removed at the next tick, and told to leave then (membership)
             self.members.failed[i] = f"killed by {by}: told to leave"
         t = self.ctx.t
         text = f"{sig.name} to agents {owned}" if owned else ""
         if how == "hang" and hang_for is not None:
             self.cont_at.append((t + hang_for, owned))
             text += f", SIGCONT at t = {t + hang_for:g} s"
-        if told:
-            text += ("; " if text else "") + (f"agents {told}, whose processes no launcher "
+        if to_leave:
+            text += ("; " if text else "") + (f"agents {to_leave}, whose processes no launcher "
                                               f"of this world's started, told to leave")
         self.ctx.event("fault", -1, f"{text} ({by})")
         return text

@@ -362,7 +362,7 @@ class Membership:
     def tell_again(self, a: int) -> None:
         """A removed agent still talks (its link was cut when it was told): once a second,
         tell it again."""
-        told = self.farewells.get(a)
-        if told is not None and self.ctx.clock() - told[1] >= 1.0:
-            self.farewells[a] = (told[0], self.ctx.clock())
-            self.ctx.bus.put(self.ctx.keys.ctl(a), told[0])
+        farewell = self.farewells.get(a)
+        if farewell is not None and self.ctx.clock() - farewell[1] >= 1.0:
+            self.farewells[a] = (farewell[0], self.ctx.clock())
+            self.ctx.bus.put(self.ctx.keys.ctl(a), farewell[0])

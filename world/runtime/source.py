@@ -59,7 +59,7 @@ class Ticking(Protocol):
     def sense_tick(self, tick: int, t: float, ids: NDArray[np.int64], pos: Array,
                    vel: Array, nb: Any) -> Any: ...
     def confirm_tokens(self) -> bool: ...
-    def check_failures(self) -> bool: ...
+    def router_there(self) -> bool: ...
 
 
 class BusSource:
@@ -119,7 +119,7 @@ class BusSource:
         w = self.w
         w.t = t
         w.pump(0.0)
-        if w.check_failures():
+        if w.router_there():
             w.members.check()
         m = w.members
         return bool(m.failed or m.joins or w.formations.order_due(t) or m.newcomers_due())

@@ -38,7 +38,7 @@ REHEARSAL_WAIT = 2.0  # [s wall] the longest the rehearsal waits for the agents'
 START_LEAD = 0.03
 
 
-def warm_up(x: Array, model, law, mparams, sc, sensed: Sensed) -> None:
+def warm_up(x: Array, model, law, model_params, sc, sensed: Sensed) -> None:
     """Load the compiled kernels a tick uses now, while the agents start, not on the
     first tick (that would be a late first tick in realtime)."""
     u = np.zeros((x.shape[0], law.n_input))
@@ -49,7 +49,7 @@ def warm_up(x: Array, model, law, mparams, sc, sensed: Sensed) -> None:
     # numba loading it at the first close pair would make that tick late
     if sc["safety"]["d_collision"] > 0:
         neighbours_within(pos, sc["safety"]["d_collision"])
-    model.hold(0.0, x, u, mparams.vector(), sc["integration"]["dt"], 1)
+    model.hold(0.0, x, u, model_params.vector(), sc["integration"]["dt"], 1)
     energy(0.0, pos, vel, sc["dynamics"]["m"], law.steering, law.pair)
     # a stage's metrics (at its end, mid-run) may need scipy.optimize (a bounded
     # steering's force bound), which the batch path imports only then: imported here,

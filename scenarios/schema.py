@@ -1,4 +1,6 @@
-"""Scenario files: the schema, the loader, ``--set`` overrides and their error messages.
+"""The scenario format (DESIGN.md section 2): its tables and keys with their types and
+defaults, the checks of every value, and the validated :class:`Scenario`.
+
 
 A scenario is a TOML file (data, never code) in ``scenarios/`` named after the thesis figure
 or table it reproduces. The same file configures the batch simulator and the distributed
@@ -30,36 +32,23 @@ Layout (see ``scenarios/README.md`` for the full key list)::
     [[links]]      agent, direction, and any of network's impairment keys for that agent
     [runtime]      clock, speed, deadline, watchdog, heartbeat, heartbeat_timeout, ...,
                    u_max, command_timeout, diverge_window, diverge_speed
+
+Reading a file and ``--set`` overrides: :mod:`scenarios.loader`; the schedule's stages:
+:mod:`scenarios.stages`.
 """
 
 from __future__ import annotations
 
-import copy
 import math
-import re
-import tomllib
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-from swarm_protocol.validate import ParameterError, quote
+from swarm_protocol.validate import quote
 
-__all__ = [
-    "FAULT_NET",
-    "LAW_TABLES",
-    "PROCESS_FAULTS",
-    "Scenario",
-    "ScenarioError",
-    "Stage",
-    "apply_overrides",
-    "check_change",
-    "find_scenario",
-    "list_scenarios",
-    "load_scenario",
-    "merge_change",
-    "parse_scenario",
-]
+__all__ = ["ARRAY_TABLES", "FAULT_NET", "IMPAIRMENT_KEYS", "IMPAIRMENT_TIMES", "LAW_TABLES",
+           "PROCESS_FAULTS", "SCHEDULE_DYNAMICS", "Scenario", "ScenarioError", "check_entry",
+           "validate"]
 
 
 class ScenarioError(ValueError):
@@ -217,41 +206,6 @@ OPEN_TABLES = ("steering",)  # may hold the kind's own parameters
 
 
 # --------------------------------------------------------------------------------------
-# line numbers: where each dotted key is written
-
-
-_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-\"' ]+?)\s*\]\]?\s*(#.*)?$")
-_KEY = re.compile(r"^\s*([A-Za-z0-9_.\-\"']+)\s*=")
-
-
-def _locate(text: str) -> dict[str, int]:
-    """Dotted key (``schedule[1].steering.mu``) -> 1-based line where it is written."""
-    lines: dict[str, int] = {}
-    prefix = ""
-    counts: dict[str, int] = {}
-    for no, line in enumerate(text.splitlines(), start=1):
-        h = _HEADER.match(line)
-        if h:
-            name = h.group(2).replace('"', "").replace("'", "").strip()
-            if h.group(1) == "[[":
-                counts[name] = counts.get(name, -1) + 1
-                prefix = f"{name}[{counts[name]}]"
-            else:
-                prefix = name
-            lines.setdefault(prefix, no)
-            continue
-        k = _KEY.match(line)
-        if k:
-            key = k.group(1).replace('"', "").replace("'", "")
-            full = f"{prefix}.{key}" if prefix else key
-            lines.setdefault(full, no)
-            parts = full.split(".")
-            for i in range(1, len(parts)):  # dotted keys also locate their parents
-                lines.setdefault(".".join(parts[:i]), no)
-    return lines
-
-
-# --------------------------------------------------------------------------------------
 # the typed result
 
 
@@ -362,7 +316,7 @@ def _check_table(fail, name: str, raw: Any, schema: Mapping[str, tuple[Any, Any]
     return out
 
 
-def _validate(fail, doc: dict[str, Any]) -> dict[str, Any]:
+def validate(fail, doc: dict[str, Any]) -> dict[str, Any]:
     known_tables = set(SCHEMA) - {""}
     top = {k: v for k, v in doc.items() if not isinstance(v, dict | list) or k not in SCHEMA}
     for k, v in top.items():
@@ -378,7 +332,7 @@ def _validate(fail, doc: dict[str, Any]) -> dict[str, Any]:
             if not isinstance(raw, list):
                 fail(table, f"must be an array of tables ([[{table}]]), got {quote(raw)}")
             data[table] = [
-                _check_entry(fail, table, i, entry) for i, entry in enumerate(raw)
+                check_entry(fail, table, i, entry) for i, entry in enumerate(raw)
             ]
         elif raw is None:
             if table in ("agents", "steering", "repulsion"):
@@ -391,7 +345,7 @@ def _validate(fail, doc: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
-def _check_entry(fail, table: str, i: int, entry: Any) -> dict[str, Any]:
+def check_entry(fail, table: str, i: int, entry: Any) -> dict[str, Any]:
     name = f"{table}[{i}]"
     if table != "schedule":
         return _check_table(fail, name, entry, SCHEMA[table])
@@ -557,179 +511,3 @@ def _check_fault(fail, where: str, f: dict, kind: str) -> None:
                 fail(f"{where}.{k}", f"must be a probability in [0, 1], got {quote(f[k])}")
         if f["agent"] is not None and f["agent"] < 0:
             fail(f"{where}.agent", f"must be an agent id >= 0, got {quote(f['agent'])}")
-
-
-# --------------------------------------------------------------------------------------
-# overrides
-
-
-def _parse_value(text: str) -> Any:
-    """A --set value: TOML syntax (1.5, true, [1, 2, 3], "s"); a bare word is a string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def apply_overrides(doc: dict[str, Any], overrides: Iterable[str]) -> tuple[dict, set[str]]:
-    """Apply ``dotted.key=value`` strings to a raw TOML document; returns (doc, keys)."""
-    doc = copy.deepcopy(doc)
-    keys: set[str] = set()
-    for item in overrides:
-        if "=" not in item:
-            raise ScenarioError("--set", item, "expected dotted.key=value")
-        key, text = (s.strip() for s in item.split("=", 1))
-        if not key or any(not p for p in key.split(".")):
-            raise ScenarioError("--set", key or item, "expected dotted.key=value")
-        parts = key.split(".")
-        node = doc
-        for i, p in enumerate(parts[:-1]):
-            m = re.fullmatch(r"(\w+)\[(\d+)\]", p)
-            if m:
-                arr = node.get(m.group(1))
-                idx = int(m.group(2))
-                if not isinstance(arr, list) or idx >= len(arr):
-                    raise ScenarioError("--set", key, f"there is no {'.'.join(parts[:i + 1])}")
-                node = arr[idx]
-            else:
-                node = node.setdefault(p, {})
-                if not isinstance(node, dict):
-                    raise ScenarioError("--set", key, f"{'.'.join(parts[:i + 1])} is a value")
-        node[parts[-1]] = _parse_value(text)
-        keys.add(key)
-    return doc, keys
-
-
-# --------------------------------------------------------------------------------------
-# entry points
-
-
-def parse_scenario(text: str, source: str = "<string>", name: str | None = None,
-                   overrides: Iterable[str] = ()) -> Scenario:
-    """Parse and validate a scenario from TOML text (see the module docstring)."""
-    lines = _locate(text)
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        m = re.search(r"line (\d+)", str(exc))
-        where = f"{source}:{m.group(1)}" if m else source
-        raise ScenarioError(where, "toml", str(exc).split(" (at")[0]) from None
-    doc, overridden = apply_overrides(doc, overrides)
-
-    def fail(key: str, reason: str):
-        if key in overridden or any(key.startswith(o + ".") for o in overridden):
-            raise ScenarioError("--set", key, reason)
-        line = lines.get(key)
-        k = key
-        while line is None and "." in k:
-            k = k.rsplit(".", 1)[0]
-            line = lines.get(k)
-        if line is None:
-            line = lines.get(re.sub(r"\[\d+\]$", "", k))
-        raise ScenarioError(f"{source}:{line}" if line else source, key, reason)
-
-    data = _validate(fail, doc)
-    return Scenario(name or Path(source).stem, source, data, lines, frozenset(overridden))
-
-
-def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
-    """Load a scenario file; ``overrides`` are ``dotted.key=value`` strings (``--set``)."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(str(path), "file", exc.strerror or str(exc)) from None
-    return parse_scenario(text, str(path), path.stem, overrides)
-
-
-def _natural(path: Path) -> list:
-    return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.stem)]
-
-
-def list_scenarios(folder: str | Path) -> list[Path]:
-    """The scenario files of a folder, in figure order (fig4_2 before fig4_10)."""
-    return sorted(Path(folder).glob("*.toml"), key=_natural)
-
-
-def find_scenario(name_or_path: str, folder: str | Path) -> Path:
-    """A scenario by name (``fig4_14_ring``, from ``folder``) or by path."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
-        if not p.exists():
-            raise ScenarioError(str(p), "file", "no such file")
-        return p
-    candidate = Path(folder) / f"{name_or_path}.toml"
-    if candidate.exists():
-        return candidate
-    names = [q.stem for q in list_scenarios(folder)]
-    close = [n for n in names if name_or_path.lower() in n.lower()][:5]
-    hint = f"; did you mean {', '.join(close)}?" if close else "; see swarm sim --list"
-    raise ScenarioError(name_or_path, "scenario", f"no scenario of that name{hint}")
-
-
-# --------------------------------------------------------------------------------------
-# stages: the parameter tables in force between two schedule times
-
-
-@dataclass(frozen=True)
-class Stage:
-    """One interval [t0, t1) of the schedule and the law's tables in force there.
-
-    ``index`` 0 for the initial parameters; ``key_prefix`` where its values were written
-    (``""`` for the top-level tables, ``schedule[i].`` for a change), for error messages.
-    """
-
-    index: int
-    t0: float
-    t1: float
-    tables: Mapping[str, Any]
-    key_prefix: str
-
-
-def merge_change(tables: Mapping[str, Any], change: Mapping[str, Any]) -> dict[str, Any]:
-    """The law's tables after a change (a schedule entry, or a console's order): each
-    table merges into the one in force; a new ``steering.kind`` replaces the steering
-    table (keeping its placement) and ``obstacles`` replaces the list. A new dict."""
-    current = copy.deepcopy(dict(tables))
-    for table, values in change.items():
-        if table == "t":
-            continue
-        if table == "obstacles":
-            current["obstacles"] = copy.deepcopy(values)
-        elif table == "steering" and "kind" in values:
-            keep = {k: current["steering"][k] for k in ("centre", "phi_deg", "theta_deg")
-                    if k in current["steering"]}
-            current["steering"] = {**keep, **values}
-        elif current.get(table) is None:
-            current[table] = dict(values)
-        else:
-            current[table] = {**current[table], **values}
-    return current
-
-
-def check_change(change: Any, name: str = "order") -> dict[str, Any]:
-    """A change as a schedule entry holds it (without ``t``), checked and converted;
-    ParameterError naming the key (``steering.mu``) otherwise."""
-
-    def fail(key: str, reason: str):
-        raise ParameterError(key.removeprefix("schedule[0]."), reason)
-
-    if not isinstance(change, dict) or not change:
-        fail(name, "must be a non-empty table of changes")
-    out = _check_entry(fail, "schedule", 0, {"t": 0.0, **change})
-    del out["t"]
-    return out
-
-
-def stages(sc: Scenario) -> list[Stage]:
-    """The schedule as consecutive stages, each change merged into the previous tables
-    (:func:`merge_change`)."""
-    current = {t: copy.deepcopy(sc[t]) for t in LAW_TABLES}
-    current["dynamics"] = dict(sc["dynamics"])  # a schedule changes only SCHEDULE_DYNAMICS
-    times = [e["t"] for e in sc["schedule"]] + [sc.t_end]
-    out = [Stage(0, 0.0, times[0], copy.deepcopy(current), "")]
-    for i, change in enumerate(sc["schedule"]):
-        current = merge_change(current, change)
-        out.append(Stage(i + 1, change["t"], times[i + 1], copy.deepcopy(current),
-                         f"schedule[{i}]."))
-    return out
