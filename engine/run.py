@@ -249,7 +249,7 @@ def build_plan(sc: Scenario) -> tuple[Model, Any, list[tuple[Stage, Any]]]:
     """(model, its parameters, [(stage, law)]): everything a run needs, built and checked
     before anything runs (errors are ScenarioErrors naming the file, line and key)."""
     try:
-        model, mparams = build_model(sc["dynamics"])
+        model, model_params = build_model(sc["dynamics"])
     except ParameterError as exc:
         raise sc.error(exc.key, exc.reason) from None
     plan: list[tuple[Stage, Any]] = []
@@ -271,7 +271,7 @@ def build_plan(sc: Scenario) -> tuple[Model, Any, list[tuple[Stage, Any]]]:
         for i, f in enumerate(sc["faults"]):
             _aligned(sc, f"faults[{i}].t", f["t"], period)
         _aligned(sc, "t_end", sc.t_end, period)
-    return model, mparams, plan
+    return model, model_params, plan
 
 
 class Runtime(Protocol):
@@ -373,7 +373,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
     """Run a validated scenario to t_end (see the module docstring); with ``runtime``
     (the world process; None: :class:`Batch`) the agents compute the commands (rk4
     only); ``telemetry`` sees every tick, stage and event."""
-    model, mparams, plan = build_plan(sc)
+    model, model_params, plan = build_plan(sc)
     integ = sc["integration"]
     period = sc["control"]["dt"] or integ["dt"]
     if runtime is None:
@@ -383,7 +383,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
 
     rng = np.random.default_rng(sc["agents"]["seed"])
     n0 = sc["agents"]["n"]
-    x = initial_state(sc["agents"], model, n0, rng, mparams)
+    x = initial_state(sc["agents"], model, n0, rng, model_params)
     ids = np.arange(n0, dtype=np.int64)
     next_id = n0
     u_prev = np.zeros((n0, plan[0][1].n_input))
@@ -460,7 +460,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                 change = None
                 live["ids"] = ids
                 acc.energies.append([])
-                cfg = SimConfig(law=law, model=model, model_params=mparams, t_end=t_next,
+                cfg = SimConfig(law=law, model=model, model_params=model_params, t_end=t_next,
                                 method=integ["method"], dt=integ["dt"],
                                 control_dt=sc["control"]["dt"], sample_dt=integ["sample_dt"],
                                 u_max=sc["actuator"]["u_max"], rtol=integ["rtol"],

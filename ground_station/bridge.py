@@ -66,6 +66,7 @@ from typing import Any
 
 from ground_station.station import Station, StationError
 from swarm_protocol.bus import Bus, Inbox
+from swarm_protocol.keys import id_from_key
 from swarm_protocol.mavlink import SWARM_SYSID, Endpoint, MavlinkError, agent_of, mav2
 from swarm_protocol.validate import ParameterError
 
@@ -231,7 +232,7 @@ class Bridge:
             if item is None:
                 continue
             for key, payload in [item, *self.inbox.drain()]:  # a backlog in one go
-                s = key.split("/")[-2]
+                s = id_from_key(key, "mavlink") or ""
                 if not (s.isdigit() and agent_of(int(s)) is not None):
                     self._bad(key, "not a UAV's key")
                     continue

@@ -19,6 +19,7 @@ import zenoh
 
 from swarm_protocol.access import Credential
 from swarm_protocol.bus import Inbox
+from swarm_protocol.keys import leaf
 from swarm_protocol.validate import RunFailure
 
 __all__ = ["MAX_MESSAGE", "Auth", "BusError", "ZenohBus", "auth_from_args", "open_router"]
@@ -211,7 +212,7 @@ class ZenohBus:
         # on a loaded machine a lockstep run then waits out its deadline for a command
         # that never comes. Only telemetry (a snapshot, superseded 10 times a second) may
         # be dropped; everything else waits for room.
-        cc = (zenoh.CongestionControl.DROP if key.endswith("/telemetry")
+        cc = (zenoh.CongestionControl.DROP if leaf(key) == "telemetry"
               else zenoh.CongestionControl.BLOCK)
         pub = self._pubs[key] = self.session.declare_publisher(key, congestion_control=cc)
         return pub

@@ -277,12 +277,12 @@ def test_bench_forces_json_has_the_named_figures():
 def test_a_baseline_is_tried_from_just_under_the_size_the_one_before_reached():
     """`swarm bench runtime`'s floor and raw sweeps start one size under the size the sweep
     before them reached (one spell at that size then reads as that size's failure, not 0)."""
-    from swarm.bench.runtime import _from
+    from swarm.bench.runtime import _sizes_from
 
     ns = (10, 20, 30, 40)
-    assert _from(ns, 30) == [20, 30, 40]
-    assert _from(ns, 0) == _from(ns, 10) == [10, 20, 30, 40]  # nothing under it: all
-    assert _from(ns, 99) == [40]
+    assert _sizes_from(ns, 30) == [20, 30, 40]
+    assert _sizes_from(ns, 0) == _sizes_from(ns, 10) == [10, 20, 30, 40]  # nothing under it: all
+    assert _sizes_from(ns, 99) == [40]
 
 
 @pytest.mark.parametrize(("scenario", "extra"), [

@@ -54,7 +54,7 @@ from engine.run import RunResult, build_plan, json_finite, run_scenario
 from engine.sim import SimConfig
 from scenarios.schema import Scenario
 from swarm_protocol.bus import Bus, Inbox
-from swarm_protocol.keys import Keys, leaf
+from swarm_protocol.keys import Keys, id_from_key, leaf
 from swarm_protocol.mavlink import sysid
 from swarm_protocol.messages import (
     Done,
@@ -210,7 +210,7 @@ class World:
             self.orders.on_order(payload)
             if self.crash_due:
                 self.faults.crash(self.recorder)
-        elif "/supervisor/" in key:
+        elif id_from_key(key, "supervisor") is not None:
             self.members.on_supervising(key, payload)
         elif (kind := leaf(key)) == "ack":
             self.formations.on_ack(key, payload)

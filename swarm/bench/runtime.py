@@ -294,7 +294,7 @@ def _sweep(ns, run) -> dict[str, Any]:
     return out
 
 
-def _from(ns, best: int) -> list[int]:
+def _sizes_from(ns, best: int) -> list[int]:
     """The sizes of ``ns`` (ascending) from the largest one below ``best`` on (all if
     none is below): a baseline tried from just under the size the one before it reached,
     so that one slow spell of the machine at the first size tried does not read as 0."""
@@ -529,12 +529,12 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
     out["max_agents_realtime"] = rt["max_agents_realtime"]
     # the baselines from just under the size the one before reached
     best = rt["max_agents_realtime"]
-    fl = bench_realtime(ns=(5,) if quick else _from(REALTIME_NS, best),
+    fl = bench_realtime(ns=(5,) if quick else _sizes_from(REALTIME_NS, best),
                         t_end=2.0 if quick else 10.0, floor=True)
     out["realtime_floor"] = fl
     out["max_agents_realtime_floor"] = fl["max_agents_realtime"]
     best = max(best, fl["max_agents_realtime"])
-    raw = bench_realtime_raw(ns=(5,) if quick else _from(RAW_NS, best),
+    raw = bench_realtime_raw(ns=(5,) if quick else _sizes_from(RAW_NS, best),
                              t_end=2.0 if quick else 10.0)
     out["realtime_raw_zenoh"] = raw
     out["max_agents_realtime_raw_zenoh"] = raw["max_agents_realtime"]
