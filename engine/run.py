@@ -54,8 +54,14 @@ from agent.core.guarantees import (
 )
 from agent.core.steering import PCO, Rotated, SteeringTerm
 from engine.sim import CommandSource, SimConfig, simulate
-from scenarios.schema import PROCESS_FAULTS, Scenario, ScenarioError
-from scenarios.stages import Stage, merge_change, stages
+from swarm_protocol.scenario import (
+    PROCESS_FAULTS,
+    Scenario,
+    ScenarioError,
+    Stage,
+    merge_change,
+    stages,
+)
 from swarm_protocol.validate import ParameterError
 from world.core.build import build_model, initial_state
 from world.core.dynamics import Model

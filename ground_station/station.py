@@ -39,8 +39,6 @@ from ground_station.core.commands import CommandError, Outcome, Parsed, help_tex
 from ground_station.core.mission import Mission, load_mission
 from ground_station.core.preflight import Report, preflight
 from ground_station.uav import UavLink
-from scenarios.schema import ScenarioError
-from scenarios.stages import merge_change
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import Keys, leaf
 from swarm_protocol.mavlink import (
@@ -57,6 +55,7 @@ from swarm_protocol.messages import (
     encode,
     plain,
 )
+from swarm_protocol.scenario import ScenarioError, merge_change
 from swarm_protocol.validate import ParameterError, RunFailure
 
 __all__ = ["Outcome", "Station", "StationError"]

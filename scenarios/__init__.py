@@ -1,7 +1,6 @@
-"""Scenarios: the shipped files (TOML data, no code; package data, so an installed
-``swarm`` finds them; see README.md in this folder) and their format: the schema and its
-checks (:mod:`scenarios.schema`), reading a file with ``--set`` overrides
-(:mod:`scenarios.loader`), the schedule's stages (:mod:`scenarios.stages`)."""
+"""Scenario files (TOML data, no code): shipped as package data so an installed ``swarm``
+finds them. See README.md in this folder; their schema is :mod:`swarm_protocol.scenario`,
+reading one :mod:`swarm.loader`."""
 
 from importlib.resources import files
 from pathlib import Path

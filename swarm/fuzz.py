@@ -139,12 +139,12 @@ def targets() -> list[Target]:
     from ground_station.core.commands import CommandError
     from ground_station.core.commands import parse as parse_command
     from ground_station.core.mission import parse_mission
-    from scenarios.loader import parse_scenario
-    from scenarios.schema import ScenarioError
+    from swarm.loader import parse_scenario
     from swarm_protocol.keys import Keys
     from swarm_protocol.mavlink import COMPANION, GCS_COMP, GCS_SYSID, Endpoint, mav2, sysid
     from swarm_protocol.messages import EXAMPLES, MESSAGES, DecodeError, decode, encode
     from swarm_protocol.record import MAGIC, RecordError, RecordWriter
+    from swarm_protocol.scenario import ScenarioError
     from swarm_protocol.validate import ParameterError
     from world.autopilot import Autopilots
     from world.core.uav import UAVParams

@@ -18,10 +18,9 @@ from typing import Any
 import numpy as np
 
 from engine.run import RunResult
-from scenarios.schema import Scenario
-from scenarios.stages import stages
 from swarm.sinks import Sinks
 from swarm_protocol.record import Record, RecordError, read_record
+from swarm_protocol.scenario import Scenario, stages
 from world.core.neighbours import closest_pair
 
 __all__ = ["record_json", "record_result", "replay_main", "summary"]

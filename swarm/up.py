@@ -34,7 +34,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from scenarios.schema import Scenario
 from swarm.credentials import existing_credentials, make_credentials
 from swarm.sinks import Sinks
 from swarm.supervise import LAUNCHER_ENV
@@ -42,6 +41,7 @@ from swarm_protocol.access import ACL_FILE, USERS_FILE, acl, agent_user, read_cr
 from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import DEFAULT_ENDPOINT, Keys
 from swarm_protocol.messages import DecodeError, Restart, Signal, Spawn, Status, decode
+from swarm_protocol.scenario import Scenario
 from swarm_protocol.validate import RunFailure
 
 __all__ = ["Launch", "Stopped", "UpError", "free_endpoint", "station_auth", "up",
@@ -122,7 +122,7 @@ def up_scenario(source: str, overrides: list[str], run_dir: Path, on_start: Any 
     """Load a scenario (a name from scenarios/ or a path) and run it with `swarm up`;
     ``options`` are Launch's (connect defaults to a free port)."""
     import scenarios
-    from scenarios.loader import find_scenario, load_scenario
+    from swarm.loader import find_scenario, load_scenario
 
     sc = load_scenario(find_scenario(source, scenarios.folder()), list(overrides))
     options.setdefault("connect", free_endpoint())

@@ -6,8 +6,9 @@ fake (:mod:`~swarm_protocol.bus`) and the zenoh adapter (:mod:`~swarm_protocol.z
 who may say what on it (:mod:`~swarm_protocol.access`: credentials read, the router's
 access-control list), MAVLink's conventions (:mod:`~swarm_protocol.mavlink`,
 :mod:`~swarm_protocol.setpoint`), the flight record's frames (:mod:`~swarm_protocol.record`),
-the thesis's physical constants (:mod:`~swarm_protocol.constants`) and parameter validation
-(:mod:`~swarm_protocol.validate`). The scenario format is :mod:`scenarios`.
+the thesis's physical constants (:mod:`~swarm_protocol.constants`), the scenario schema
+(:mod:`~swarm_protocol.scenario`; files are read by :mod:`swarm.loader`) and parameter
+validation (:mod:`~swarm_protocol.validate`).
 
 Every other package may import this one; it imports none of them.
 """

@@ -13,8 +13,8 @@ import scenarios
 from agent.process import AgentConfig
 from agent.process import run as run_agent
 from engine.run import run_scenario
-from scenarios.loader import load_scenario
 from swarm.bench.floor import FloorAgent
+from swarm.loader import load_scenario
 from swarm.up import Processes, _cmd, up_scenario
 from swarm_protocol.bus import Inbox, MemoryBus
 from swarm_protocol.keys import Keys

@@ -1,6 +1,6 @@
 """The layout's rules hold: import-linter contracts (pure cores never import the bus,
-telemetry or MAVLink; law and physics independent; the protocol package and the scenario
-format leaves; nothing below the swarm command imports it; the engine imports no bus,
+telemetry or MAVLink; law and physics independent; the protocol package a leaf;
+nothing below the swarm command imports it; the engine imports no bus,
 rerun, MAVLink or process module; the ground station neither the world nor the agent
 process), ruff, and no module
 named like a third-party one we depend on."""
@@ -26,7 +26,7 @@ def _tool(name):
 def test_import_contracts_hold():
     proc = subprocess.run([_tool("lint-imports")], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "Contracts: 10 kept, 0 broken" in proc.stdout
+    assert "Contracts: 9 kept, 0 broken" in proc.stdout
 
 
 def test_ruff_is_clean():

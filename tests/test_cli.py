@@ -16,7 +16,7 @@ import pytest
 
 import scenarios
 from engine.run import run_scenario
-from scenarios.loader import load_scenario
+from swarm.loader import load_scenario
 
 
 def swarm(*args, timeout=600, cwd=None):
@@ -48,7 +48,7 @@ def test_help_lists_the_verbs():
 
 def test_list_prints_every_scenario_name_first():
     import scenarios
-    from scenarios.loader import list_scenarios
+    from swarm.loader import list_scenarios
 
     proc = swarm("sim", "--list")
     assert proc.returncode == 0

@@ -41,8 +41,8 @@ def test_what_the_fuzzer_found_an_infinite_ratio_of_time_steps_is_one_line(overr
     bench fuzz`'s scenario target, seed 0) is the scenario's one-line error naming the key,
     not an OverflowError from round()."""
     import scenarios
-    from scenarios.loader import load_scenario
-    from scenarios.schema import ScenarioError
+    from swarm.loader import load_scenario
+    from swarm_protocol.scenario import ScenarioError
 
     with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
         load_scenario(scenarios.folder() / "fig4_14_ring.toml",

@@ -19,12 +19,11 @@ from engine.run import build_plan
 from ground_station.core.commands import CommandError, parse
 from ground_station.core.mission import load_mission, parse_mission
 from ground_station.core.preflight import preflight
-from scenarios.schema import ScenarioError
-from scenarios.stages import merge_change, stages
 from swarm.up import free_endpoint, up_scenario
 from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import Keys
 from swarm_protocol.messages import Event, decode
+from swarm_protocol.scenario import ScenarioError, merge_change, stages
 from swarm_protocol.validate import ParameterError
 from swarm_protocol.zenoh_bus import ZenohBus
 from tests.runtime_util import batch_json, gs_auth, gs_bus_auth, rel_diff, scenario

@@ -88,10 +88,10 @@ def test_bad_link_parameters_name_themselves(kwargs, key):
 
 def test_one_list_of_impairment_keys_is_the_links_fields():
     """[network], [[links]], a net fault and the console's `net` take the keys a LinkSpec
-    has, in its order: one list (scenarios.schema.IMPAIRMENT_KEYS)."""
+    has, in its order: one list (swarm_protocol.scenario.IMPAIRMENT_KEYS)."""
     from dataclasses import fields
 
-    from scenarios.schema import IMPAIRMENT_KEYS, SCHEMA
+    from swarm_protocol.scenario import IMPAIRMENT_KEYS, SCHEMA
 
     assert IMPAIRMENT_KEYS == tuple(f.name for f in fields(LinkSpec))
     for table in ("network", "links", "faults"):

@@ -26,9 +26,9 @@ import pytest
 
 from engine.run import run_scenario
 from ground_station.core.commands import CommandError, parse
-from scenarios.schema import ScenarioError
 from swarm.sinks import Sinks, launch_sinks
 from swarm.up import UpError, free_endpoint
+from swarm_protocol.scenario import ScenarioError
 from tests.runtime_util import Driver, batch_json, rel_diff, scenario, swarm_up
 from tests.screen import Screen
 from tests.shapes import angular_gaps, cluster

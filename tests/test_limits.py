@@ -11,11 +11,11 @@ import time
 import msgpack
 import pytest
 
-from scenarios.loader import parse_scenario
-from scenarios.schema import ScenarioError
+from swarm.loader import parse_scenario
 from swarm.up import free_endpoint
 from swarm_protocol.bus import Inbox
 from swarm_protocol.messages import EXAMPLES, DecodeError, decode, encode
+from swarm_protocol.scenario import ScenarioError
 from swarm_protocol.validate import QUOTE, ParameterError, check_choice, quote
 from swarm_protocol.zenoh_bus import MAX_MESSAGE, ZenohBus
 

@@ -15,7 +15,7 @@ import pytest
 
 import scenarios
 from engine.run import run_scenario
-from scenarios.loader import load_scenario
+from swarm.loader import load_scenario
 from swarm_protocol.constants import MU_EARTH
 from world.core.dynamics import Orbit, hcw, relative_two_body
 from world.core.integrate import dopri5

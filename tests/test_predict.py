@@ -15,7 +15,7 @@ from engine.predict import HOLD, Prediction, predict
 from engine.run import build_plan, run_scenario
 from ground_station.core.commands import parse
 from ground_station.core.preflight import preflight
-from scenarios.stages import merge_change
+from swarm_protocol.scenario import merge_change
 from tests.runtime_util import scenario
 
 RING_AT = ('schedule=[{t=20.0, steering.kind="point", steering.alpha=0.5}, '

@@ -256,7 +256,7 @@ def test_a_realtime_segment_ends_at_its_wall_time_and_takes_its_last_commands_th
         link = SenseLink(SimpleNamespace(clock=lambda: now[0]), None, None, None, pump,
                          realtime=clock == "realtime", speed=2.0, period=0.05, rt_priority=0)
         link.wall0 = 92.5
-        w = SimpleNamespace(realtime=clock == "realtime", sense=link)
+        w = SimpleNamespace(sense=link)
         BusSource(w, cfg, {}).end(20.0)  # wall time of t = 20 s at speed 2: 92.5 + 10
         assert pumped == want
 
@@ -361,7 +361,7 @@ def test_a_world_takes_a_router_back_as_a_new_process_for_an_outage_not_lost_age
     w.members.token_lost[0] = now[0]
     now[0] += TOKEN_CONFIRM + 0.01
     w.members.agents[0].last_seen = now[0] + 0.01  # heard again once the router is back
-    assert w.confirm_tokens() is not restarted
+    assert w.router.confirm_tokens() is not restarted
     assert w.members.failed == ({} if restarted else {0: "process gone (liveliness token lost)"})
     assert len(w.stats.outages) == restarted and w.router.routers == router
 

@@ -15,7 +15,7 @@ import pytest
 
 import scenarios
 from engine.run import run_scenario
-from scenarios.loader import list_scenarios, load_scenario
+from swarm.loader import list_scenarios, load_scenario
 from tests.shapes import angular_gaps, cluster
 
 ALL = [p.stem for p in list_scenarios(scenarios.folder())]

@@ -15,8 +15,8 @@ import scenarios
 from agent.core.build import build_law
 from agent.core.control import agent_command, swarm_command
 from engine.run import run_scenario
-from scenarios.loader import load_scenario
-from scenarios.stages import stages
+from swarm.loader import load_scenario
+from swarm_protocol.scenario import stages
 from world.core.build import build_model, initial_state
 from world.core.integrate import rk4_step
 from world.core.neighbours import neighbours_within

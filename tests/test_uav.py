@@ -13,7 +13,7 @@ import numpy as np
 
 import scenarios
 from engine.run import run_scenario
-from scenarios.loader import load_scenario
+from swarm.loader import load_scenario
 from world.core.dynamics import uav, uav_surfaces
 from world.core.integrate import rk4_step
 from world.core.uav import (

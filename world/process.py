@@ -52,7 +52,6 @@ from numpy.typing import NDArray
 from agent.core.build import build_law
 from engine.run import RunResult, build_plan, json_finite, run_scenario
 from engine.sim import SimConfig
-from scenarios.schema import Scenario
 from swarm_protocol.bus import Bus, Inbox
 from swarm_protocol.keys import Keys, id_from_key, leaf
 from swarm_protocol.mavlink import sysid
@@ -65,6 +64,7 @@ from swarm_protocol.messages import (
     plain,
 )
 from swarm_protocol.record import RecordWriter
+from swarm_protocol.scenario import Scenario
 from swarm_protocol.validate import ParameterError, RunFailure, check_nonnegative, quote
 from world.autopilot import Autopilots
 from world.core.build import rejoin_states
@@ -81,7 +81,7 @@ from world.runtime.membership import Membership
 from world.runtime.orders import Orders, Outcome, check_reachable
 from world.runtime.router import RouterWatch
 from world.runtime.sense import SenseLink
-from world.runtime.source import BusSource
+from world.runtime.source import BusSource, TickParts
 from world.runtime.start import (
     announce_start,
     later_threads_ordinary,
@@ -158,7 +158,8 @@ class World:
                                period=self.period, rt_priority=cfg.rt_priority)
         self.commands = Commands(
             ctx, self.net, self.members, self.formations, self.stats, self.sense,
-            self.autopilots, model=self.model.name, n_input=self.law.n_input,
+            self.autopilots, vehicle=self.model, model_params=self.model_params,
+            n_input=self.law.n_input,
             period=self.period, command_timeout=(
                 rt["command_timeout"] if rt["command_timeout"] is not None
                 else 5 * self.period))
@@ -167,7 +168,8 @@ class World:
         self.diverged = self.divergence.diverged
         self.collided: set[tuple[int, int]] = set()
         self.rng_join = np.random.default_rng([sc["agents"]["seed"], 1])
-        self.router = RouterWatch(ctx, self.members, self.pump, cfg.connect)
+        self.router = RouterWatch(ctx, self.members, self.sense, self.stats, self.pump,
+                                  cfg.connect)
         self.publisher = Publisher(ctx, sc, self.model, self.stats, clock=cfg.clock,
                                    speed=cfg.speed, period=self.period,
                                    recorder=self.recorder, view=view)
@@ -263,31 +265,6 @@ class World:
             self.publish_status(starting=what == "start")
             self.pump(s)
         self.members.admit(wanted, self.rt["join_timeout"], what, self.formation, wait)
-
-    def router_there(self) -> bool:
-        """Whether the router is there as it was (failures can be judged); False when it
-        had gone: the outage has been waited out (RouterWatch), and was no agent's
-        failure."""
-        outage = self.router.there()
-        if outage is None:
-            return True
-        self._shift_wall(outage)
-        self.stats.outages.append(outage)
-        self.sense.resend = True  # lockstep: this tick's sense messages may be lost
-        return False
-
-    def _shift_wall(self, by: float) -> None:
-        """realtime: the wall clock paused with sim time for ``by`` [s wall]."""
-        if self.sense.wall0 is not None and self.cfg.clock == "realtime":
-            self.sense.wall0 += by
-
-    def confirm_tokens(self) -> bool:
-        """Tokens gone, with the router there: those agents failed. False when the router
-        had gone (the outage has been waited out)."""
-        if not self.router_there():
-            return False
-        self.members.confirm_tokens()
-        return True
 
     def membership(self, t, x, ids, u, next_id):
         events = []
@@ -437,10 +414,13 @@ class World:
         self.publisher.status(paused=self.paused, formation=self.formation,
                               tables=self.tables, fleet=fleet, force=force, starting=starting)
 
-    def hold(self) -> None:
-        """While paused: sim time stands; the command path and the consoles are served."""
+    def hold(self, t: float, x: Array, u: Array, ids: NDArray[np.int64]) -> None:
+        """While paused: sim time stands; the command path and the consoles are served
+        (a console attaching then sees where the agents wait: state x at t)."""
         if not self.paused:
             return
+        if self.publisher.last_telemetry is None:
+            self.publisher.snapshot(t, x, u, ids)
         self.log(f"paused at t = {self.t:g} s")
         start = self.clock()
         while self.paused:
@@ -448,7 +428,7 @@ class World:
             self.publish_status()
             self.formations.resend_paced()  # formations sent while paused reach every agent
             self.formations.wait_paced(self.pump)
-        self._shift_wall(self.clock() - start)
+        self.sense.shift_wall(self.clock() - start)
         self.log(f"resumed at t = {self.t:g} s")
 
     # ---------------------------------------------------------------- faults
@@ -489,7 +469,15 @@ class World:
                 for a, ag in self.members.agents.items() if ag.live}
 
     def source(self, cfg: SimConfig, live: dict) -> BusSource:  # engine.run.Runtime
-        return BusSource(self, cfg, live)
+        return BusSource(TickParts(
+            self.ctx, self.pump, self.members, self.formations, self.faults, self.sense,
+            self.commands, self.publisher, self.mavlink, self.router, self.diverged,
+            self.hold, self.publish_status, self._sense_of), cfg, live)
+
+    def _sense_of(self, t: float, x: Array, u: Array, ids: NDArray[np.int64]
+                  ) -> tuple[Array, Array, SenseTick]:
+        pos, vel, nb = self.sensed(x, u)
+        return pos, vel, self.sense_tick(self.ctx.tick, t, ids, pos, vel, nb)
 
     def finish(self, t: float, reason: str) -> None:
         self.t = t

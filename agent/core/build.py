@@ -1,6 +1,6 @@
 """Build the control law from a stage's parameter tables (plain data from a scenario).
 
-The tables are those of :func:`scenarios.stages.stages`: ``steering``, ``walls``,
+The tables are those of :func:`swarm_protocol.scenario.stages`: ``steering``, ``walls``,
 ``obstacles``, ``repulsion``, ``attraction``, ``alignment`` and the law's part of
 ``dynamics``. A :class:`~swarm_protocol.validate.ParameterError` from a constructor is
 re-raised with the scenario key that holds the value (``steering.mu``, ``repulsion.Zr``).

@@ -31,7 +31,7 @@ from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 from agent.core.steering import STEERING_KINDS
-from scenarios.schema import IMPAIRMENT_KEYS, IMPAIRMENT_TIMES, SCHEDULE_DYNAMICS
+from swarm_protocol.scenario import IMPAIRMENT_KEYS, IMPAIRMENT_TIMES, SCHEDULE_DYNAMICS
 from swarm_protocol.validate import quote
 
 __all__ = ["COMMANDS", "EXAMPLES", "PATTERNS", "PATTERN_NAMES", "CommandError", "Outcome", "Parsed",

@@ -21,7 +21,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from scenarios.schema import ScenarioError
+from swarm_protocol.scenario import ScenarioError
 from swarm_protocol.validate import quote
 
 __all__ = ["ORDER_VERBS", "Mission", "Step", "load_mission", "parse_mission"]

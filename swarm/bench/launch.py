@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import scenarios
-from scenarios.loader import find_scenario, load_scenario
+from swarm.loader import find_scenario, load_scenario
 from swarm.up import up_scenario
 
 __all__ = ["bench_launch", "table"]

@@ -133,7 +133,7 @@ def bench_sim(ns=(100, 300, 1_000), n_big: int = 10_000, rtol: float = 1e-6,
     # the chapter 6-7 scenarios as `swarm sim` runs them (with every stage metric)
     import scenarios
     from engine.run import run_scenario
-    from scenarios.loader import load_scenario
+    from swarm.loader import load_scenario
 
     out["scenarios"] = {}
     for name in ("table6_1_leo", "table6_3_l2", "table7_3_uav"):

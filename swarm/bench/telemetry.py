@@ -24,7 +24,7 @@ import numpy as np
 
 import scenarios
 from engine.run import run_scenario
-from scenarios.loader import find_scenario, load_scenario
+from swarm.loader import find_scenario, load_scenario
 from swarm.sinks import Sinks
 from swarm_protocol.record import RecordWriter
 

@@ -14,7 +14,6 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from scenarios.schema import ScenarioError
 from swarm.cli import (
     agent,
     bench,
@@ -28,6 +27,7 @@ from swarm.cli import (
     world,
 )
 from swarm.supervise import die_with_launcher
+from swarm_protocol.scenario import ScenarioError
 from swarm_protocol.validate import ParameterError, RunFailure
 
 __all__ = ["build_parser", "main"]

@@ -25,7 +25,7 @@ def scenario_args(p) -> None:
 
 def load(name: str, overrides: list[str]):
     import scenarios
-    from scenarios.loader import find_scenario, load_scenario
+    from swarm.loader import find_scenario, load_scenario
 
     return load_scenario(find_scenario(name, scenarios.folder()), overrides)
 

@@ -52,7 +52,7 @@ class _Progress:
 def main(args: argparse.Namespace) -> int:
     import scenarios
     from engine.run import run_scenario
-    from scenarios.loader import list_scenarios, load_scenario
+    from swarm.loader import list_scenarios, load_scenario
     from swarm.report import human_summary, save_run
 
     if args.list:

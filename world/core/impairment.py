@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from scenarios.schema import IMPAIRMENT_KEYS, IMPAIRMENT_TIMES
+from swarm_protocol.scenario import IMPAIRMENT_KEYS, IMPAIRMENT_TIMES
 from swarm_protocol.validate import ParameterError, check_nonnegative
 
 __all__ = ["CMD_DOWN", "CMD_UP", "DOWN", "UP", "DelayLine", "Link", "LinkSpec", "Network"]

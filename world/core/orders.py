@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from scenarios.stages import check_change, merge_change
+from swarm_protocol.scenario import check_change, merge_change
 from swarm_protocol.validate import ParameterError
 
 __all__ = ["DELIVERY_P", "Delivery", "delivery_lead", "link_loss", "plan_formation",

@@ -7,7 +7,8 @@ runtime.command_timeout.
 
 Given the context, the network, the membership, the formations (which one an agent's
 command was computed under), the counters, the sense downlink (when each command's sense
-message went) and the UAVs' autopilots (None for other models)."""
+message went), the UAVs' autopilots (None for other models) and the vehicle model (its
+failsafe input)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from swarm_protocol.keys import id_from_key
 from swarm_protocol.messages import Command, DecodeError, Heartbeat, decode
 from swarm_protocol.validate import quote
 from world.autopilot import Autopilots
+from world.core.dynamics import failsafe_input
 from world.core.impairment import UP, DelayLine, Network
 from world.runtime.context import Context
 from world.runtime.formations import Formations
@@ -43,11 +45,12 @@ class Commands:
 
     def __init__(self, ctx: Context, net: Network, members: Membership,
                  formations: Formations, stats: Stats, sense: SenseLink,
-                 autopilots: Autopilots | None, *, model: str, n_input: int, period: float,
-                 command_timeout: float):
+                 autopilots: Autopilots | None, *, vehicle, model_params, n_input: int,
+                 period: float, command_timeout: float):
         self.ctx, self.net, self.members, self.formations = ctx, net, members, formations
         self.stats, self.sense, self.autopilots = stats, sense, autopilots
-        self.model, self.n_input, self.period = model, n_input, period
+        self.vehicle, self.model_params = vehicle, model_params  # the model and its params
+        self.model, self.n_input, self.period = vehicle.name, n_input, period
         self.command_timeout = command_timeout  # [s sim]
         self.up = DelayLine()
         self.failsafe: set[int] = set()  # agents whose vehicle is in failsafe on request
@@ -171,6 +174,18 @@ class Commands:
                            f"(runtime.command_timeout = {self.command_timeout:g} s): its "
                            f"vehicle flies its failsafe until one comes")
         return True
+
+    def fly_failsafe(self, t: float, x: Array, u: Array, ids: NDArray[np.int64],
+                     diverged: dict, u_max: float) -> Array:
+        """u (N, m) with the failsafe input (world.core.dynamics.failsafe_input, saturated
+        to u_max) in the rows of :meth:`failsafe_rows`; counted."""
+        fs = self.failsafe_rows(t, ids, diverged)
+        if not fs:
+            return u
+        self.stats.failsafe += len(fs)
+        u = u.copy()
+        u[fs] = failsafe_input(self.vehicle, x[fs], self.model_params)
+        return actuator_limit(u, u_max)
 
     def failsafe_rows(self, t: float, ids: NDArray[np.int64], diverged: dict) -> list[int]:
         """The rows whose vehicle flies its failsafe this tick: on request, diverged,

@@ -10,9 +10,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from scenarios.schema import IMPAIRMENT_KEYS, Scenario, ScenarioError
 from swarm_protocol.keys import DEFAULT_ENDPOINT
 from swarm_protocol.mavlink import key_file
+from swarm_protocol.scenario import IMPAIRMENT_KEYS, Scenario, ScenarioError
 from swarm_protocol.validate import RunFailure
 from world.core.impairment import DOWN, UP, LinkSpec, Network
 

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from scenarios.schema import FAULT_NET, IMPAIRMENT_KEYS
 from swarm_protocol.messages import Restart, Signal, encode
 from swarm_protocol.record import RecordWriter
+from swarm_protocol.scenario import FAULT_NET, IMPAIRMENT_KEYS
 from swarm_protocol.validate import ParameterError, check_positive, quote
 from world.core.impairment import CMD_DOWN, CMD_UP, DOWN, UP, LinkSpec, Network
 from world.runtime.context import Context

@@ -4,8 +4,8 @@ is back, then every live agent has a heartbeat timeout to be heard again (their 
 reconnect on their own). A router that went away takes every token with it: that is no
 agent's failure.
 
-Given the context, the membership and ``pump`` (handle what arrives, waiting up to a
-timeout)."""
+Given the context, the membership, the sense downlink (its realtime pace and its re-send
+of the tick), the counters and ``pump`` (handle what arrives, waiting up to a timeout)."""
 
 from __future__ import annotations
 
@@ -15,6 +15,8 @@ from collections.abc import Callable
 from world.runtime.config import WorldError
 from world.runtime.context import Context
 from world.runtime.membership import Membership
+from world.runtime.sense import SenseLink
+from world.runtime.stats import Stats
 
 __all__ = ["LINK_CHECK", "RouterWatch"]
 
@@ -24,22 +26,37 @@ LINK_CHECK = 0.1  # [s wall] how often the world asks whether its router is ther
 class RouterWatch:
     """The router's presence, as the world's session sees it."""
 
-    def __init__(self, ctx: Context, members: Membership, pump: Callable[[float], None],
-                 endpoint: str):
-        self.ctx, self.members, self.pump, self.endpoint = ctx, members, pump, endpoint
+    def __init__(self, ctx: Context, members: Membership, sense: SenseLink, stats: Stats,
+                 pump: Callable[[float], None], endpoint: str):
+        self.ctx, self.members, self.sense, self.stats = ctx, members, sense, stats
+        self.pump, self.endpoint = pump, endpoint
         self.routers = ctx.bus.routers()  # the router's id: another after a restart
         self.next_check = 0.0
 
-    def there(self) -> float | None:
-        """None when the router is there as it was; else the outage has been waited out
-        (sim time held) and this is how long it lasted [s wall]."""
+    def there(self) -> bool:
+        """Whether the router is there as it was (failures can be judged); False when it
+        had gone: the outage has been waited out (sim time held, the realtime clock paused
+        with it, the tick's sense messages to be sent again, counted), and was no agent's
+        failure."""
         now = self.ctx.clock()
         if now < self.next_check and not self.members.token_lost:
-            return None
+            return True
         self.next_check = now + LINK_CHECK
         if self.ctx.bus.routers() == self.routers:  # not gone, nor back as a new process
-            return None
-        return self._outage()
+            return True
+        lasted = self._outage()
+        self.sense.shift_wall(lasted)
+        self.stats.outages.append(lasted)
+        self.sense.resend = True  # lockstep: this tick's sense messages may be lost
+        return False
+
+    def confirm_tokens(self) -> bool:
+        """Tokens gone, with the router there: those agents failed (Membership); False
+        when the router had gone."""
+        if not self.there():
+            return False
+        self.members.confirm_tokens()
+        return True
 
     def _outage(self) -> float:
         ctx, bus, rt = self.ctx, self.ctx.bus, self.ctx.rt

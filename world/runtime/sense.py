@@ -59,6 +59,11 @@ class SenseLink:
             self.ctx.bus.put(self.ctx.keys.tick, encode(Tick(tick=tick, t=t)))
             self.next_clock = math.inf if self.realtime else t + CLOCK_DT
 
+    def shift_wall(self, by: float) -> None:
+        """realtime: the wall clock paused with sim time for ``by`` [s wall]."""
+        if self.wall0 is not None and self.realtime:
+            self.wall0 += by
+
     def wall(self, t: float) -> float:
         """realtime: the wall-clock time [s, of the world's clock] of sim time t."""
         return self.wall0 + t / self.speed

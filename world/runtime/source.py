@@ -4,43 +4,45 @@ the console's pause, due SIGCONTs, realtime pacing, formation copies, the status
 messages out (and, lockstep, the commands awaited), MAVLink, the commands in, the
 formation reports, and the failsafe of every vehicle that has no command to fly.
 
-Given the parts it runs (:class:`Ticking`: the world's, declared here), never more."""
+Given the parts it runs and three steps of the world's own (:class:`TickParts`), never
+the world."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from engine.sim import SimConfig, actuator_limit
-from world.autopilot import Autopilots
-from world.core.dynamics import failsafe_input
+from engine.sim import SimConfig
+from swarm_protocol.messages import SenseTick
 from world.runtime.commands import Commands
 from world.runtime.context import Context
 from world.runtime.faults import Faults
 from world.runtime.formations import Formations
 from world.runtime.membership import Membership
+from world.runtime.router import RouterWatch
 from world.runtime.sense import SenseLink
-from world.runtime.stats import Stats
 from world.runtime.telemetry import Publisher
 from world.runtime.uav import MavlinkPath
 
-__all__ = ["BusSource", "Ticking"]
+__all__ = ["BusSource", "TickParts"]
 
 Array = NDArray[np.float64]
+Ids = NDArray[np.int64]
 
 
-class Ticking(Protocol):
-    """What a control tick runs: the world's parts and its few steps of its own."""
+@dataclass(frozen=True)
+class TickParts:
+    """What a control tick runs: the world's parts, and three steps of its own.
+
+    ``hold(t, x, u, ids)``: while a console has paused the world, wait (sim time stands);
+    ``publish_status()``: the status, when due; ``sense_of(t, x, u, ids)``: what the
+    agents sense of state x, (pos (N, 3) [m], vel (N, 3) [m/s], the tick's SenseTick)."""
 
     ctx: Context
-    realtime: bool
-    period: float  # [s] the control period
-    paused: bool
-    model: Any
-    model_params: Any
+    pump: Callable[..., None]
     members: Membership
     formations: Formations
     faults: Faults
@@ -48,86 +50,70 @@ class Ticking(Protocol):
     commands: Commands
     publisher: Publisher
     mavlink: MavlinkPath
-    autopilots: Autopilots | None
-    stats: Stats
-    diverged: dict[int, float]
-    pump: Callable[..., None]
-
-    def hold(self) -> None: ...
-    def publish_status(self) -> None: ...
-    def sensed(self, x: Array, u: Array) -> tuple[Array, Array, Any]: ...
-    def sense_tick(self, tick: int, t: float, ids: NDArray[np.int64], pos: Array,
-                   vel: Array, nb: Any) -> Any: ...
-    def confirm_tokens(self) -> bool: ...
-    def router_there(self) -> bool: ...
+    router: RouterWatch
+    diverged: dict  # agent -> [s sim] when its oscillation was found growing
+    hold: Callable[[float, Array, Array, Ids], None]
+    publish_status: Callable[[], None]
+    sense_of: Callable[[float, Array, Array, Ids], tuple[Array, Array, SenseTick]]
 
 
 class BusSource:
     """The CommandSource of one segment: the agents over the bus, one control tick at a
     time (world.process's steps 1-5)."""
 
-    def __init__(self, world: Ticking, cfg: SimConfig, live: dict):
-        self.w, self.cfg, self.live = world, cfg, live
+    def __init__(self, parts: TickParts, cfg: SimConfig, live: dict):
+        self.p, self.cfg, self.live = parts, cfg, live
         self.pos: Array | None = None  # positions at the last control tick (N, 3) [m]
 
     def command(self, t: float, x: Array, u: Array) -> Array:
-        w, sense = self.w, self.w.sense
-        w.ctx.t, w.ctx.tick = t, round(t / w.period)
-        w.pump(0.0)
-        if w.paused and w.publisher.last_telemetry is None:  # where the agents wait (the
-            w.publisher.snapshot(t, x, u, self.live["ids"])  # first tick)
-        w.hold()
-        w.faults.conts_due(t)
-        if w.realtime:
-            sense.pace(t)
-        w.pump(0.0)
-        w.formations.resend(t)
-        w.publish_status()
-        expected = sense.deliver(t)  # what fell due by now goes first
-        sense.clock_message(t, w.ctx.tick)
+        p, sense, ctx = self.p, self.p.sense, self.p.ctx
         ids = self.live["ids"]
-        pos, vel, nb = w.sensed(x, u)
-        sense.schedule(w.ctx.tick, t, ids, w.sense_tick(w.ctx.tick, t, ids, pos, vel, nb))
+        ctx.t, ctx.tick = t, round(t / sense.period)
+        p.pump(0.0)
+        p.hold(t, x, u, ids)
+        p.faults.conts_due(t)
+        if sense.realtime:
+            sense.pace(t)
+        p.pump(0.0)
+        p.formations.resend(t)
+        p.publish_status()
+        expected = sense.deliver(t)  # what fell due by now goes first
+        sense.clock_message(t, ctx.tick)
+        pos, vel, tick = p.sense_of(t, x, u, ids)
+        sense.schedule(ctx.tick, t, ids, tick)
         expected.update(sense.deliver(t))
-        sense.forget_unanswered(w.ctx.tick, len(ids))
-        if not w.realtime:
-            sense.await_commands(expected, w.confirm_tokens)
+        sense.forget_unanswered(ctx.tick, len(ids))
+        if not sense.realtime:
+            sense.await_commands(expected, p.router.confirm_tokens)
         else:
-            w.pump(0.0)
+            p.pump(0.0)
         self.pos = pos
-        if w.autopilots is not None:  # the frames due now may change a UAV's mode
-            w.mavlink.tick(t, x, ids, pos, vel, w.commands.failsafe, w.stats.drop_rate)
-        u = w.commands.apply(t, u, ids, self.pos, self.cfg.u_max)
-        w.formations.check_applied()
-        fs = w.commands.failsafe_rows(t, ids, w.diverged)
-        if fs:
-            w.stats.failsafe += len(fs)
-            u = u.copy()
-            u[fs] = failsafe_input(w.model, x[fs], w.model_params)
-            u = actuator_limit(u, self.cfg.u_max)
-        return u
+        if p.mavlink.autopilots is not None:  # the frames due now may change a UAV's mode
+            p.mavlink.tick(t, x, ids, pos, vel, p.commands.failsafe, sense.stats.drop_rate)
+        u = p.commands.apply(t, u, ids, self.pos, self.cfg.u_max)
+        p.formations.check_applied()
+        return p.commands.fly_failsafe(t, x, u, ids, p.diverged, self.cfg.u_max)
 
     def next_change(self, t: float, t_next: float) -> float | None:
-        a = self.w.commands.next_arrival()
+        a = self.p.commands.next_arrival()
         return a if a is not None and t < a < t_next else None
 
     def changed(self, t: float, u: Array) -> Array:
-        self.w.t = t
-        return self.w.commands.apply(t, u, self.live["ids"], self.pos, self.cfg.u_max)
+        self.p.ctx.t = t
+        return self.p.commands.apply(t, u, self.live["ids"], self.pos, self.cfg.u_max)
 
     def interrupted(self, t: float) -> bool:
-        w = self.w
-        w.t = t
-        w.pump(0.0)
-        if w.router_there():
-            w.members.check()
-        m = w.members
-        return bool(m.failed or m.joins or w.formations.order_due(t) or m.newcomers_due())
+        p, m = self.p, self.p.members
+        p.ctx.t = t
+        p.pump(0.0)
+        if p.router.there():
+            m.check()
+        return bool(m.failed or m.joins or p.formations.order_due(t) or m.newcomers_due())
 
     def end(self, t: float) -> None:
         """realtime: the segment ends at its wall time, the last tick's commands taken as
         they come (not after the stage's metrics or the run's end, which would count
         that work into their loop latency)."""
-        w = self.w
-        if w.realtime and w.sense.wall0 is not None:
-            w.sense.wait_until(t)
+        sense = self.p.sense
+        if sense.realtime and sense.wall0 is not None:
+            sense.wait_until(t)

@@ -1,5 +1,5 @@
 """Scenario files read (DESIGN.md section 2): TOML text parsed, ``--set`` overrides applied,
-every key's line found for the error messages, then checked (:mod:`scenarios.schema`);
+every key's line found for the error messages, then checked (:mod:`swarm_protocol.scenario`);
 a scenario found by name among the shipped ones or by path."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from scenarios.schema import Scenario, ScenarioError, validate
+from swarm_protocol.scenario import Scenario, ScenarioError, validate
 
 __all__ = ["apply_overrides", "find_scenario", "list_scenarios", "load_scenario",
            "parse_scenario"]
