@@ -110,7 +110,7 @@ class UavLink:
                        f"within {self.deadline:g} s ({copies} copies sent"
                        f"{'; the swarm is paused' if st.paused else ''})")
 
-    def _heard(self, a: int, mode: str, since: float, until: float) -> bool:
+    def heard(self, a: int, mode: str, since: float, until: float) -> bool:
         """Whether UAV a's HEARTBEAT reports ``mode`` after wall time since, by until."""
         with self.cond:
             while True:
