@@ -57,7 +57,7 @@ def schema() -> dict:
     command messages' fields (name, kind) in their order, their type names, the keys of a
     message's version and type and of an array's map, a law command's mode, the limits."""
     return {"version": codec.SCHEMA_VERSION, "max_id": codec.MAX_ID,
-            "int_limit": codec._INT_RANGE["int"][1], "max_bytes": codec.MAX_BYTES,
+            "int_limit": codec.INT_LIMIT, "max_bytes": codec.MAX_BYTES,
             "exp_floor": _EXP_FLOOR, "v_key": codec.V_KEY, "type_key": codec.TYPE_KEY,
             "sense_type": Sense.TYPE, "command_type": Command.TYPE,
             "shape_key": codec.SHAPE_KEY, "data_key": codec.DATA_KEY,

@@ -39,6 +39,7 @@ __all__ = [
     "FLOAT",
     "ID",
     "INT",
+    "INT_LIMIT",
     "MAX_BYTES",
     "MESSAGES",
     "OPT_ID",
@@ -161,7 +162,8 @@ def _check_plain(msg: str, field: str, v: Any, depth: int = 0) -> Any:
     _fail(msg, field, f"{type(v).__name__} is not plain data")
 
 
-_INT_RANGE = {"int": (-(2**53), 2**53), "id": (0, MAX_ID), "opt_id": (-1, MAX_ID)}
+INT_LIMIT = 2**53  # the "int" kind's range is [-INT_LIMIT, INT_LIMIT]
+_INT_RANGE = {"int": (-INT_LIMIT, INT_LIMIT), "id": (0, MAX_ID), "opt_id": (-1, MAX_ID)}
 
 
 def _dec_int(msg: str, field: str, kind: _Kind, v: Any) -> int:

@@ -71,7 +71,7 @@ from world.core.build import rejoin_states
 from world.core.impairment import CMD_DOWN, CMD_UP, DOWN, UP
 from world.core.neighbours import neighbours_within
 from world.core.orders import plan_formation
-from world.runtime.commands import Commands
+from world.runtime.commands import REHEARSAL_TICK, Commands
 from world.runtime.config import WorldConfig, WorldError, network_from, realtime_limit
 from world.runtime.context import Context, EventSink
 from world.runtime.divergence import Divergence
@@ -317,7 +317,7 @@ class World:
         if self.cfg.clock == "realtime" and self.autopilots is None:  # (a UAV's command
             pos, vel, nb = self.sensed(x, np.zeros((x.shape[0], self.law.n_input)))  # is
             # a frame of its autopilot's link: none wasted)
-            rehearse(self.ctx, self.sense_tick(-1, self.t, ids, pos, vel, nb), ids,
+            rehearse(self.ctx, self.sense_tick(REHEARSAL_TICK, self.t, ids, pos, vel, nb), ids,
                      self.commands.rehearsed, self.pump)
         if self.cfg.freeze_gc:
             gc.collect()  # 40-80 ms at 100 agents: before the clock starts

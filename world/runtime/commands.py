@@ -50,7 +50,7 @@ class Commands:
         self.ctx, self.net, self.members, self.formations = ctx, net, members, formations
         self.stats, self.sense, self.autopilots = stats, sense, autopilots
         self.vehicle, self.model_params = vehicle, model_params  # the model and its params
-        self.model, self.n_input, self.period = vehicle.name, n_input, period
+        self.n_input, self.period = n_input, period
         self.command_timeout = command_timeout  # [s sim]
         self.up = DelayLine()
         self.failsafe: set[int] = set()  # agents whose vehicle is in failsafe on request
@@ -118,7 +118,7 @@ class Commands:
         DecodeError for one no vehicle of this model can fly."""
         if msg.mavlink:
             if self.autopilots is None:
-                raise DecodeError(f"command: mavlink: a {self.model} vehicle takes u")
+                raise DecodeError(f"command: mavlink: a {self.vehicle.name} vehicle takes u")
             msg = dataclasses.replace(msg, u=self.autopilots.guidance(msg.id, msg.mavlink),
                                       mavlink=b"")
         elif self.autopilots is not None and msg.mode == "law":
