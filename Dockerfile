@@ -11,11 +11,11 @@ COPY swarm ./swarm
 COPY swarm_protocol ./swarm_protocol
 COPY scenarios ./scenarios
 COPY missions ./missions
-# gcc for _agent_native (setup.py: the agents' compiled per-message path; without it they take
-# the Python path), removed once the project is installed
+# gcc for the compiled modules (setup.py: _world_dynamics and _agent_dense, required;
+# _agent_native, optional), removed once the project is installed
 RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev \
     && pip install --no-cache-dir . \
     && apt-get purge -y --auto-remove gcc libc6-dev && rm -rf /var/lib/apt/lists/* \
-    && python -c "import _agent_native" && mkdir -p /runs
+    && python -c "import _world_dynamics, _agent_dense, _agent_native" && mkdir -p /runs
 ENV PYTHONUNBUFFERED=1
 CMD ["swarm", "--help"]

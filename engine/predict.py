@@ -187,8 +187,8 @@ def predict(model_name: str, tables: Mapping[str, Any], context: Mapping[str, An
     pos, vel = np.asarray(pos, dtype=np.float64), np.asarray(vel, dtype=np.float64)
     n = pos.shape[0]
     x0 = model.make_state(pos, vel)
-    cfg = SimConfig(law, model, params, t_end=horizon, dt=dt, control_dt=period,
-                    sample_dt=SAMPLE, u_max=u_max)
+    cfg = SimConfig(law, model, params, t_end=horizon, method="sampled", dt=dt,
+                    control_dt=period, sample_dt=SAMPLE, u_max=u_max)
     term = pattern_term(law.steering)
     tol = max(PATTERN_TOL, float(law.pair.Lr))
     acc: dict[str, Any] = {"sep": math.inf, "t_sep": 0.0, "peak": 0.0, "at_limit": 0,

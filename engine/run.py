@@ -11,17 +11,23 @@ Per stage (an interval of the schedule) the metrics are:
 * ``pattern``: the predicted stable equilibria of the steering potential, the agents'
   RMS distance from the nearest one at the end of the stage (``pattern_error`` [m]) and
   the groups the agents fell into (count and mean radius or position);
-* ``min_separation`` [m] over the stage (every control tick) against ``x_min``, the
+* ``min_separation`` [m] over the stage (the continuous law: on every accepted step, between
+  its ends too, :mod:`engine.approach`; sampled control: every control tick) against
+  ``x_min``, the
   thesis's estimate (Eq. 5.13, or 5.26 for a speed/heading vehicle) at the largest speed
   seen in the stage, ``x_min_head_on`` (two agents closing at that speed) and
   ``x_min_static`` (where the steering force's supremum is held by the repulsion), the two
   cases 5.13 leaves out;
 * ``max_control_force`` (|u|, [N] or [m/s]) against ``force_bound``, Eq. 5.16 with the
   stage's largest speed and smallest separation;
-* ``energy_nonincreasing``: E(t) (Eq. 3.52) sampled through the stage never rose, where
-  the thesis says it must not (a second-order law with dissipation and a fixed gradient
-  steering field); None where it makes no such claim;
-* ``collisions``: distinct pairs that came closer than ``safety.d_collision``.
+* ``energy_nonincreasing``: E(t) (Eq. 3.52), at every accepted step, never rose by more
+  than ``energy_tolerance`` [J], where the thesis says it must not (the continuous law of
+  a second-order swarm with dissipation and a fixed gradient steering field); None where
+  it makes no such claim, and under sampled control (a held command is another system:
+  its E may rise by O(dt) in a tick). ``energy_start``/``energy_end``: E at the stage's
+  start and end;
+* ``collisions``: distinct pairs that came closer than ``safety.d_collision`` (the
+  continuous law: at any time, found on the dense output).
 """
 
 from __future__ import annotations
@@ -53,7 +59,8 @@ from agent.core.guarantees import (
     x_min_static,
 )
 from agent.core.steering import PCO, Rotated, SteeringTerm
-from engine.sim import CommandSource, SimConfig, simulate
+from engine.approach import pairs_within, separation
+from engine.sim import CommandSource, SimConfig, Step, simulate
 from swarm_protocol.scenario import (
     PROCESS_FAULTS,
     Scenario,
@@ -65,7 +72,6 @@ from swarm_protocol.scenario import (
 from swarm_protocol.validate import ParameterError
 from world.core.build import build_model, initial_state
 from world.core.dynamics import Model
-from world.core.neighbours import closest_pair, neighbours_within
 
 Array = NDArray[np.float64]
 
@@ -155,6 +161,7 @@ class _StageAcc:
     max_speed: float = 0.0
     collided: set = field(default_factory=set)
     energies: list = field(default_factory=list)  # one list per segment (faults change E)
+    energy_t: list = field(default_factory=list)  # [s] when each E was taken
 
 
 @dataclass
@@ -190,6 +197,8 @@ class RunResult:
     final_velocities: Array
     states: list[Array] = field(default_factory=list)  # the full state at each sample
     trace: Trace = field(default_factory=Trace)
+    #: how it was integrated: method, its settings, the error estimate (engine.sim)
+    integration: dict = field(default_factory=dict)
 
     def metrics(self) -> dict[str, Any]:
         """Whole-run metrics: the worst of the stages."""
@@ -215,6 +224,7 @@ class RunResult:
                 "positions": self.positions[-1].tolist(),
                 "velocities": self.final_velocities.tolist(),
             },
+            "integration": json_finite(self.integration),
             "metrics": json_finite(self.metrics()),
             "stages": [json_finite(s) for s in self.stages],
             "events": self.events,
@@ -251,9 +261,11 @@ def _energy_claim(model_name: str, law, stage_kind: str) -> bool:
             and stage_kind != "track")
 
 
-def build_plan(sc: Scenario) -> tuple[Model, Any, list[tuple[Stage, Any]]]:
+def build_plan(sc: Scenario, method: str | None = None
+               ) -> tuple[Model, Any, list[tuple[Stage, Any]]]:
     """(model, its parameters, [(stage, law)]): everything a run needs, built and checked
-    before anything runs (errors are ScenarioErrors naming the file, line and key)."""
+    before anything runs (errors are ScenarioErrors naming the file, line and key);
+    ``method``: the integration method the run uses (default the scenario's)."""
     try:
         model, model_params = build_model(sc["dynamics"])
     except ParameterError as exc:
@@ -271,7 +283,7 @@ def build_plan(sc: Scenario) -> tuple[Model, Any, list[tuple[Stage, Any]]]:
         plan.append((stage, law))
     integ = sc["integration"]
     period = sc["control"]["dt"] or integ["dt"]
-    if integ["method"] == "rk4":
+    if (method or integ["method"]) == "sampled":
         for i, e in enumerate(sc["schedule"]):
             _aligned(sc, f"schedule[{i}].t", e["t"], period)
         for i, f in enumerate(sc["faults"]):
@@ -285,7 +297,7 @@ class Runtime(Protocol):
     commands come from the agents, and the membership can change between ticks
     (:class:`Batch`: the one-process run's, which does nothing)."""
 
-    distributed: bool  # agents in their own processes (rk4 only; faults signal them)
+    distributed: bool  # agents in their own processes (sampled control; faults signal them)
 
     def start(self, x: Array, ids: NDArray[np.int64], plan: list) -> None:
         """Before the first tick: the initial agents join and get their states."""
@@ -373,19 +385,93 @@ class Telemetry(Protocol):
         """Something happened."""
 
 
+class _Watch:
+    """What a stage's run is watched with: the metrics (:class:`_StageAcc`), the
+    :class:`Trace`, the runtime's observer and the telemetry. Sampled control: everything at
+    every control tick (``tick``; E every sample, and at a segment's end, ``end``). The
+    continuous law:
+    the metrics at every accepted step (``step``, closest approaches between its ends
+    included), the telemetry at the output samples (``tick``)."""
+
+    def __init__(self, model: Model, law, claim: bool, d_col: float, m: float, method: str,
+                 acc: _StageAcc, trace: Trace, runtime: Runtime, telemetry, live: dict,
+                 every: int):
+        self.model, self.law, self.claim, self.d_col, self.m = model, law, claim, d_col, m
+        self.continuous = method == "dopri5"
+        self.every, self.ticks = every, 0  # sampled: E every `every` ticks (no claim judged)
+        self.acc, self.trace, self.runtime, self.telemetry, self.live = (acc, trace, runtime,
+                                                                         telemetry, live)
+
+    def _speed_force(self, vel: Array, u: Array) -> float:
+        force = largest_command(u)
+        self.acc.max_force = max(self.acc.max_force, force)
+        self.acc.max_speed = max(self.acc.max_speed, float(np.sqrt((vel * vel).sum(1)).max()))
+        return force
+
+    def _energy(self, t: float, pos: Array, vel: Array, pair_part: float | None = None) -> None:
+        if not self.claim:
+            return
+        E = energy(t, pos, vel, self.m, self.law.steering, self.law.pair, pair_part=pair_part)
+        seg = self.acc.energies[-1]
+        if seg and abs(self.acc.energy_t[-1] - t) < 1e-12:
+            return  # the segment's end, already seen
+        seg.append(E)
+        self.acc.energy_t.append(t)
+        self.trace.energy_t.append(t)
+        self.trace.energy.append(E)
+        if self.telemetry is not None:
+            self.telemetry.scalar(t, "metrics/energy", E)
+
+    def tick(self, t: float, xs: Array, u: Array) -> None:
+        model, ids_now = self.model, self.live["ids"]
+        pos, vel = model.positions(xs), model.velocity(xs, u)
+        sep, close = separation(pos), []
+        if not self.continuous and sep < self.d_col:
+            close = [(int(ids_now[i]), int(ids_now[j])) for i, j in pairs_within(pos, self.d_col)]
+        if not self.continuous:
+            force = self._speed_force(vel, u)
+            self.acc.min_sep = min(self.acc.min_sep, sep)
+            self.acc.collided.update(close)
+            self.trace.t.append(t)
+            self.trace.min_separation.append(sep)
+            self.trace.max_command.append(force)
+            if self.ticks % self.every == 0:
+                self._energy(t, pos, vel)
+            self.ticks += 1
+        self.runtime.observe(t, xs, u, ids_now, sep, close)
+        if self.telemetry is not None:
+            self.telemetry.tick(t, ids_now, pos, vel, u, sep, self.runtime.agent_states())
+
+    def step(self, s: Step) -> None:
+        model, ids_now = self.model, self.live["ids"]
+        pos, vel = model.positions(s.x), model.velocity(s.x, s.u)
+        force = self._speed_force(vel, s.u)
+        self.acc.min_sep = min(self.acc.min_sep, s.min_separation)
+        self.acc.collided.update((int(ids_now[i]), int(ids_now[j])) for i, j in s.close)
+        self.trace.t.append(s.t_min if s.min_separation < math.inf else s.t)
+        self.trace.min_separation.append(s.min_separation)
+        self.trace.max_command.append(force)
+        self._energy(s.t, pos, vel, s.pair_energy)
+
+    def end(self, t: float, x: Array, u: Array) -> None:
+        """A segment ended at t (x, u there): E at its end (the sampled mode's last tick is
+        one period before it)."""
+        if self.claim and not self.continuous:
+            self._energy(t, self.model.positions(x), self.model.velocity(x, u))
+
+
 def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                  runtime: Runtime | None = None, telemetry: Telemetry | None = None
                  ) -> RunResult:
     """Run a validated scenario to t_end (see the module docstring); with ``runtime``
-    (the world process; None: :class:`Batch`) the agents compute the commands (rk4
-    only); ``telemetry`` sees every tick, stage and event."""
-    model, model_params, plan = build_plan(sc)
-    integ = sc["integration"]
-    period = sc["control"]["dt"] or integ["dt"]
+    (the world process; None: :class:`Batch`) the agents compute the commands, which is
+    sampled control whatever ``integration.method`` says (:func:`run_method`);
+    ``telemetry`` sees every tick, stage and event."""
     if runtime is None:
         runtime = Batch()
-    if runtime.distributed and integ["method"] != "rk4":
-        raise sc.error("integration.method", "a distributed run samples the control: use rk4")
+    method = run_method(sc, runtime.distributed)
+    model, model_params, plan = build_plan(sc, method)
+    integ = sc["integration"]
 
     rng = np.random.default_rng(sc["agents"]["seed"])
     n0 = sc["agents"]["n"]
@@ -402,6 +488,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
     u_s: list[Array] = []
     stage_out: list[dict] = []
     trace = Trace()
+    error_estimate, steps = 0.0, 0
 
     runtime.start(x, ids, plan)
     queue = list(plan)
@@ -414,44 +501,12 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
         if telemetry is not None:
             telemetry.law(stage.t0, stage.tables)
         claim = _energy_claim(model.name, law, stage.tables["steering"]["kind"])
-        d_col = sc["safety"]["d_collision"]
-        m = sc["dynamics"]["m"]
 
         live = {"ids": ids}
-        every = max(1, round(integ["sample_dt"] / period))
-        ticks = [0]
-
-        def monitor(t, xs, u, acc=acc, law=law, claim=claim, d_col=d_col, m=m, live=live,
-                    ticks=ticks, every=every):
-            pos = model.positions(xs)
-            vel = model.velocity(xs, u)
-            force = largest_command(u)
-            acc.max_force = max(acc.max_force, force)
-            acc.max_speed = max(acc.max_speed, float(np.sqrt((vel * vel).sum(1)).max()))
-            sep, close = math.inf, []
-            if pos.shape[0] > 1:
-                sep = closest_pair(pos)
-                acc.min_sep = min(acc.min_sep, sep)
-                if sep < d_col:
-                    nb = neighbours_within(pos, d_col) if d_col > 0 else None
-                    if nb is not None:
-                        ids_now = live["ids"]
-                        close = [(int(ids_now[i]), int(ids_now[j]))
-                                 for i in range(pos.shape[0]) for j in nb.of(i) if i < j]
-                        acc.collided.update(close)
-            trace.t.append(t)
-            trace.min_separation.append(sep)
-            trace.max_command.append(force)
-            runtime.observe(t, xs, u, live["ids"], sep, close)
-            if telemetry is not None:
-                telemetry.tick(t, live["ids"], pos, vel, u, sep, runtime.agent_states())
-            if claim and (integ["method"] == "dopri5" or ticks[0] % every == 0):
-                acc.energies[-1].append(energy(t, pos, vel, m, law.steering, law.pair))
-                trace.energy_t.append(t)
-                trace.energy.append(acc.energies[-1][-1])
-                if telemetry is not None:
-                    telemetry.scalar(t, "metrics/energy", acc.energies[-1][-1])
-            ticks[0] += 1
+        period = sc["control"]["dt"] or integ["dt"]
+        watch = _Watch(model, law, claim, sc["safety"]["d_collision"], sc["dynamics"]["m"],
+                       method, acc, trace, runtime, telemetry, live,
+                       max(1, round(integ["sample_dt"] / period)))
 
         # segments of this stage, split at faults and at a console's formation orders
         t = stage.t0
@@ -467,13 +522,15 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                 live["ids"] = ids
                 acc.energies.append([])
                 cfg = SimConfig(law=law, model=model, model_params=model_params, t_end=t_next,
-                                method=integ["method"], dt=integ["dt"],
+                                method=method, dt=integ["dt"],
                                 control_dt=sc["control"]["dt"], sample_dt=integ["sample_dt"],
                                 u_max=sc["actuator"]["u_max"], rtol=integ["rtol"],
-                                atol=integ["atol"])
+                                atol=integ["atol"], d_collision=sc["safety"]["d_collision"])
                 src = runtime.source(cfg, live)
-                res = simulate(cfg, x, t0=t, progress=progress, monitor=monitor, u0=u_prev,
-                               source=src)
+                res = simulate(cfg, x, t0=t, progress=progress, monitor=watch.tick, u0=u_prev,
+                               source=src, watch=watch.step)
+                error_estimate += res.stats.get("error_estimate", 0.0)
+                steps += res.stats.get("steps", 0)
                 for tk, xk, uk in zip(res.t, res.x, res.u, strict=True):
                     if t_s and abs(tk - t_s[-1]) < 1e-9:
                         continue
@@ -484,6 +541,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                     u_s.append(uk.copy())
                 interrupted = res.stats.get("interrupted", False)
                 x, u_prev, t = res.x_end, res.u_end, res.stats["t"] if interrupted else t_next
+                watch.end(t, x, u_prev)
                 if not t_s or abs(t_s[-1] - t) > 1e-9:
                     t_s.append(t)
                     x_s.append(x.copy())
@@ -509,21 +567,44 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
         vel_end = model.velocity(x, u_prev)
         if change is not None:  # the stage ends here; the order's stage takes the rest
             ended = replace(stage, t1=t)
-            stage_out.append(_stage_metrics(sc, ended, law, model.name, pos_end, vel_end, acc))
+            stage_out.append(_stage_metrics(sc, ended, law, model.name, pos_end, vel_end, acc,
+                                           method))
             trace.ends.append(_pattern_frame(ended, law, model.name, pos_end)[1])
             if telemetry is not None:
                 telemetry.stage(json_finite(stage_out[-1]))
             queue = _insert_stage(sc, model, Stage(-1, t, stage.t1, change[0], change[1]),
                                   queue)
             continue
-        stage_out.append(_stage_metrics(sc, stage, law, model.name, pos_end, vel_end, acc))
+        stage_out.append(_stage_metrics(sc, stage, law, model.name, pos_end, vel_end, acc,
+                                           method))
         trace.ends.append(_pattern_frame(stage, law, model.name, pos_end)[1])
         if telemetry is not None:
             telemetry.stage(json_finite(stage_out[-1]))
 
     vel_final = model.velocity(x, u_prev)
     return RunResult(sc, t_s, pos_s, id_s, u_s, x, ids, stage_out, events, model.name,
-                     np.asarray(vel_final), x_s, trace)
+                     np.asarray(vel_final), x_s, trace,
+                     integration_info(sc, method, error_estimate, steps))
+
+
+def integration_info(sc: Scenario, method: str, error_estimate: float, steps: int) -> dict:
+    """How a run was integrated, for its result: the method and its settings, the number of
+    steps (accepted dopri5 steps, or RK4 steps) and the error estimate (state units,
+    :mod:`engine.sim`)."""
+    integ = sc["integration"]
+    if method == "dopri5":
+        out = {"method": "dopri5", "law": "continuous", "rtol": integ["rtol"],
+               "atol": integ["atol"]}
+    else:
+        out = {"method": "sampled", "law": "sampled (zero-order hold)", "dt": integ["dt"],
+               "control_dt": sc["control"]["dt"] or integ["dt"]}
+    return {**out, "steps": int(steps), "error_estimate": float(error_estimate)}
+
+
+def run_method(sc: Scenario, distributed: bool) -> str:
+    """The integration method a run uses: the scenario's, except that a distributed run
+    (agents computing their commands over the bus) is sampled control by nature."""
+    return "sampled" if distributed else sc["integration"]["method"]
 
 
 def _insert_stage(sc: Scenario, model: Model, stage: Stage,
@@ -612,7 +693,7 @@ def _pattern_frame(stage: Stage, law, model_name: str, pos: Array) -> tuple[Any,
 
 
 def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Array,
-                   acc: _StageAcc) -> dict[str, Any]:
+                   acc: _StageAcc, method: str) -> dict[str, Any]:
     pair = law.pair
     # a non-finite figure (an agent that diverged before the world removed it) is
     # reported as such, and the bounds that take it are not computed
@@ -643,11 +724,14 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
     term, shifted = pattern_term(law.steering), _shifted(stage, model_name, pos)
     segments = [np.asarray(e) for e in acc.energies if len(e) > 1]
     E = np.concatenate(segments) if segments else np.zeros(0)
-    nonincreasing = None
-    if segments:
-        # a pair crossing Zr makes the truncated potential (5.17) jump by Cr e^(-Zr/Lr)
+    nonincreasing = tol = None
+    if segments and method == "dopri5":  # the claim is the continuous law's (sampled: None)
+        # between two accepted steps E may rise by rounding (1e-9 of its size), by the
+        # integrator's error (rtol of it: what the error control allows a step), and by
+        # Cr e^(-Zr/Lr) for each pair crossing Zr (the truncated potential, Eq. 5.17, jumps)
         jump = pair.Cr * math.exp(-pair.Zr / pair.Lr) if math.isfinite(pair.Zr) else 0.0
-        tol = 1e-9 * max(1.0, float(np.abs(E).max())) + pos.shape[0] * jump
+        tol = ((1e-9 + sc["integration"]["rtol"]) * max(1.0, float(np.abs(E).max()))
+               + pos.shape[0] * jump)
         nonincreasing = bool(all(np.all(np.diff(e) <= tol) for e in segments))
     return {
         "index": stage.index,
@@ -665,6 +749,7 @@ def _stage_metrics(sc, stage: Stage, law, model_name: str, pos: Array, vel: Arra
         "force_bound": fb_total,
         "steering_force_sup": steering_force_sup(law.steering),
         "energy_nonincreasing": nonincreasing,
+        "energy_tolerance": tol,
         "energy_start": float(E[0]) if E.size else None,
         "energy_end": float(E[-1]) if E.size else None,
         "collisions": len(acc.collided),

@@ -42,16 +42,28 @@ def _pattern_text(p: dict | None) -> str:
 
 def human_summary(result: RunResult, wall_s: float) -> str:
     sc = result.scenario
-    integ = sc["integration"]
     lines = [
         f"{sc.name}: {sc['']['title']}",
-        f"  {sc['agents']['n']} agents, {sc['dynamics']['model']}, {integ['method']} "
-        f"dt = {integ['dt']:g} s, 0 -> {sc.t_end:g} s sim in {wall_s:.1f} s wall "
-        f"({sc.t_end / max(wall_s, 1e-9):.0f}x real time)",
+        f"  {sc['agents']['n']} agents, {sc['dynamics']['model']}, 0 -> {sc.t_end:g} s sim in "
+        f"{wall_s:.1f} s wall ({sc.t_end / max(wall_s, 1e-9):,.0f}x real time)",
+        f"  {integration_text(result.integration)}",
     ]
     for ev in result.events:
         lines.append(f"  t = {ev['t']:g} s: {ev['event']} agents {ev['ids']}")
     return "\n".join(lines + stage_lines(result.stages, result.model_name))
+
+
+def integration_text(info: dict) -> str:
+    """How a run was integrated, one line (RunResult.integration)."""
+    if not info:
+        return "integration: not recorded"
+    if info["method"] == "dopri5":
+        how = (f"the continuous law, adaptive Dormand-Prince 5(4) (ode45's method), rtol "
+               f"{info['rtol']:g}, atol {info['atol']:g}, {info['steps']:,} steps")
+    else:
+        how = (f"sampled control every {info['control_dt']:g} s (command held), RK4 at "
+               f"{info['dt']:g} s")
+    return f"integration: {how}; error estimate {info['error_estimate']:.2g}"
 
 
 def stage_lines(stages: list[dict], model_name: str) -> list[str]:
@@ -87,6 +99,8 @@ def up_summary(out: dict, wall_s: float, model_name: str) -> str:
     head = [f"{out['scenario']}: {out['n']} agents at t = {out['t_end']:g} s in {wall_s:.1f} s "
             f"wall ({rt['clock']}); min separation {out['metrics']['min_separation']:.3g} m, "
             f"collisions {out['metrics']['collisions']}"]
+    if out.get("integration"):  # a distributed run: sampled control, whatever the file says
+        head.append(f"  {integration_text(out['integration'])}")
     head += [f"  t = {e['t']:g} s: {e['event']}: {e['text']}" for e in faults
              if "text" in e and (e["event"] != "join" or "mid-run" in e["text"])]
     tail = [f"  runtime: commands received {rt['commands_received']}, lost "

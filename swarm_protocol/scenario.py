@@ -45,11 +45,45 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from swarm_protocol.faults import (
+    FAULT_KINDS,
+    FAULT_NET,
+    IMPAIRMENT_KEYS,
+    IMPAIRMENT_TIMES,
+    PROCESS_FAULTS,
+    check_fault,
+)
 from swarm_protocol.validate import ParameterError, quote
 
-__all__ = ["ARRAY_TABLES", "FAULT_NET", "IMPAIRMENT_KEYS", "IMPAIRMENT_TIMES", "LAW_TABLES",
-           "PROCESS_FAULTS", "SCHEDULE_DYNAMICS", "Scenario", "ScenarioError", "Stage",
-           "check_change", "check_entry", "merge_change", "stages", "validate"]
+__all__ = [
+    "ARRAY_TABLES",
+    "DEFAULT_ATOL",
+    "DEFAULT_RTOL",
+    "FAULT_NET",
+    "IMPAIRMENT_KEYS",
+    "IMPAIRMENT_TIMES",
+    "LAW_TABLES",
+    "METHODS",
+    "PROCESS_FAULTS",
+    "SCHEDULE_DYNAMICS",
+    "Scenario",
+    "ScenarioError",
+    "Stage",
+    "check_change",
+    "check_entry",
+    "merge_change",
+    "stages",
+    "validate",
+]
+
+#: integration.method: the continuous law, adaptive Dormand-Prince (the default), or sampled
+#: control (a zero-order hold over each control period, RK4 between: the distributed run's)
+METHODS = ("dopri5", "sampled")
+#: dopri5's default tolerances. The thesis ran ode45 (Section 1.6) and prints none; at
+#: ode45's own defaults (rtol 1e-3, atol 1e-6) E(t) rises by 1 % in one step at a close
+#: approach (fig4_26) and a slow cluster settles 0.5 m off (table5_1), so the default is
+#: tighter, where every scenario keeps the thesis's energy claim
+DEFAULT_RTOL, DEFAULT_ATOL = 1e-6, 1e-9
 
 
 class ScenarioError(ValueError):
@@ -70,10 +104,6 @@ PAIR = "pair"  # two numbers (wall bounds)
 NUMBER = "number"
 INF = math.inf
 
-#: a link's impairment (world.core.impairment): delays [s], then probabilities; the keys of
-#: [network], [[links]], a net fault and the console's `net`
-IMPAIRMENT_TIMES = ("latency", "jitter")
-IMPAIRMENT_KEYS = (*IMPAIRMENT_TIMES, "loss", "ge_p", "ge_r", "ge_loss")
 
 SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     "": {
@@ -88,8 +118,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "init": (str, "randn"),  # randn: normal about centre; uniform: box centre +- spread;
         # pco: on the projected circular orbit pco_radius, phases alpha0_deg + k 360/n
         "pco_radius": (NUMBER, None),  # [m]
-        # given: the positions, one [x, y, z] per agent, heading +x at `speed`
+        # given: the positions, one [x, y, z] per agent, heading +x at `speed`, or with
+        # `velocities`, one [vx, vy, vz] per agent
         "positions": (list, None),
+        "velocities": (list, None),
         "alpha0_deg": (NUMBER, 0.0),  # [deg]
         "spread": (VEC3_OR_NUMBER, 1.0),  # [m] std (randn) or half-width (uniform) per axis
         "centre": (VEC3, (0.0, 0.0, 0.0)),  # [m]
@@ -125,8 +157,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     "attraction": {"Ca": (NUMBER, 0.0), "La": (NUMBER, 1.0)},
     "alignment": {"Co": (NUMBER, 0.0), "Lo": (NUMBER, 1.0)},
     "actuator": {"u_max": (NUMBER, INF)},  # [N] (second order) or [m/s] (first order)
-    "integration": {"method": (str, "rk4"), "dt": (NUMBER, 0.01), "sample_dt": (NUMBER, 0.1),
-                    "rtol": (NUMBER, 1e-8), "atol": (NUMBER, 1e-10)},
+    "integration": {"method": (str, "dopri5"), "dt": (NUMBER, 0.01),
+                    "sample_dt": (NUMBER, 0.1), "rtol": (NUMBER, DEFAULT_RTOL),
+                    "atol": (NUMBER, DEFAULT_ATOL)},
     "control": {"dt": (NUMBER, None)},  # [s] control period; default: integration.dt
     "safety": {"d_collision": (NUMBER, 0.05)},  # [m] closer than this is a collision
     "schedule": {"t": (NUMBER, REQUIRED)},  # plus changes (LAW_TABLES)
@@ -398,6 +431,16 @@ def _check_values(fail, data: dict[str, Any]) -> None:
             fail("agents.positions", f"needs {agents['n']} [x, y, z] rows for init = given")
         for i, row in enumerate(rows):
             _convert(fail, f"agents.positions[{i}]", VEC3, row)
+        vels = agents["velocities"]
+        if vels is not None:
+            if not isinstance(vels, list) or len(vels) != agents["n"]:
+                fail("agents.velocities", f"needs {agents['n']} [vx, vy, vz] rows")
+            if agents["speed"] is not None:
+                fail("agents.velocities", "give either velocities or speed, not both")
+            for i, row in enumerate(vels):
+                _convert(fail, f"agents.velocities[{i}]", VEC3, row)
+    elif agents["velocities"] is not None:
+        fail("agents.velocities", "only with init = \"given\"")
     if agents["init"] == "pco" and not (agents["pco_radius"] or 0) > 0:
         fail("agents.pco_radius", "must be > 0 when agents.init = \"pco\"")
     dyn = data["dynamics"]
@@ -406,8 +449,13 @@ def _check_values(fail, data: dict[str, Any]) -> None:
     if any(s < 0 for s in agents["spread"]):
         fail("agents.spread", f"must be >= 0, got {list(agents['spread'])!r}")
     integ = data["integration"]
-    if integ["method"] not in ("rk4", "dopri5"):
-        fail("integration.method", f"unknown value {quote(integ['method'])}; known: dopri5, rk4")
+    if integ["method"] == "rk4":
+        fail("integration.method", '"rk4" is now called "sampled" (sampled control: the '
+             'command held over each control period, RK4 between ticks); the default, '
+             '"dopri5", is the continuous law')
+    if integ["method"] not in METHODS:
+        fail("integration.method", f"unknown value {quote(integ['method'])}; known: "
+             f"{', '.join(METHODS)}")
     for key in ("dt", "sample_dt", "rtol", "atol"):
         if not 0 < integ[key] < math.inf:
             fail(f"integration.{key}", f"must be > 0 and finite, got {quote(integ[key])}")
@@ -459,7 +507,7 @@ def _check_values(fail, data: dict[str, Any]) -> None:
         if len(kinds) != 1:
             fail(f"faults[{i}]", "needs exactly one of remove = k, ids = [...], add = k, "
                  'crash = "world", router = "restart", net = "sense|command|all"')
-        _check_fault(fail, f"faults[{i}]", f, kinds[0])
+        check_fault(fail, f"faults[{i}]", f, kinds[0])
         if not 0 < f["t"] < top["t_end"]:
             fail(f"faults[{i}].t", f"must be inside (0, t_end), got {f['t']:g}")
         for k in ("remove", "add"):
@@ -470,48 +518,6 @@ def _check_values(fail, data: dict[str, Any]) -> None:
         if f["ids"] is not None and not all(isinstance(v, int) and not isinstance(v, bool)
                                             for v in f["ids"]):
             fail(f"faults[{i}].ids", f"must be whole numbers, got {quote(f['ids'])}")
-
-
-FAULT_KINDS = ("remove", "ids", "add", "crash", "router", "net")
-FAULT_HOW = ("leave", "kill", "hang")  # told to leave, SIGKILL, SIGSTOP
-FAULT_NET = IMPAIRMENT_KEYS
-#: faults of processes and radio links: only the distributed runtime has them
-PROCESS_FAULTS = ("crash", "router", "net")
-
-
-def _check_fault(fail, where: str, f: dict, kind: str) -> None:
-    """One [[faults]] entry's keys: only those of its kind, each in range."""
-    own = {"remove": ("how", "hang_for"), "ids": ("how", "hang_for"),
-           "add": ("init", "spread", "centre"), "crash": (), "router": ("down",),
-           "net": ("agent", *FAULT_NET)}[kind]
-    defaults = {"how": "leave", "down": 1.0}
-    for k in ("how", "hang_for", "init", "spread", "centre", "down", "agent", *FAULT_NET):
-        if k not in own and f[k] is not None and f[k] != defaults.get(k):
-            fail(f"{where}.{k}", f"does not go with {kind} (its keys: "
-                 + (", ".join(own) or "none") + ")")
-    if f["how"] not in FAULT_HOW:
-        fail(f"{where}.how", f"unknown value {quote(f['how'])}; known: " + ", ".join(FAULT_HOW))
-    if f["hang_for"] is not None and (f["how"] != "hang" or not f["hang_for"] > 0):
-        fail(f"{where}.hang_for", 'needs how = "hang" and a time > 0 [s sim]')
-    if kind == "crash" and f["crash"] != "world":
-        fail(f"{where}.crash", f'unknown value {quote(f["crash"])}; known: world')
-    if kind == "router" and f["router"] != "restart":
-        fail(f"{where}.router", f'unknown value {quote(f["router"])}; known: restart')
-    if not f["down"] >= 0:
-        fail(f"{where}.down", f"must be >= 0 [s wall], got {quote(f['down'])}")
-    if kind == "net":
-        if f["net"] not in ("sense", "command", "all"):
-            fail(f"{where}.net", f"unknown value {quote(f['net'])}; known: all, command, sense")
-        if not any(f[k] is not None for k in FAULT_NET):
-            fail(where, "net needs at least one of " + ", ".join(FAULT_NET))
-        for k in IMPAIRMENT_TIMES:
-            if f[k] is not None and not f[k] >= 0:
-                fail(f"{where}.{k}", f"must be >= 0 [s], got {quote(f[k])}")
-        for k in IMPAIRMENT_KEYS[len(IMPAIRMENT_TIMES):]:
-            if f[k] is not None and not 0 <= f[k] <= 1:
-                fail(f"{where}.{k}", f"must be a probability in [0, 1], got {quote(f[k])}")
-        if f["agent"] is not None and f["agent"] < 0:
-            fail(f"{where}.agent", f"must be an agent id >= 0, got {quote(f['agent'])}")
 
 
 # --------------------------------------------------------------------------------------

@@ -28,7 +28,9 @@ def scenario(name, overrides=()):
 
 
 def batch_json(name, overrides=()):
-    return run_scenario(scenario(name, overrides)).to_json()
+    """The batch reference of a distributed run: the sampled mode (a distributed run is
+    sampled control, engine.run.run_method)."""
+    return run_scenario(scenario(name, [*overrides, 'integration.method="sampled"'])).to_json()
 
 
 def in_memory(name, overrides=(), clock="lockstep", floor=False, hub=None, **world_options):

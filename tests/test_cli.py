@@ -86,11 +86,20 @@ def test_default_run_is_the_fig4_14_ring_and_prints_a_summary():
     assert "ring 10 m: 50 agents at 10.0" in proc.stdout
 
 
-def test_dopri5_is_chosen_in_the_scenario():
-    proc = swarm("sim", "fig4_13_triangle", "--json", "--set", "integration.method=dopri5",
+def test_the_integration_method_is_chosen_and_stated():
+    proc = swarm("sim", "fig4_13_triangle", "--json", "--set", "integration.method=sampled",
                  "--set", "t_end=20.0")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
+    assert out["integration"]["method"] == "sampled"
+    r = np.hypot(*np.asarray(out["final"]["positions"])[:, :2].T)
+    np.testing.assert_allclose(r, 2.0, atol=0.01)
+    proc = swarm("sim", "fig4_13_triangle", "--set", "t_end=20.0")
+    assert proc.returncode == 0, proc.stderr
+    assert "integration: the continuous law" in proc.stdout and "rtol 1e-06" in proc.stdout
+    proc = swarm("sim", "fig4_13_triangle", "--json", "--set", "t_end=20.0")
+    out = json.loads(proc.stdout)
+    assert out["integration"]["method"] == "dopri5" and out["integration"]["rtol"] == 1e-6
     r = np.hypot(*np.asarray(out["final"]["positions"])[:, :2].T)
     np.testing.assert_allclose(r, 2.0, atol=0.01)
 
@@ -335,3 +344,29 @@ def test_every_benchmark_runs_and_names_its_figures(what, figures):
         assert 0 <= raw["idle_pct"] <= 100
     if what == "launch":
         assert out["demo"]["commands_lost"] == 0 and out["faults"]["router_run_agents_lost"] == 0
+
+
+def test_the_progress_bar_shows_sim_time_rate_and_time_left():
+    import io
+
+    from swarm.cli.sim import Progress
+
+    clock = iter([0.0, 1.0, 3.0, 3.05, 4.0]).__next__
+    out = io.StringIO()
+    bar = Progress(100.0, stream=out, after=2.0, clock=clock)
+    bar(10.0)  # 1 s in: not yet
+    assert out.getvalue() == ""
+    bar(30.0)  # 3 s in: 10x real time, 70 s of sim left -> 7 s
+    assert "t = 30 / 100 s" in out.getvalue() and "10x real time" in out.getvalue()
+    assert "ETA 0:07" in out.getvalue() and "30.0%" in out.getvalue()
+    bar(31.0)  # 50 ms later: not redrawn
+    assert out.getvalue().count("\r") == 1
+    bar(100.0)
+    bar.done()
+    assert out.getvalue().endswith("\r")
+
+
+def test_no_progress_bar_when_not_a_terminal():
+    proc = swarm("sim", "fig4_14_ring", "--set", "t_end=200.0")
+    assert proc.returncode == 0, proc.stderr
+    assert "real time  ETA" not in proc.stderr

@@ -84,7 +84,7 @@ def test_the_dockerfile_installs_the_project_and_every_package_it_needs():
     packages = {p.parent.name for p in ROOT.glob("*/__init__.py")} - {"tests"}
     copied = set(re.findall(r"^COPY (\w+) ", text, re.M))
     assert packages <= copied, packages - copied
-    # the agents' compiled path (_agent_native) is built: setup.py and a compiler are there,
-    # and the build is checked (the extension is optional: pip would go on without it)
+    # the compiled modules are built: setup.py and a compiler are there, and the build is
+    # checked (_agent_native is optional: pip would go on without it)
     assert re.search(r"^COPY .*\bsetup\.py\b", text, re.M) and "gcc" in text
-    assert 'python -c "import _agent_native"' in text
+    assert 'python -c "import _world_dynamics, _agent_dense, _agent_native"' in text

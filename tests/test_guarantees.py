@@ -366,7 +366,8 @@ def test_eq_3_52_energy_is_non_increasing_along_a_second_order_run():
     model = get_model("point_mass")
     rng = np.random.default_rng(7)
     x0 = model.make_state(rng.normal(size=(15, 3)) * 2, rng.normal(size=(15, 3)))
-    res = simulate(SimConfig(law, model, PointMass(1.0), t_end=8.0, dt=1e-3, sample_dt=0.1), x0)
+    res = simulate(SimConfig(law, model, PointMass(1.0), t_end=8.0, method="sampled", dt=1e-3,
+                             sample_dt=0.1), x0)
     E = np.array([energy(t, x[:, :3], x[:, 3:], 1.0, ring, pair)
                   for t, x in zip(res.t, res.x, strict=True)])
     assert np.all(np.diff(E) <= 1e-9 * abs(E[0]))

@@ -25,7 +25,7 @@ def test_the_example_tables_build_the_law_an_agent_runs():
 
 
 def test_lockstep_over_the_memory_bus_equals_the_batch_run_bit_for_bit():
-    """Fig. 4.14's ring, 12 agents, 2 s (100 control ticks), no impairment, rk4: each
+    """Fig. 4.14's ring, 12 agents, 2 s (100 control ticks), no impairment, sampled: each
     agent's command from its own sense message equals its row of the batch command."""
     over = ["agents.n=12", "t_end=2.0"]
     got, world = in_memory(RING, over)
@@ -224,7 +224,8 @@ def test_a_realtime_segment_ends_at_its_wall_time_and_takes_its_last_commands_th
     from world.runtime.source import BusSource
 
     _, model, params, law, x0 = _setup(RING)
-    cfg = SimConfig(law, model, params, t_end=1.0, dt=0.01, control_dt=0.05, sample_dt=0.5)
+    cfg = SimConfig(law, model, params, t_end=1.0, method="sampled", dt=0.01, control_dt=0.05,
+                    sample_dt=0.5)
 
     class Recording(LawSource):
         def __init__(self, cfg, stop_at=None):

@@ -2,10 +2,11 @@
 
 * dopri5 (the law inside the right-hand side) agrees with scipy's solve_ivp (RK45,
   rtol 1e-11) on a small scenario to 1e-6 m;
-* rk4 with sampled control converges to it as the control period shrinks (first order in
-  dt: a held command is a different system, off by O(dt));
-* the per-agent arithmetic: an rk4 step computed agent by agent from neighbour lists, as
-  the distributed runtime will, equals the batch step exactly.
+* the sampled mode converges to it as the control period shrinks (first order in dt: a
+  held command is a different system, off by O(dt)), and its error estimate (the hold's
+  summed local deviation) is first order too and above that difference;
+* the per-agent arithmetic: a sampled step computed agent by agent from neighbour lists,
+  as the distributed runtime does, equals the batch step exactly.
 """
 
 import numpy as np
@@ -48,20 +49,28 @@ def test_dopri5_agrees_with_solve_ivp():
     np.testing.assert_allclose(ours.final_state.ravel(), ref.y[:, -1], atol=1e-6)
 
 
-def test_rk4_sampled_control_converges_at_first_order():
+def test_sampled_control_converges_at_first_order():
     ref = run_scenario(load_scenario(scenarios.folder() / "fig4_14_ring.toml",
                                      [*SMALL, "integration.method=dopri5",
                                       "integration.rtol=1e-11", "integration.atol=1e-12"]))
-    errs = []
+    errs, estimates = [], []
     for dt in (0.004, 0.002, 0.001):
         r = run_scenario(load_scenario(scenarios.folder() / "fig4_14_ring.toml",
-                                       [*SMALL, f"integration.dt={dt}"]))
+                                       [*SMALL, f"integration.dt={dt}",
+                                        'integration.method="sampled"']))
+        assert r.integration["method"] == "sampled"
         errs.append(np.abs(r.final_state - ref.final_state).max())
+        estimates.append(r.integration["error_estimate"])
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     np.testing.assert_allclose(rates, 1.0, atol=0.15)
+    # the estimate halves with dt too; it sums the local deviations, which the damped law
+    # then contracts, so here it is above the true difference (by about 40)
+    np.testing.assert_allclose(np.log2(np.array(estimates[:-1]) / np.array(estimates[1:])),
+                               1.0, atol=0.15)
+    assert all(e < est < 100 * e for e, est in zip(errs, estimates, strict=True))
 
 
-def test_rk4_step_agent_by_agent_equals_the_batch_step():
+def test_sampled_step_agent_by_agent_equals_the_batch_step():
     """One control tick of Table 5.1's bounded swarm (finite Z_r): every agent's command from
     its own neighbour list, then the same RK4 step, equals the batch exactly."""
     _, model, params, law, x0 = _setup("table5_1_bounded", ())

@@ -34,6 +34,7 @@ from functools import singledispatch
 import numpy as np
 from numpy.typing import NDArray
 
+from agent.core.grid import bracketed_root, sup_abs
 from agent.core.pairwise import PairParams, pair_energy_swarm
 from agent.core.steering import (
     PCO,
@@ -194,15 +195,12 @@ equilibria.register(CuspSphere, equilibria.registry[CuspRing])
 
 def _bounded_roots(term: BoundedRing) -> list[float]:
     """Roots of dU/ds for the bounded potential: 0 and, for mu > 0, +-s* (odd function)."""
-    from scipy import optimize  # here, not at import: it takes 0.2 s and few runs need it
-
     g = term.dprofile
     S = max(term.r, 10.0 * math.sqrt(term.Le)) + 10.0
     grid = np.linspace(0.0, S, 40001)[1:]
     v = g(grid)
-    pos = []
-    for i in np.nonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)[0]:
-        pos.append(optimize.brentq(g, grid[i], grid[i + 1], xtol=1e-14, rtol=1e-14))
+    pos = [bracketed_root(g, grid[i], grid[i + 1])
+           for i in np.nonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)[0]]
     return sorted([-s for s in pos] + [0.0] + pos)
 
 
@@ -355,9 +353,11 @@ def energy(
     steering: SteeringTerm,
     pair: PairParams,
     neighbours=None,
+    pair_part: float | None = None,
 ) -> float:
     """Total effective energy, Eq. 3.52 [J]:
     E = 1/2 sum m v^2 + sum U^S(x_i) + 1/2 sum_i sum_{j != i} U^R(x_ij) (within Zr).
+    ``pair_part``: the last term where it is known (the continuous law's pass computes it).
 
     dE/dt = -sigma sum v^2 <= 0 for a second-order swarm with a time-independent gradient
     steering field; a sensing radius adds a jump of Cr exp(-Zr/Lr) when a pair crosses it.
@@ -365,29 +365,13 @@ def energy(
     pos = np.asarray(pos, dtype=np.float64)
     vel = np.asarray(vel, dtype=np.float64)
     kinetic = 0.5 * m * float(np.einsum("ij,ij->", vel, vel))
-    return kinetic + float(steering.potential(t, pos).sum()) + pair_energy_swarm(
-        pos, pair, neighbours
-    )
+    if pair_part is None:
+        pair_part = pair_energy_swarm(pos, pair, neighbours)
+    return kinetic + float(steering.potential(t, pos).sum()) + pair_part
 
 
 # --------------------------------------------------------------------------------------
 # force bound
-
-
-def _sup_abs(g, lo: float, hi: float, n: int = 20001) -> float:
-    """max |g| on [lo, hi]: a fine grid, then polished by a bounded scalar search."""
-    s = np.linspace(lo, hi, n)
-    v = np.abs(g(s))
-    i = int(np.argmax(v))
-    a, b = s[max(i - 1, 0)], s[min(i + 1, n - 1)]
-    if b > a:
-        from scipy import optimize  # as in _bounded_roots
-
-        res = optimize.minimize_scalar(lambda q: -abs(float(g(np.array([q]))[0])),
-                                       bounds=(a, b), method="bounded",
-                                       options={"xatol": 1e-12})
-        return max(float(v[i]), -float(res.fun))
-    return float(v[i])
 
 
 @singledispatch
@@ -411,7 +395,7 @@ def _(term: BoundedRing | BoundedSphere) -> float:
     (Fig. 5.6), where it is found numerically.
     """
     S = max(term.r, 10.0 * math.sqrt(term.Le)) + 10.0
-    sup_rho = max(term.Ch, _sup_abs(term.dprofile, -term.r, S))
+    sup_rho = max(term.Ch, sup_abs(term.dprofile, -term.r, S))
     cz = term.Cz if isinstance(term, BoundedRing) else 0.0
     return math.hypot(sup_rho, cz)
 

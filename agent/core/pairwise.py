@@ -40,6 +40,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import _agent_dense as _dense
 import numpy as np
 from numpy.typing import NDArray
 
@@ -54,8 +55,9 @@ from swarm_protocol.validate import (
 Array = NDArray[np.float64]
 IndexArray = NDArray[np.int64]
 
-__all__ = ["PairParams", "pair_energy_swarm", "pair_force_agent", "pair_force_flat",
-           "pair_force_swarm"]
+__all__ = ["PairParams", "near_pairs", "pair_energy_swarm", "pair_force_agent",
+           "pair_force_dense", "pair_force_flat", "pair_force_swarm"]
+
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,13 @@ class PairParams:
         zr2 = self.Zr * self.Zr if math.isfinite(self.Zr) else math.inf
         return (self.Cr / self.Lr, self.Ca / self.La, self.Co, zr2)
 
+    @functools.cached_property
+    def dense_tuple(self) -> tuple[float, ...]:
+        """What :func:`pair_force_dense`'s kernel reads: (Cr/Lr, Ca/La, Co, Zr^2, 1/Lr, 1/La,
+        1/Lo, Cr, Ca)."""
+        return (*self.kernel_tuple, 1.0 / self.Lr, 1.0 / self.La, 1.0 / self.Lo, self.Cr,
+                self.Ca)
+
     @property
     def has_attraction(self) -> bool:
         return self.Ca != 0.0
@@ -122,7 +131,26 @@ class _Kernel:
             import numba
 
             self._jit = numba.njit(cache=True, nogil=True)(self.py)
+            _note_compiling(self.py)
         return self._jit
+
+
+_noted: list[bool] = []
+
+
+def _note_compiling(fn) -> None:
+    """Say once per process when the exact kernels are about to be compiled (the first run
+    after an install, or after this file changed): numba caches them on disk, next to
+    this file, for every later run."""
+    import sys
+    from pathlib import Path
+
+    cache = Path(__file__).with_name("__pycache__")
+    if _noted or any(cache.glob(f"{Path(__file__).stem}.{fn.__name__}-*.nbi")):
+        return
+    _noted.append(True)
+    print("swarm: compiling the exact pair kernels once (numba; cached on disk for later "
+          "runs)", file=sys.stderr, flush=True)
 
 
 def _kernel(py) -> _Kernel:
@@ -518,3 +546,30 @@ def pair_energy_swarm(
     d2, d = np.empty(k), np.empty(k)
     m = _list_geometry.jit(s, s, s, s, n, indptr, indices, True, d2, d, d2, False)
     return energies(d2[:m], d[:m])
+
+
+def pair_force_dense(pos: Array, vel: Array | None, params: PairParams) -> tuple[Array, float,
+                                                                              float]:
+    """The whole swarm's pair forces (N, 3) over every pair within Zr, with the smallest
+    separation [m] (inf for one agent) and the pair potential (Eq. 3.52's pair part, as
+    :func:`pair_energy_swarm`), in one pass: the continuous law's right-hand side.
+
+    Compiled and vectorised (``agent/_dense.c``: four pairs at a time, its own exp), so it
+    agrees with :func:`pair_force_swarm` to rounding, not bit for bit (the sampled mode and
+    the agents use that one)."""
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    out = np.empty((pos.shape[0], 3))
+    v = None if vel is None else np.ascontiguousarray(vel, dtype=np.float64)
+    min_q, u = _dense.dense(pos, v if params.has_alignment else None, params.dense_tuple, out)
+    return out, math.sqrt(min_q), u
+
+
+def near_pairs(pos: Array, r: float) -> IndexArray:
+    """The pairs (i < j) closer than r [m] of positions (N, 3), (K, 2) row-major."""
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    pairs = np.empty((max(4 * pos.shape[0], 16), 2), dtype=np.int64)
+    count = _dense.near(pos, r * r, pairs)
+    if count > pairs.shape[0]:
+        pairs = np.empty((count, 2), dtype=np.int64)
+        count = _dense.near(pos, r * r, pairs)
+    return pairs[:count]

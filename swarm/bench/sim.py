@@ -1,117 +1,125 @@
 """``swarm bench sim``: the batch simulator against the thesis's own method, in one run.
 
-The baseline is what the thesis did (Section 1.6), written plainly: scipy's ``solve_ivp``
-RK45 (the ode45 equivalent) over a numpy right-hand side with all-pairs repulsion by
-broadcasting. Ours is the batch simulator's ``dopri5`` mode (the same Dormand-Prince pair,
-the law from the compiled kernels). Both run the same swarm at the same tolerances, which
-gives the same step sequence; each final state's error against a reference solution
-(ours at rtol 1e-11) is reported, so the comparison is at matched final-state error.
+Whole commands, start-up included, as a user runs them:
 
-The swarm: a bounded ring (Eq. 5.6, Ch = Cz = 1 N, radius N * 2 m / 2 pi so the spacing is
-2 m at every N) of unit-mass agents, sigma = 1, Cr = 1, Lr = 0.5, all agents sensing
-all (Z_r = inf, as the thesis assumed in chapter 4), from randn positions, for 5 s.
+* **ours**: ``swarm sim fig4_14_ring --set agents.n=N --set t_end=T --json`` (Fig. 4.14's
+  ring, its random start, every pair sensing every other: Z_r = inf), the continuous law
+  at the default tolerances;
+* **the thesis's method**: ``python -m swarm.bench.thesis`` on the same scenario and
+  tolerances (:mod:`swarm.bench.thesis`: scipy's RK45, ode45's pair, over a plain numpy
+  right-hand side with all-pairs repulsion by broadcasting), whose integration alone is
+  reported too.
 
-Figures per N: ``speedup_vs_ode45`` (wall-time ratio; ours with the repulsion cut at
-Z_CUT = 12.2 m, where it is below 1e-10 N, the same system to within the tolerance, at
-O(N): Section 5.2's point), ``speedup_vs_ode45_dense`` (ours all-pairs, as the baseline),
-``realtime_factor`` (sim time / wall time, ours), ``error_ours``, ``error_ours_dense``,
-``error_ode45`` [m] (max abs final-state error against the all-pairs reference).
-And at N = 10,000 with a sensing radius (Table 5.1's bounded cluster at 10 Hz sampled
-control, Z_r = 10 m): ``realtime_factor`` of the rk4 mode; and ``scenarios``: the
-real-time factor of Tables 6.1, 6.3 and 7.3 as ``swarm sim`` runs them (metrics included).
+Figures per N: the wall times, ``speedup`` (the baseline's whole command over ours),
+``speedup_vs_integration`` (the baseline's integration alone over our whole command), the
+final-position error of each against a reference (ours at rtol 1e-10, atol 1e-12) [m].
+Then a row with a sensing radius (Z_r = Z_CUT, where the repulsion is below 1e-10 N),
+**start-up**: ``swarm sim`` of a two-agent swarm for 10 ms, against ``python -c "import
+numpy"`` (the floor any numpy command pays), medians of seven; 10,000 agents with a
+sensing radius under sampled control at 10 Hz (Table 5.1's bounded cluster, in process);
+and the chapter 6-7 scenarios as whole ``swarm sim`` commands, in real-time factors.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from agent.core.control import SecondOrder
 from agent.core.pairwise import PairParams
 from agent.core.steering import BoundedRing
 from engine.sim import SimConfig, simulate
-from swarm.bench.forces import numpy_broadcast_forces
 from world.core.dynamics import PointMass, get_model
 
-SIGMA, CR, LR, T_END = 1.0, 1.0, 0.5, 5.0
-
-
-def _ring(n: int, seed: int = 0):
-    r = n * 2.0 / (2 * math.pi)
-    rng = np.random.default_rng(seed)
-    pos = rng.standard_normal((n, 3)) * (0.5 * r)
-    vel = rng.standard_normal((n, 3)) * 0.1
-    return r, np.concatenate([pos, vel], axis=1)
-
-
-def numpy_rhs(r: float):
-    """The plain right-hand side: Eq. 5.6's gradient and all-pairs repulsion, numpy."""
-
-    def rhs(t, y):
-        x = y.reshape(-1, 6)
-        p, v = x[:, :3], x[:, 3:]
-        rho = np.hypot(p[:, 0], p[:, 1])
-        s = rho - r
-        du = s / np.sqrt(s * s + 1.0)  # Ch = 1
-        with np.errstate(invalid="ignore", divide="ignore"):
-            e = np.where(rho[:, None] > 0, p[:, :2] / rho[:, None], 0.0)
-        f = np.zeros_like(p)
-        f[:, :2] = -du[:, None] * e
-        f[:, 2] = -p[:, 2] / np.sqrt(p[:, 2] ** 2 + 1.0)  # Cz = 1
-        f += numpy_broadcast_forces(p, CR, LR)
-        return np.concatenate([v, f - SIGMA * v], axis=1).ravel()
-
-    return rhs
-
-
+CR, LR = 1.0, 0.5  # Fig. 4.14's repulsion
 # Beyond Z_CUT the repulsion, (Cr/Lr) exp(-Z/Lr) < 1e-10 N, is below what the integration
-# resolves: the same system to within the tolerance, at O(N) (Section 5.2's point). The
-# final-state error of the run with it is measured against the all-pairs reference.
+# resolves: the same system to within the tolerance
 Z_CUT = LR * math.log(CR / LR / 1e-10)
+SCENARIO = "fig4_14_ring"
 
 
-def _ours(n: int, r: float, rtol: float, atol: float, x0: np.ndarray, Zr: float = math.inf):
-    law = SecondOrder(BoundedRing(Ch=1.0, r=r, Cz=1.0), PairParams(Cr=CR, Lr=LR, Zr=Zr), SIGMA)
-    cfg = SimConfig(law, get_model("point_mass"), PointMass(1.0), t_end=T_END,
-                    method="dopri5", sample_dt=T_END, rtol=rtol, atol=atol)
+def _swarm_cmd() -> list[str]:
+    """The ``swarm`` command of this install (its console script, else python -m swarm)."""
+    script = Path(sys.executable).with_name("swarm")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "swarm"]
+
+
+def _timed(cmd: list[str]) -> tuple[float, str]:
+    """(wall seconds, stdout) of a whole command."""
+    env = {**os.environ, "RERUN": "off"}
     t0 = time.perf_counter()
-    res = simulate(cfg, x0)
-    return time.perf_counter() - t0, res.x_end, res.stats
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=3600,
+                          check=False)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.strip()[-400:]}")
+    return wall, proc.stdout
 
 
-def bench_sim(ns=(100, 300, 1_000), n_big: int = 10_000, rtol: float = 1e-6,
-              atol: float = 1e-8, quick: bool = False) -> dict:
-    out: dict = {"what": "sim", "rtol": rtol, "atol": atol, "t_end": T_END, "ring": {},
-                 "sensing_radius": {}}
-    for n in ns:
-        r, x0 = _ring(n)
-        _ours(min(n, 20), r, rtol, atol, x0[: min(n, 20)])  # compile outside the timing
-        _ours(min(n, 20), r, rtol, atol, x0[: min(n, 20)], Z_CUT)
-        _, ref, _ = _ours(n, r, 1e-11, 1e-12, x0)
-        t_dense, x_dense, _ = _ours(n, r, rtol, atol, x0)
-        t_ours, x_ours, stats = _ours(n, r, rtol, atol, x0, Z_CUT)
-        t1 = time.perf_counter()
-        sol = solve_ivp(numpy_rhs(r), (0.0, T_END), x0.ravel(), method="RK45", rtol=rtol,
-                        atol=atol)
-        t_base = time.perf_counter() - t1
-        x_base = sol.y[:, -1].reshape(x0.shape)
-        out["ring"][str(n)] = {
-            "speedup_vs_ode45": t_base / t_ours,
-            "speedup_vs_ode45_dense": t_base / t_dense,
-            "realtime_factor": T_END / t_ours,
-            "Zr": Z_CUT,
-            "wall_s_ours": t_ours,
-            "wall_s_ours_dense": t_dense,
-            "wall_s_ode45": t_base,
-            "error_ours": float(np.abs(x_ours - ref).max()),
-            "error_ours_dense": float(np.abs(x_dense - ref).max()),
-            "error_ode45": float(np.abs(x_base - ref).max()),
-            "steps_ours": stats["steps"],
-            "steps_ode45": int(sol.t.size - 1),
-        }
+def _sets(overrides: list[str]) -> list[str]:
+    return [a for o in overrides for a in ("--set", o)]
+
+
+def _reference(overrides: list[str]) -> np.ndarray:
+    """Final positions of the scenario by ours at rtol 1e-10, atol 1e-12 (in process)."""
+    import scenarios
+    from engine.run import run_scenario
+    from swarm.loader import load_scenario
+
+    sc = load_scenario(scenarios.folder() / f"{SCENARIO}.toml",
+                       [*overrides, "integration.rtol=1e-10", "integration.atol=1e-12"])
+    return np.asarray(run_scenario(sc).positions[-1])
+
+
+def _row(n: int, t_end: float, zr: float = math.inf) -> dict:
+    overrides = [f"agents.n={n}", f"t_end={t_end}", f"integration.sample_dt={t_end}"]
+    if math.isfinite(zr):
+        overrides.append(f"repulsion.Zr={zr}")
+    wall_ours, out = _timed([*_swarm_cmd(), "sim", SCENARIO, "--json", *_sets(overrides)])
+    ours = json.loads(out)
+    row = {"n": n, "t_end": t_end, "Zr": zr, "wall_s_ours": wall_ours,
+           "steps_ours": ours["integration"]["steps"],
+           "error_estimate_ours": ours["integration"]["error_estimate"]}
+    ref = _reference(overrides)
+    row["error_ours"] = float(np.abs(np.asarray(ours["final"]["positions"]) - ref).max())
+    wall_base, out = _timed([sys.executable, "-m", "swarm.bench.thesis", SCENARIO,
+                             *_sets(overrides)])
+    base = json.loads(out)
+    row.update({"wall_s_thesis": wall_base, "wall_s_thesis_integration": base["wall_s"],
+                "nfev_thesis": base["nfev"],
+                "error_thesis": float(np.abs(np.asarray(base["positions"]) - ref).max()),
+                "speedup": wall_base / wall_ours,
+                "speedup_vs_integration": base["wall_s"] / wall_ours,
+                "realtime_factor": t_end / wall_ours})
+    return row
+
+
+def _startup(repeats: int = 7) -> dict:
+    ours = [_timed([*_swarm_cmd(), "sim", SCENARIO, "--json", "--set", "agents.n=2",
+                    "--set", "t_end=0.01"])[0] for _ in range(repeats)]
+    floor = [_timed([sys.executable, "-c", "import numpy"])[0] for _ in range(repeats)]
+    o, f = statistics.median(ours), statistics.median(floor)
+    return {"wall_s": o, "numpy_import_s": f, "ratio_to_numpy_import": o / f}
+
+
+def bench_sim(ns=(300, 1_000), n_big: int = 10_000, quick: bool = False) -> dict:
+    """The figures of the module docstring (``quick``: N = 300 for 5 s only, smaller
+    sensing-radius and scenario runs)."""
+    out: dict = {"what": "sim", "scenario": SCENARIO, "ring": {}, "sensing_radius": {}}
+    out["startup"] = _startup(3 if quick else 7)
+    plan = [(300, 5.0)] if quick else [(n, 30.0 if n <= 300 else 5.0) for n in ns]
+    for n, t_end in plan:
+        out["ring"][str(n)] = _row(n, t_end)
+    n_cut, t_cut = plan[-1]
+    out["ring"][f"{n_cut}, Z_r = {Z_CUT:.1f} m"] = _row(n_cut, t_cut, Z_CUT)
 
     # N = 10,000 with a sensing radius: Table 5.1's cluster stage, sampled control at 10 Hz
     n = 2_000 if quick else n_big
@@ -121,46 +129,45 @@ def bench_sim(ns=(100, 300, 1_000), n_big: int = 10_000, rtol: float = 1e-6,
     law = SecondOrder(BoundedRing(Ch=0.02, r=0.0, Cz=0.05), PairParams(Cr=1.0, Lr=1.0, Zr=10.0),
                       0.5)
     t_sim = 20.0 if quick else 60.0
-    cfg = SimConfig(law, get_model("point_mass"), PointMass(10.0), t_end=t_sim, method="rk4",
-                    dt=0.1, control_dt=0.1, sample_dt=t_sim)
-    simulate(SimConfig(law, cfg.model, cfg.model_params, t_end=0.2, dt=0.1), x0[:50])
+    cfg = SimConfig(law, get_model("point_mass"), PointMass(10.0), t_end=t_sim,
+                    method="sampled", dt=0.1, control_dt=0.1, sample_dt=t_sim)
+    simulate(SimConfig(law, cfg.model, cfg.model_params, t_end=0.2, method="sampled", dt=0.1),
+             x0[:50])
     t0 = time.perf_counter()
     simulate(cfg, x0)
     wall = time.perf_counter() - t0
     out["sensing_radius"][str(n)] = {"realtime_factor": t_sim / wall, "wall_s": wall,
                                      "sim_s": t_sim, "control_hz": 10.0, "Zr": 10.0}
 
-    # the chapter 6-7 scenarios as `swarm sim` runs them (with every stage metric)
-    import scenarios
-    from engine.run import run_scenario
-    from swarm.loader import load_scenario
-
+    # the chapter 6-7 scenarios as whole `swarm sim` commands (every stage metric)
     out["scenarios"] = {}
     for name in ("table6_1_leo", "table6_3_l2", "table7_3_uav"):
-        sc = load_scenario(scenarios.folder() / f"{name}.toml",
-                           ["t_end=300.0", "schedule=[]", "faults=[]"] if quick else [])
-        t0 = time.perf_counter()
-        run_scenario(sc)
-        wall = time.perf_counter() - t0
-        out["scenarios"][name] = {"realtime_factor": sc.t_end / wall, "wall_s": wall,
-                                  "sim_s": sc.t_end, "n": sc["agents"]["n"]}
+        extra = ["--set", "t_end=300.0", "--set", "schedule=[]"] if quick else []
+        wall, text = _timed([*_swarm_cmd(), "sim", name, "--json", *extra])
+        res = json.loads(text)
+        out["scenarios"][name] = {"realtime_factor": res["t_end"] / wall, "wall_s": wall,
+                                  "sim_s": res["t_end"], "n": res["n"],
+                                  "method": res["integration"]["method"]}
     return out
 
 
 def table(result: dict) -> str:
-    lines = ["| N | ours [s] | ours all-pairs [s] | ode45 (scipy RK45 + numpy) [s] | "
-             "speed-up | speed-up all-pairs | real-time factor | final error ours / "
-             "all-pairs / ode45 [m] |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for n, r in result["ring"].items():
-        lines.append(f"| {int(n):,} | {r['wall_s_ours']:.3f} | {r['wall_s_ours_dense']:.3f} | "
-                     f"{r['wall_s_ode45']:.2f} | {r['speedup_vs_ode45']:.1f}x | "
-                     f"{r['speedup_vs_ode45_dense']:.1f}x | {r['realtime_factor']:.0f} | "
-                     f"{r['error_ours']:.1e} / {r['error_ours_dense']:.1e} / "
-                     f"{r['error_ode45']:.1e} |")
+    st = result["startup"]
+    lines = [f"start-up (swarm sim, 2 agents, 10 ms): {st['wall_s']:.3f} s; python -c 'import "
+             f"numpy': {st['numpy_import_s']:.3f} s ({st['ratio_to_numpy_import']:.2f}x)", "",
+             "| N | t_end [s] | swarm sim [s] | thesis's method [s] (integration) | speed-up "
+             "(vs integration) | steps | final error ours / thesis [m] |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for key, r in result["ring"].items():
+        lines.append(f"| {key} | {r['t_end']:g} | {r['wall_s_ours']:.2f} | "
+                     f"{r['wall_s_thesis']:.2f} ({r['wall_s_thesis_integration']:.2f}) | "
+                     f"{r['speedup']:.1f}x ({r['speedup_vs_integration']:.1f}x) | "
+                     f"{r['steps_ours']:,} | {r['error_ours']:.1e} / {r['error_thesis']:.1e} |")
+    lines += ["", "| run | wall [s] | real-time factor |", "|---|---:|---:|"]
     for n, r in result["sensing_radius"].items():
-        lines.append(f"| {int(n):,}, Z_r = 10 m, 10 Hz control | {r['wall_s']:.2f} | - | - | "
-                     f"- | - | {r['realtime_factor']:.1f} | - |")
+        lines.append(f"| {int(n):,} agents, Z_r = 10 m, sampled at 10 Hz (in process) | "
+                     f"{r['wall_s']:.2f} | {r['realtime_factor']:.1f} |")
     for name, r in result.get("scenarios", {}).items():
-        lines.append(f"| {name} ({r['n']} agents, {r['sim_s']:g} s) | {r['wall_s']:.2f} | - | "
-                     f"- | - | - | {r['realtime_factor']:.0f} | - |")
+        lines.append(f"| swarm sim {name} ({r['n']} agents, {r['sim_s']:g} s, {r['method']}) | "
+                     f"{r['wall_s']:.2f} | {r['realtime_factor']:,.0f} |")
     return "\n".join(lines)

@@ -21,7 +21,7 @@ def add_parser(sub) -> None:
 
 #: the swarm sizes of the benchmarks that take them: (--quick, full)
 _BENCH_SIZES = {"forces": ((100, 1_000, 10_000), (100, 1_000, 10_000, 100_000)),
-                "sim": ((100, 300), (100, 300, 1_000))}
+                "sim": ((300,), (300, 1_000))}
 
 
 def main(args: argparse.Namespace) -> int:

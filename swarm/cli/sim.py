@@ -28,25 +28,50 @@ def add_parser(sub) -> None:
     p.set_defaults(func=main)
 
 
-class _Progress:
-    """A one-line progress bar on stderr, shown once a run has taken over a second."""
+class Progress:
+    """A one-line progress bar on stderr for a run that takes more than ``after`` seconds:
+    sim time, the real-time factor (sim seconds per wall second) and the time left at that
+    rate, redrawn at most ten times a second."""
 
-    def __init__(self, t_end: float):
-        self.t_end, self.t0, self.shown = t_end, time.perf_counter(), False
+    WIDTH = 24
+
+    def __init__(self, t_end: float, stream=None, after: float = 2.0, clock=time.perf_counter):
+        self.t_end, self.stream, self.after, self.clock = t_end, stream or sys.stderr, after, clock
+        self.wall0, self.t_first, self.drawn, self.width = clock(), None, -1.0, 0
+
+    def line(self, t: float, wall: float) -> str:
+        """The bar at sim time t [s], ``wall`` [s] after the start."""
+        frac = min(1.0, max(0.0, t / self.t_end)) if self.t_end > 0 else 1.0
+        rtf = t / wall if wall > 0 else 0.0
+        eta = (self.t_end - t) / rtf if rtf > 0 else float("inf")
+        bar = "#" * int(self.WIDTH * frac)
+        return (f"[{bar:<{self.WIDTH}}] {100 * frac:5.1f}%  t = {t:.6g} / {self.t_end:g} s  "
+                f"{rtf:,.0f}x real time  ETA {_duration(eta)}")
 
     def __call__(self, t: float) -> None:
-        if time.perf_counter() - self.t0 < 1.0:
+        now = self.clock()
+        wall = now - self.wall0
+        if wall < self.after or now - self.drawn < 0.1:
             return
-        self.shown = True
-        frac = min(1.0, t / self.t_end)
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  t = {t:8.2f} / {self.t_end:g} s")
-        sys.stderr.flush()
+        self.drawn = now
+        text = self.line(t, wall)
+        self.width = max(self.width, len(text))
+        self.stream.write("\r" + text.ljust(self.width))
+        self.stream.flush()
 
     def done(self) -> None:
-        if self.shown:
-            sys.stderr.write("\r" + " " * 70 + "\r")
-            sys.stderr.flush()
+        if self.width:
+            self.stream.write("\r" + " " * self.width + "\r")
+            self.stream.flush()
+
+
+def _duration(s: float) -> str:
+    if s != s or s == float("inf"):
+        return "--"
+    s = round(s)
+    if s >= 3600:
+        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+    return f"{s // 60}:{s % 60:02d}"
 
 
 def main(args: argparse.Namespace) -> int:
@@ -65,7 +90,7 @@ def main(args: argparse.Namespace) -> int:
         from swarm.plot import check_plot_path
 
         check_plot_path(args.plot)
-    progress = None if (args.quiet or args.json or not sys.stderr.isatty()) else _Progress(sc.t_end)
+    progress = None if (args.quiet or args.json or not sys.stderr.isatty()) else Progress(sc.t_end)
     view = common.view(args, sc.name)
     if view is not None:
         view.setup_for(sc, link=False)

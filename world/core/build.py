@@ -56,6 +56,8 @@ def initial_state(agents: Mapping[str, Any], model: Model, n: int,
                   avoid: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """n random initial states (Section 1.6: randn positions and velocities, seeded).
 
+    ``init = "given"``: ``positions`` (n rows), at rest, along +x at ``speed`` or at
+    ``velocities`` (n rows).
     ``init = "randn"``: positions centre + spread * N(0, 1) per axis; ``"uniform"``: centre +
     spread * U(-1, 1). Velocities velocity_spread * N(0, 1), or, when ``speed`` is given,
     that speed along a random heading in the x-y plane. ``planar`` zeroes z and vz.
@@ -68,8 +70,10 @@ def initial_state(agents: Mapping[str, Any], model: Model, n: int,
         pos = np.asarray(agents["positions"], dtype=np.float64).reshape(-1, 3)
         if pos.shape[0] != n:
             raise ParameterError("agents.positions", f"{pos.shape[0]} positions for n = {n}")
-        # along +x at `speed` (at rest if none; a vehicle with a heading then faces +x)
-        vel = np.tile([agents["speed"] or 0.0, 0.0, 0.0], (n, 1))
+        if agents.get("velocities") is not None:
+            vel = np.asarray(agents["velocities"], dtype=np.float64).reshape(-1, 3)
+        else:  # along +x at `speed` (at rest if none; a vehicle with a heading faces +x)
+            vel = np.tile([agents["speed"] or 0.0, 0.0, 0.0], (n, 1))
         return model.make_state(pos, vel)
     if agents["init"] == "pco":
         a0 = math.radians(agents["alpha0_deg"])

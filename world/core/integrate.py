@@ -46,6 +46,7 @@ _A = [
     [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729],
     [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
 ]
+_A_ROWS = [np.array(row) for row in _A]
 _B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
 # difference between the 5th- and the embedded 4th-order weights (7 stages, FSAL)
 _E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
@@ -71,7 +72,10 @@ def _rms(a: Array) -> float:
 
 @dataclass
 class DopriResult:
-    """``t`` (M,) output times [s]; ``x`` (M, *state shape); step statistics."""
+    """``t`` (M,) output times [s]; ``x`` (M, *state shape); step statistics;
+    ``error_estimate``: the sum over the accepted steps of the largest local error estimate
+    (the embedded 4th-order solution's difference, state units): a first-order estimate of
+    the global error that neither the law's contraction nor its growth corrects."""
 
     t: Array
     x: Array
@@ -80,6 +84,7 @@ class DopriResult:
     n_rejected: int
     x_end: Array
     f_end: Array
+    error_estimate: float = 0.0
 
 
 def _initial_step(g, t0, x0, f0, t_end, rtol, atol, max_step) -> float:
@@ -109,10 +114,15 @@ def dopri5(
     first_step: float | None = None,
     f0: Array | None = None,
     t_eval: Array | None = None,
+    on_step: Callable[[float, float, Array, Array, Array], None] | None = None,
 ) -> DopriResult:
     """Integrate dx/dt = g(t, x) from t0 to t_end > t0 with error per step below
     atol + rtol |x| (RMS). Returns the state at each ``t_eval`` (default: t_end only),
     from the dense output between steps. ``f0`` = g(t0, x0) may be passed to save a call.
+
+    ``on_step(t, t_new, x, x_new, C)`` is called after every accepted step, the last call
+    of g having been g(t_new, x_new); C (4, *shape) is the dense output's polynomial,
+    x(t + theta (t_new - t)) = x + sum_k theta^(k+1) C[k] for theta in [0, 1].
     """
     check_positive("rtol", rtol)
     check_positive("atol", atol)
@@ -139,6 +149,7 @@ def dopri5(
     t = t0
     K = np.empty((7, *x.shape))
     n_steps = n_rejected = 0
+    error_sum = 0.0
     while t < t_end:
         h_min = 10.0 * abs(np.nextafter(t, math.inf) - t)
         h = max(h, h_min)
@@ -147,14 +158,15 @@ def dopri5(
             h = min(h, t_end - t)
             K[0] = f
             for s in range(1, 6):
-                dx = sum((a * K[j] for j, a in enumerate(_A[s])), np.zeros_like(x))
+                dx = np.tensordot(_A_ROWS[s], K[:s], axes=1)
                 K[s] = g(t + _C[s] * h, x + h * dx)
             x_new = x + h * np.tensordot(_B, K[:6], axes=1)
             f_new = g(t + h, x_new)
             K[6] = f_new
             nfev += 6
             scale = atol + np.maximum(np.abs(x), np.abs(x_new)) * rtol
-            err = _rms(h * np.tensordot(_E, K, axes=1) / scale)
+            local = h * np.tensordot(_E, K, axes=1)
+            err = _rms(local / scale)
             if err < 1.0:
                 if err == 0.0:
                     factor = _MAX_FACTOR
@@ -169,18 +181,22 @@ def dopri5(
             n_rejected += 1
             rejected = True
         t_new = t + h
-        # dense output for the requested times inside (t, t_new]
-        if k_out < t_out.size and t_out[k_out] <= t_new:
-            Q = np.tensordot(_P.T, K, axes=([1], [0]))  # (4, *shape)
+        error_sum += float(np.abs(local).max()) if local.size else 0.0
+        # dense output for the requested times inside (t, t_new], and for on_step
+        wanted = k_out < t_out.size and t_out[k_out] <= t_new
+        if wanted or on_step is not None:
+            C = h * np.tensordot(_P.T, K, axes=([1], [0]))  # (4, *shape)
             while k_out < t_out.size and t_out[k_out] <= t_new:
                 theta = (t_out[k_out] - t) / h
                 pw = np.array([theta, theta**2, theta**3, theta**4])
-                out[k_out] = x + h * np.tensordot(pw, Q, axes=1)
+                out[k_out] = x + np.tensordot(pw, C, axes=1)
                 if t_out[k_out] == t_new:
                     out[k_out] = x_new
                 k_out += 1
+            if on_step is not None:
+                on_step(t, t_new, x, x_new, C)
         t, x, f = t_new, x_new, f_new
         n_steps += 1
         h *= factor
         h = min(h, max_step)
-    return DopriResult(t_out, out, int(nfev), n_steps, n_rejected, x, f)
+    return DopriResult(t_out, out, int(nfev), n_steps, n_rejected, x, f, error_sum)
