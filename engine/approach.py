@@ -32,7 +32,8 @@ Array = NDArray[np.float64]
 
 __all__ = ["Approach", "closest_approach", "pairs_within", "separation"]
 
-#: up to this many agents the all-pairs passes (compiled) beat building a KD-tree
+#: up to this many agents the all-pairs passes (compiled) beat neighbour lists and KD-trees:
+#: the separations here and the continuous law's pair forces (engine.sim)
 ALL_PAIRS_MAX = 2_000
 _GEOMETRY = PairParams(Cr=0.0, Lr=1.0)  # a pass for the distances only
 

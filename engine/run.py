@@ -161,7 +161,6 @@ class _StageAcc:
     max_speed: float = 0.0
     collided: set = field(default_factory=set)
     energies: list = field(default_factory=list)  # one list per segment (faults change E)
-    energy_t: list = field(default_factory=list)  # [s] when each E was taken
 
 
 @dataclass
@@ -411,12 +410,11 @@ class _Watch:
     def _energy(self, t: float, pos: Array, vel: Array, pair_part: float | None = None) -> None:
         if not self.claim:
             return
-        E = energy(t, pos, vel, self.m, self.law.steering, self.law.pair, pair_part=pair_part)
         seg = self.acc.energies[-1]
-        if seg and abs(self.acc.energy_t[-1] - t) < 1e-12:
+        if seg and abs(self.trace.energy_t[-1] - t) < 1e-12:
             return  # the segment's end, already seen
+        E = energy(t, pos, vel, self.m, self.law.steering, self.law.pair, pair_part=pair_part)
         seg.append(E)
-        self.acc.energy_t.append(t)
         self.trace.energy_t.append(t)
         self.trace.energy.append(E)
         if self.telemetry is not None:

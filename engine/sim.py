@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from agent.core.control import Law, swarm_command
 from agent.core.pairwise import pair_energy_swarm, pair_force_dense
-from engine.approach import closest_approach, separation
+from engine.approach import ALL_PAIRS_MAX, closest_approach, separation
 from swarm_protocol.scenario import DEFAULT_ATOL, DEFAULT_RTOL, METHODS
 from swarm_protocol.validate import (
     ParameterError,
@@ -50,9 +50,7 @@ Array = NDArray[np.float64]
 __all__ = ["CommandSource", "LawSource", "SimConfig", "SimResult", "Step",
            "actuator_limit", "saturate", "simulate"]
 
-#: up to this many agents the continuous law takes every pair in one compiled pass (the
-#: cut-off applied inside it) even with a sensing radius; beyond, neighbour lists
-DENSE_MAX = 2_000
+
 
 
 def saturate(u: Array, u_max: float) -> Array:
@@ -265,14 +263,16 @@ class _ContinuousLaw:
     """The continuous law's right-hand side g(t, x) = f(t, x, u(t, x)): the law inside the
     model, with what each evaluation saw of the swarm (the last command, the smallest
     separation [m] and the pair potential [J]) kept for the step's watcher. Every pair in
-    one compiled pass (:func:`pair_force_dense`) where the sensing radius is infinite or
-    the swarm small; neighbour lists and the exact kernels beyond."""
+    one compiled pass (:func:`pair_force_dense`, the cut-off applied inside it) where the
+    sensing radius is infinite or the swarm has at most ALL_PAIRS_MAX agents; neighbour
+    lists and the exact kernels beyond."""
 
     def __init__(self, cfg: SimConfig, n: int, u0: Array):
         self.cfg, self.u = cfg, u0
         self.vector = cfg.model_params.vector()
         pair = cfg.law.pair
-        self.dense = not math.isfinite(pair.Zr) or n <= DENSE_MAX
+        self.dense = not math.isfinite(pair.Zr) or n <= ALL_PAIRS_MAX
+        self.geometry = replace(pair, Co=0.0)  # the distances and the potential only
         self.cache = None if self.dense else NeighbourCache(pair.Zr)
         self.min_sep, self.pair_energy = math.inf, 0.0
 
@@ -338,11 +338,10 @@ def _continuous(cfg: SimConfig, x: Array, t0: float, u_last: Array, ts: Array,
 def _separation_and_energy(g: _ContinuousLaw, pos: Array) -> tuple[float, float]:
     """The smallest separation [m] and pair potential [J] of positions (N, 3): one compiled
     pass for a swarm the dense pass serves, a KD-tree and the neighbour lists beyond."""
-    pair = g.cfg.law.pair
     if g.dense:
-        _, sep, u = pair_force_dense(pos, None, replace(pair, Co=0.0))
+        _, sep, u = pair_force_dense(pos, None, g.geometry)
         return sep, u
-    return separation(pos), pair_energy_swarm(pos, pair, g.cache.get(pos))
+    return separation(pos), pair_energy_swarm(pos, g.cfg.law.pair, g.cache.get(pos))
 
 
 def simulate(

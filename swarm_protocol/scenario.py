@@ -285,6 +285,9 @@ def _type_error(fail, key: str, expected: str, value: Any) -> None:
     fail(key, f"must be {expected}, got {quote(value)}")
 
 
+_PLAIN = {str: "a string", bool: "true or false", list: "a list"}  # kind -> what it must be
+
+
 def _convert(fail, key: str, kind: Any, value: Any) -> Any:
     if kind is NUMBER:
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -296,17 +299,9 @@ def _convert(fail, key: str, kind: Any, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             _type_error(fail, key, "a whole number", value)
         return value
-    if kind is str:
-        if not isinstance(value, str):
-            _type_error(fail, key, "a string", value)
-        return value
-    if kind is bool:
-        if not isinstance(value, bool):
-            _type_error(fail, key, "true or false", value)
-        return value
-    if kind is list:
-        if not isinstance(value, list):
-            _type_error(fail, key, "a list", value)
+    if kind in _PLAIN:
+        if not isinstance(value, kind):
+            _type_error(fail, key, _PLAIN[kind], value)
         return value
     if kind in (VEC3, PAIR, VEC3_OR_NUMBER):
         n = 2 if kind is PAIR else 3

@@ -191,8 +191,7 @@ def test_closest_approach_on_a_curved_path():
     d = np.linalg.norm(paths[:, :, None, :] - paths[:, None, :, :], axis=-1)
     d[:, np.arange(6), np.arange(6)] = np.inf
     truth = d.min()
-    a = closest_approach(p0, C, np.inf if False else float(d[0].min()), float(d[-1].min()),
-                         0.0)
+    a = closest_approach(p0, C, float(d[0].min()), float(d[-1].min()), 0.0)
     assert a.min_separation == pytest.approx(truth, abs=1e-9)
     assert a.theta == pytest.approx(th[np.unravel_index(np.argmin(d), d.shape)[0]], abs=1e-4)
 

@@ -213,43 +213,51 @@ static int dims(int kind, Py_buffer *x, Py_buffer *u, Py_buffer *out, Dims *D)
     return 1;
 }
 
+/* n buffers of objs, float64, the last n_writable writable, named by names: all acquired
+   (1), or none, with the error set (0) */
+static int get_all(int n, PyObject **objs, Py_buffer *bufs, int n_writable, const char **names)
+{
+    for (int i = 0; i < n; i++)
+        if (!get(objs[i], &bufs[i], i >= n - n_writable, names[i])) {
+            while (i-- > 0)
+                PyBuffer_Release(&bufs[i]);
+            return 0;
+        }
+    return 1;
+}
+
+static void release_all(int n, Py_buffer *bufs)
+{
+    for (int i = 0; i < n; i++)
+        PyBuffer_Release(&bufs[i]);
+}
+
+/* x, u, p and out of rhs() and hold(), acquired (bufs[0..3]) and their shapes checked */
+static int model_args(int kind, PyObject **objs, Py_buffer *bufs, Dims *D)
+{
+    static const char *names[4] = {"x", "u", "p", "out"};
+    if (!get_all(4, objs, bufs, 1, names))
+        return 0;
+    if (!dims(kind, &bufs[0], &bufs[1], &bufs[3], D)) {
+        release_all(4, bufs);
+        return 0;
+    }
+    return 1;
+}
+
 static PyObject *py_rhs(PyObject *self, PyObject *args)
 {
     int kind;
     double t;
-    PyObject *xo, *uo, *po, *oo;
-    if (!PyArg_ParseTuple(args, "idOOOO", &kind, &t, &xo, &uo, &po, &oo))
-        return NULL;
-    Py_buffer x, u, p, out;
+    PyObject *o[4];
+    Py_buffer b[4];
     Dims D;
-    if (!get(xo, &x, 0, "x"))
+    if (!PyArg_ParseTuple(args, "idOOOO", &kind, &t, &o[0], &o[1], &o[2], &o[3])
+        || !model_args(kind, o, b, &D))
         return NULL;
-    if (!get(uo, &u, 0, "u")) {
-        PyBuffer_Release(&x);
-        return NULL;
-    }
-    if (!get(po, &p, 0, "p")) {
-        PyBuffer_Release(&x);
-        PyBuffer_Release(&u);
-        return NULL;
-    }
-    if (!get(oo, &out, 1, "out")) {
-        PyBuffer_Release(&x);
-        PyBuffer_Release(&u);
-        PyBuffer_Release(&p);
-        return NULL;
-    }
-    PyObject *ret = NULL;
-    if (dims(kind, &x, &u, &out, &D)) {
-        rhs_all(kind, &D, x.buf, u.buf, p.buf, out.buf);
-        ret = Py_None;
-        Py_INCREF(ret);
-    }
-    PyBuffer_Release(&x);
-    PyBuffer_Release(&u);
-    PyBuffer_Release(&p);
-    PyBuffer_Release(&out);
-    return ret;
+    rhs_all(kind, &D, b[0].buf, b[1].buf, b[2].buf, b[3].buf);
+    release_all(4, b);
+    Py_RETURN_NONE;
 }
 
 /* n classical RK4 steps of h from t with u held: integrate.rk4_step's operations */
@@ -283,100 +291,55 @@ static int rk4_hold(int kind, const Dims *D, double t, const double *x0, const d
 
 static PyObject *py_hold(PyObject *self, PyObject *args)
 {
-    int kind;
+    int kind, ok;
     double t, h;
     long n;
-    PyObject *xo, *uo, *po, *oo;
-    if (!PyArg_ParseTuple(args, "idOOOdlO", &kind, &t, &xo, &uo, &po, &h, &n, &oo))
-        return NULL;
-    Py_buffer x, u, p, out;
+    PyObject *o[4];
+    Py_buffer b[4];
     Dims D;
-    if (!get(xo, &x, 0, "x"))
+    if (!PyArg_ParseTuple(args, "idOOOdlO", &kind, &t, &o[0], &o[1], &o[2], &h, &n, &o[3])
+        || !model_args(kind, o, b, &D))
         return NULL;
-    if (!get(uo, &u, 0, "u")) {
-        PyBuffer_Release(&x);
-        return NULL;
-    }
-    if (!get(po, &p, 0, "p")) {
-        PyBuffer_Release(&x);
-        PyBuffer_Release(&u);
-        return NULL;
-    }
-    if (!get(oo, &out, 1, "out")) {
-        PyBuffer_Release(&x);
-        PyBuffer_Release(&u);
-        PyBuffer_Release(&p);
-        return NULL;
-    }
-    PyObject *ret = NULL;
-    if (dims(kind, &x, &u, &out, &D)) {
-        int ok;
-        Py_BEGIN_ALLOW_THREADS
-        ok = rk4_hold(kind, &D, t, x.buf, u.buf, p.buf, h, n, out.buf);
-        Py_END_ALLOW_THREADS
-        if (ok) {
-            ret = Py_None;
-            Py_INCREF(ret);
-        } else {
-            PyErr_NoMemory();
-        }
-    }
-    PyBuffer_Release(&x);
-    PyBuffer_Release(&u);
-    PyBuffer_Release(&p);
-    PyBuffer_Release(&out);
-    return ret;
+    Py_BEGIN_ALLOW_THREADS
+    ok = rk4_hold(kind, &D, t, b[0].buf, b[1].buf, b[2].buf, h, n, b[3].buf);
+    Py_END_ALLOW_THREADS
+    release_all(4, b);
+    if (!ok)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
 }
 
 static PyObject *py_surfaces(PyObject *self, PyObject *args)
 {
-    PyObject *xo, *po, *dob, *ho;
-    if (!PyArg_ParseTuple(args, "OOOO", &xo, &po, &dob, &ho))
+    static const char *names[4] = {"x", "p", "d", "held"};
+    PyObject *o[4];
+    Py_buffer b[4];
+    if (!PyArg_ParseTuple(args, "OOOO", &o[0], &o[1], &o[2], &o[3]))
         return NULL;
     if (!CONFIGURED) {
         PyErr_SetString(PyExc_RuntimeError, "the UAV's vector layout is not configured");
         return NULL;
     }
-    Py_buffer x, p, d, held;
-    if (!get(xo, &x, 0, "x"))
+    if (!get_all(4, o, b, 2, names))
         return NULL;
-    if (!get(po, &p, 0, "p")) {
-        PyBuffer_Release(&x);
-        return NULL;
-    }
-    if (!get(dob, &d, 1, "d")) {
-        PyBuffer_Release(&x);
-        PyBuffer_Release(&p);
-        return NULL;
-    }
-    if (!get(ho, &held, 1, "held")) {
-        PyBuffer_Release(&x);
-        PyBuffer_Release(&p);
-        PyBuffer_Release(&d);
-        return NULL;
-    }
-    PyObject *ret = NULL;
-    if (x.ndim == 2 && x.shape[1] == 16 && d.ndim == 2 && d.shape[0] == x.shape[0]
-        && d.shape[1] == 4 && held.ndim == 2 && held.shape[0] == x.shape[0]
-        && held.shape[1] == 2) {
-        const double *xs = x.buf;
-        double *ds = d.buf, *hs = held.buf;
-        for (Py_ssize_t i = 0; i < x.shape[0]; i++) {
-            int lon, lat;
-            autopilot(xs + 16 * i, p.buf, ds + 4 * i, &lon, &lat);
-            hs[2 * i] = lon;
-            hs[2 * i + 1] = lat;
-        }
-        ret = Py_None;
-        Py_INCREF(ret);
-    } else {
+    Py_buffer *x = &b[0], *d = &b[2], *held = &b[3];
+    if (!(x->ndim == 2 && x->shape[1] == 16 && d->ndim == 2 && d->shape[0] == x->shape[0]
+          && d->shape[1] == 4 && held->ndim == 2 && held->shape[0] == x->shape[0]
+          && held->shape[1] == 2)) {
+        release_all(4, b);
         PyErr_SetString(PyExc_ValueError, "x (N, 16), d (N, 4) and held (N, 2) expected");
+        return NULL;
     }
-    PyBuffer_Release(&x);
-    PyBuffer_Release(&p);
-    PyBuffer_Release(&d);
-    PyBuffer_Release(&held);
-    return ret;
+    const double *xs = x->buf;
+    double *ds = d->buf, *hs = held->buf;
+    for (Py_ssize_t i = 0; i < x->shape[0]; i++) {
+        int lon, lat;
+        autopilot(xs + 16 * i, b[1].buf, ds + 4 * i, &lon, &lat);
+        hs[2 * i] = lon;
+        hs[2 * i + 1] = lat;
+    }
+    release_all(4, b);
+    Py_RETURN_NONE;
 }
 
 static PyObject *py_configure(PyObject *self, PyObject *offsets)

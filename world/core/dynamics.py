@@ -199,14 +199,19 @@ def _f64(a: Array) -> Array:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
+def _rhs(kind: int, t: float, x: Array, u: Array, vector: Array) -> Array:
+    """f(t, x, u) of the model ``kind`` with its parameter vector, (N, n_state)."""
+    x = _f64(x)
+    out = np.empty_like(x)
+    _native.rhs(kind, float(t), x, _f64(u), vector, out)
+    return out
+
+
 def _numpy_rhs(kind: int, name: str):
     """The model's f(t, x, u, params) -> dx/dt over numpy arrays."""
 
     def f(t: float, x: Array, u: Array, p: Any) -> Array:
-        x = _f64(x)
-        out = np.empty_like(x)
-        _native.rhs(kind, float(t), x, _f64(u), p.vector(), out)
-        return out
+        return _rhs(kind, t, x, u, p.vector())
 
     f.__name__ = f.__qualname__ = name
     f.__doc__ = _DOCS[kind]
@@ -296,10 +301,7 @@ class Model:
     def rhs(self, t: float, x: Array, u: Array, vector: Array) -> Array:
         """f(t, x, u) with the parameters as ``vector`` = params.vector() (made once by a
         caller that evaluates f many times)."""
-        x = _f64(x)
-        out = np.empty_like(x)
-        _native.rhs(self.kind, float(t), x, _f64(u), vector, out)
-        return out
+        return _rhs(self.kind, t, x, u, vector)
 
     def hold(self, t: float, x: Array, u: Array, vector: Array, h: float, n: int) -> Array:
         """x after n RK4 steps of h [s] from t with u held (compiled; ``vector`` =
