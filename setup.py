@@ -8,8 +8,10 @@ plain `pip install .`).
 * _agent_dense (agent/_dense.c): the whole swarm's pair forces, vectorised, for the continuous
   law's right-hand side (AVX2 + FMA chosen at load time where the CPU has them), and the
   closest approaches along a step; required.
-* _agent_native (agent/_native.c): an agent's per-message path (see agent/native.py);
-  optional: without it agents take the Python path, with the same results.
+* _agent_native (agent/_native.c): an agent's per-message path, and the sampled mode's
+  small-swarm kernels (every agent's pair force, a UAV swarm's guidance; see
+  agent/native.py); optional: without it agents and the batch take the Python path, with the
+  same results.
 """
 
 from setuptools import Extension, setup

@@ -18,7 +18,12 @@
  * this code reads (a field added, removed, moved or retyped in Python: the agents then take
  * the Python path and say why). Until configured, sense() declines everything.
  *
- * Both are checked against the Python code they stand for: tests/test_native.py on generated
+ * swarm(pos, vel, pair, out) is the same pair force for every agent of a small swarm over all
+ * the others (the batch simulator's sampled control, which thus computes what the agents
+ * would). guidance(pos, f_pair, t, law, out) is the speed and heading guidance of a UAV swarm
+ * on the bounded ring (SpeedHeading.command with BoundedRing), for the same reason.
+ *
+ * All are checked against the Python code they stand for: tests/test_native.py on generated
  * and mangled messages, and agent/native.py on generated cases each time it enables them.
  */
 #define PY_SSIZE_T_CLEAN
@@ -330,43 +335,60 @@ typedef struct {
     int att, ali;
 } Pair;
 
-/* pair_force_flat: _list_geometry, the exponentials, _weights, _agent_accumulate */
-static void pair_force(const SenseMsg *m, const Pair *p, const double own[3],
-                       const double vel[3], double f[3])
+/* one pair's weight w (the force on the first agent is w * (dx, dy, dz)) from the
+ * separation d = first - second and dot = (v_first - v_second) . d: _exponentials and
+ * _weights on one element */
+static double pair_weight(const Pair *p, double dx, double dy, double dz, double dot)
+{
+    double r2 = dx * dx + dy * dy + dz * dz;
+    double d = sqrt(r2);
+    double x, er, ea = 0.0, eo = 0.0, w;
+    x = d / -p->lr; /* max(x, _EXP_FLOOR) as Python takes it: x unless the floor is more */
+    er = exp(EXP_FLOOR > x ? EXP_FLOOR : x);
+    if (p->att) {
+        x = d / -p->la;
+        ea = exp(EXP_FLOOR > x ? EXP_FLOOR : x);
+    }
+    if (p->ali) {
+        x = d / -p->lo;
+        eo = exp(EXP_FLOOR > x ? EXP_FLOOR : x);
+    }
+    if (r2 > 0.0 && r2 <= p->zr2) {
+        w = p->ar * er;
+        if (p->att)
+            w = w - p->aa * ea;
+        w = w / d;
+        if (p->ali)
+            w = w - p->co * eo * dot / r2;
+    }
+    else
+        w = 0.0;
+    return w;
+}
+
+/* pair_force_flat: _list_geometry, the exponentials, _weights, _agent_accumulate, over the
+ * k rows (positions npos, velocities nvel, (k, 3) read by at()) of the agent's neighbours
+ * but row `skip` (the agent itself in a swarm's rows; -1: none), split where Python's
+ * bisect_left splits them at the agent's own id: S_low (rows before `split`), then S_high */
+typedef double (*Reader)(const void *, Py_ssize_t);
+
+static void accumulate(const Pair *p, const double own[3], const double vel[3], int64_t k,
+                       Reader at, const void *npos, const void *nvel, int64_t split,
+                       int64_t skip, double f[3])
 {
     double lx = 0.0, ly = 0.0, lz = 0.0, hx = 0.0, hy = 0.0, hz = 0.0;
-    for (int64_t q = 0; q < m->k; q++) {
-        double sx = f8(m->npos, 3 * q), sy = f8(m->npos, 3 * q + 1),
-               sz = f8(m->npos, 3 * q + 2);
-        double dx = own[0] - sx, dy = own[1] - sy, dz = own[2] - sz;
-        double r2 = dx * dx + dy * dy + dz * dz;
-        double d = sqrt(r2);
-        double dot = 0.0, x, er, ea = 0.0, eo = 0.0, w;
+    for (int64_t q = 0; q < k; q++) {
+        if (q == skip)
+            continue;
+        double dx = own[0] - at(npos, 3 * q), dy = own[1] - at(npos, 3 * q + 1),
+               dz = own[2] - at(npos, 3 * q + 2);
+        double dot = 0.0;
         if (p->ali)
-            dot = (vel[0] - f8(m->nvel, 3 * q)) * dx + (vel[1] - f8(m->nvel, 3 * q + 1)) * dy
-                  + (vel[2] - f8(m->nvel, 3 * q + 2)) * dz;
-        x = d / -p->lr; /* max(x, _EXP_FLOOR) as Python takes it: x unless the floor is more */
-        er = exp(EXP_FLOOR > x ? EXP_FLOOR : x);
-        if (p->att) {
-            x = d / -p->la;
-            ea = exp(EXP_FLOOR > x ? EXP_FLOOR : x);
-        }
-        if (p->ali) {
-            x = d / -p->lo;
-            eo = exp(EXP_FLOOR > x ? EXP_FLOOR : x);
-        }
-        if (r2 > 0.0 && r2 <= p->zr2) {
-            w = p->ar * er;
-            if (p->att)
-                w = w - p->aa * ea;
-            w = w / d;
-            if (p->ali)
-                w = w - p->co * eo * dot / r2;
-        }
-        else
-            w = 0.0;
+            dot = (vel[0] - at(nvel, 3 * q)) * dx + (vel[1] - at(nvel, 3 * q + 1)) * dy
+                  + (vel[2] - at(nvel, 3 * q + 2)) * dz;
+        double w = pair_weight(p, dx, dy, dz, dot);
         double ax = w * dx, ay = w * dy, az = w * dz;
-        if (i8(m->ids, q) < m->id) { /* bisect_left's split: S_low, then S_high */
+        if (q < split) {
             lx += ax;
             ly += ay;
             lz += az;
@@ -380,6 +402,17 @@ static void pair_force(const SenseMsg *m, const Pair *p, const double own[3],
     f[0] = lx + hx;
     f[1] = ly + hy;
     f[2] = lz + hz;
+}
+
+static double wire_at(const void *data, Py_ssize_t i) { return f8(data, i); }
+
+static void pair_force(const SenseMsg *m, const Pair *p, const double own[3],
+                       const double vel[3], double f[3])
+{
+    int64_t split = 0;
+    while (split < m->k && i8(m->ids, split) < m->id)
+        split++;
+    accumulate(p, own, vel, m->k, wire_at, m->npos, m->nvel, split, -1, f);
 }
 
 static int read_pair(PyObject *t, Pair *p)
@@ -402,6 +435,130 @@ static int read_pair(PyObject *t, Pair *p)
 static PyObject *triple(const double v[3])
 {
     return Py_BuildValue("(ddd)", v[0], v[1], v[2]);
+}
+
+static double native_at(const void *data, Py_ssize_t i) { return ((const double *)data)[i]; }
+
+static int rows3(PyObject *obj, Py_buffer *b, int writable, const char *what)
+{
+    if (PyObject_GetBuffer(obj, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT
+                           | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return 0;
+    if (b->ndim != 2 || b->shape[1] != 3 || b->itemsize != 8 || strcmp(b->format, "d") != 0) {
+        PyErr_Format(PyExc_ValueError, "%s: a C-contiguous float64 (N, 3) array", what);
+        PyBuffer_Release(b);
+        return 0;
+    }
+    return 1;
+}
+
+/* swarm(pos, vel, pair, out): every agent's pair_force_flat over every other agent, rows in
+ * ascending id order (pos, vel, out (N, 3) float64; vel None without alignment): out[i] is
+ * what agent i computes from a sense message that holds the others */
+static PyObject *hot_swarm(PyObject *self, PyObject *args)
+{
+    PyObject *pos_o, *vel_o, *pair_t, *out_o;
+    Pair pair;
+    Py_buffer pb, vb, ob;
+    if (!PyArg_ParseTuple(args, "OOOO", &pos_o, &vel_o, &pair_t, &out_o)
+        || !read_pair(pair_t, &pair))
+        return NULL;
+    if (!CONFIGURED) {
+        PyErr_SetString(PyExc_RuntimeError, "swarm: not configured");
+        return NULL;
+    }
+    if (!rows3(pos_o, &pb, 0, "pos"))
+        return NULL;
+    int has_vel = vel_o != Py_None;
+    if (has_vel && !rows3(vel_o, &vb, 0, "vel")) {
+        PyBuffer_Release(&pb);
+        return NULL;
+    }
+    if (!rows3(out_o, &ob, 1, "out")) {
+        PyBuffer_Release(&pb);
+        if (has_vel)
+            PyBuffer_Release(&vb);
+        return NULL;
+    }
+    Py_ssize_t n = pb.shape[0];
+    if ((has_vel && vb.shape[0] != n) || ob.shape[0] != n || (pair.ali && !has_vel)) {
+        PyErr_SetString(PyExc_ValueError, "swarm: pos, vel and out must have the same rows "
+                        "(vel is needed with alignment)");
+    }
+    else {
+        const double *x = pb.buf, *v = has_vel ? vb.buf : NULL;
+        double *f = ob.buf, zero[3] = {0.0, 0.0, 0.0};
+        for (Py_ssize_t i = 0; i < n; i++)
+            accumulate(&pair, x + 3 * i, v ? v + 3 * i : zero, n, native_at, x, v, i, i,
+                       f + 3 * i);
+    }
+    PyBuffer_Release(&pb);
+    PyBuffer_Release(&ob);
+    if (has_vel)
+        PyBuffer_Release(&vb);
+    if (PyErr_Occurred())
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+/* guidance(pos, f_pair, t, law, out): agent.core.control.SpeedHeading.command with the
+ * bounded ring (agent.core.steering.BoundedRing) for every row, the same operations in the
+ * same order: x_n = x - u_c t; s = hypot(x_n, y) - r; g = -(Ch s / sqrt(s^2 + 1)
+ * - 2 mu Ce / Le s e^(-s^2 / Le)); v = g (x_n, y) / rho + f_pair, + u_c along x (Eqs.
+ * 5.4-5.6, 5.18-5.19); out = (min(hypot(v), V_max), atan2(v_y, v_x)) (Eqs. 5.20-5.21).
+ * law = (u_c, V_max, Ch, r, mu, Ce, Le); pos, f_pair (N, 3), out (N, 2) float64. */
+static PyObject *hot_guidance(PyObject *self, PyObject *args)
+{
+    PyObject *pos_o, *f_o, *out_o;
+    double t, c[7];
+    Py_buffer pb, fb, ob;
+    if (!PyArg_ParseTuple(args, "OOd(ddddddd)O", &pos_o, &f_o, &t, &c[0], &c[1], &c[2], &c[3],
+                          &c[4], &c[5], &c[6], &out_o))
+        return NULL;
+    double u_c = c[0], v_max = c[1], ch = c[2], r = c[3], mu = c[4], ce = c[5], le = c[6];
+    if (!rows3(pos_o, &pb, 0, "pos"))
+        return NULL;
+    if (!rows3(f_o, &fb, 0, "f_pair")) {
+        PyBuffer_Release(&pb);
+        return NULL;
+    }
+    if (PyObject_GetBuffer(out_o, &ob, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
+        PyBuffer_Release(&pb);
+        PyBuffer_Release(&fb);
+        return NULL;
+    }
+    Py_ssize_t n = pb.shape[0];
+    if (ob.ndim != 2 || ob.shape[0] != n || ob.shape[1] != 2 || ob.itemsize != 8
+        || strcmp(ob.format, "d") != 0 || fb.shape[0] != n) {
+        PyErr_SetString(PyExc_ValueError, "guidance: pos, f_pair (N, 3) and out (N, 2) float64");
+    }
+    else {
+        const double *x = pb.buf, *f = fb.buf;
+        double *o = ob.buf, drift = u_c * t, k = 2.0 * mu * ce / le;
+        int exponential = mu * ce != 0.0;
+        for (Py_ssize_t i = 0; i < n; i++, x += 3, f += 3, o += 2) {
+            double xn = x[0] - drift, y = x[1];
+            double rho = hypot(xn, y), s = rho - r;
+            double d = ch * s / sqrt(s * s + 1.0);
+            if (exponential)
+                d = d - k * s * exp(-s * s / le);
+            double g = -d, ex = 0.0, ey = 0.0;
+            if (rho > 0.0) { /* the unit radial vector, 0 at the axis (steering.base._unit) */
+                ex = xn / rho;
+                ey = y / rho;
+            }
+            double vx = g * ex + f[0] + u_c, vy = g * ey + f[1];
+            double speed = hypot(vx, vy);
+            o[0] = (speed <= v_max || isnan(speed)) ? speed : v_max; /* np.minimum */
+            o[1] = atan2(vy, vx);
+        }
+    }
+    PyBuffer_Release(&pb);
+    PyBuffer_Release(&fb);
+    PyBuffer_Release(&ob);
+    if (PyErr_Occurred())
+        return NULL;
+    Py_RETURN_NONE;
 }
 
 static PyObject *hot_sense(PyObject *self, PyObject *args)
@@ -609,6 +766,10 @@ static PyObject *hot_configure(PyObject *self, PyObject *schema)
 static PyMethodDef methods[] = {
     {"configure", hot_configure, METH_O,
      "configure(schema): the wire schema's names and limits (agent/native.py gives them)"},
+    {"swarm", hot_swarm, METH_VARARGS,
+     "swarm(pos, vel, pair, out): every agent's pair force over all the others"},
+    {"guidance", hot_guidance, METH_VARARGS,
+     "guidance(pos, f_pair, t, law, out): a UAV swarm's speed and heading (the bounded ring)"},
     {"sense", hot_sense, METH_VARARGS,
      "sense(payload, own_id, pair) -> (tick, t, t_now, formation, pos, vel, f_pair) or None"},
     {"command", hot_command, METH_VARARGS,

@@ -6,7 +6,12 @@ cold, and then what a message costs is how much the process touches, not how man
 instructions it runs. The Python decode, pair force and encode touch many objects (each a
 cache miss); two calls replace them: ``_native.sense`` decodes a well-formed sense message
 and computes the pair force (:func:`pair_force_flat`'s operations, in its order),
-``_native.command`` encodes the command. The steering term and the law's ``command_at`` stay
+``_native.command`` encodes the command, and ``_native.swarm`` is that pair force for every
+agent of a small swarm over all the others (:func:`swarm_pair_force`: the batch simulator's
+sampled control, computing what the agents would, without numba's start-up);
+``_native.guidance`` is a UAV swarm's speed and heading on the bounded ring (:func:`guidance`,
+the batch simulator's chapter 7 runs, where numpy's per-call cost is most of a tick). The
+steering term and the law's ``command_at`` stay
 the Python ones (every kind, one implementation). ``swarm bench runtime`` measures what a
 message costs the whole agent process against a raw zenoh pong (docs/benchmarks.md).
 
@@ -31,7 +36,9 @@ import math
 
 import numpy as np
 
+from agent.core.control import SpeedHeading
 from agent.core.pairwise import _EXP_FLOOR, PairParams, pair_force_flat
+from agent.core.steering import BoundedRing
 from swarm_protocol import codec
 from swarm_protocol.messages import Command, DecodeError, Sense, decode, encode
 
@@ -40,8 +47,8 @@ try:
 except ImportError:  # not built: the Python path
     _native = None
 
-__all__ = ["command", "enabled", "expected", "mismatch", "pair_constants", "schema", "sense",
-           "why_not"]
+__all__ = ["batch_why_not", "command", "enabled", "expected", "guidance", "mismatch",
+           "pair_constants", "schema", "sense", "swarm_pair_force", "why_not"]
 
 
 def _kind(k) -> str:
@@ -140,6 +147,107 @@ def mismatch(payload: bytes, own_id: int, params: PairParams) -> str | None:
     if _native.command(tick, own_id, u, formation) != encode(Command(
             tick=tick, id=own_id, u=u, mode="law", formation=formation)):
         return "command: other bytes than encode()"
+    return None
+
+
+def _swarm_cases(n: int = 24, seed: int = 17):
+    """Generated swarms (pos, vel (N, 3), pair parameters) of 1-9 agents, some pairs beyond
+    Z_r, two agents at one position, with and without attraction and alignment."""
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        k = int(rng.integers(1, 10))
+        pos = rng.normal(0.0, 2.0, (k, 3))
+        if k > 2 and i % 4 == 0:
+            pos[2] = pos[1]
+        yield pos, rng.normal(0.0, 1.0, (k, 3)), PairParams(
+            Cr=float(rng.uniform(0.5, 3.0)), Lr=float(rng.uniform(0.2, 2.0)),
+            Zr=math.inf if i % 3 else float(rng.uniform(0.5, 3.0)),
+            Ca=float(rng.uniform(0.1, 1.0)) if i & 1 else 0.0, La=float(rng.uniform(0.5, 3.0)),
+            Co=float(rng.uniform(0.1, 1.0)) if i & 2 else 0.0, Lo=float(rng.uniform(0.5, 3.0)))
+
+
+def swarm_expected(pos, vel, params: PairParams) -> list[tuple[float, float, float]]:
+    """What each agent i of the swarm (rows in ascending id order) computes in Python from
+    the others: pair_force_flat over every row but its own."""
+    p, v, n = pos.tolist(), vel.tolist(), len(pos)
+    out = []
+    for i in range(n):
+        others = [j for j in range(n) if j != i]
+        out.append(pair_force_flat(i, p[i], v[i], others, [c for j in others for c in p[j]],
+                                   [c for j in others for c in v[j]], params))
+    return out
+
+
+def _swarm(pos: np.ndarray, vel: np.ndarray | None, params: PairParams) -> np.ndarray:
+    out = np.empty((pos.shape[0], 3))
+    _native.swarm(np.ascontiguousarray(pos, dtype=np.float64),
+                  None if vel is None else np.ascontiguousarray(vel, dtype=np.float64),
+                  pair_constants(params), out)
+    return out
+
+
+def swarm_pair_force(pos: np.ndarray, vel: np.ndarray | None,
+                     params: PairParams) -> np.ndarray | None:
+    """Every agent's pair force (N, 3) [N] over every other agent (pos, vel (N, 3), rows in
+    ascending id order; vel may be None without alignment), as each agent computes it
+    (:func:`swarm_expected`, the same bits); None where :func:`batch_why_not` says why not."""
+    return _swarm(pos, vel, params) if batch_why_not() is None else None
+
+
+def _guidance(law: SpeedHeading, t: float, pos: np.ndarray, f_pair: np.ndarray) -> np.ndarray:
+    st = law.steering
+    out = np.empty((pos.shape[0], 2))
+    _native.guidance(np.ascontiguousarray(pos, dtype=np.float64),
+                     np.ascontiguousarray(f_pair, dtype=np.float64), float(t),
+                     (law.u_c, law.V_max, st.Ch, st.r, st.mu, st.Ce, st.Le), out)
+    return out
+
+
+def guidance(law: SpeedHeading, t: float, pos: np.ndarray,
+             f_pair: np.ndarray) -> np.ndarray | None:
+    """``law.command`` (speed and heading, (N, 2)) where its steering is the bounded ring
+    (:class:`BoundedRing`), compiled: the same bits as :meth:`SpeedHeading.numpy_command`;
+    None for another steering term or where :func:`batch_why_not` says why not."""
+    if type(law.steering) is not BoundedRing or batch_why_not() is not None:
+        return None
+    return _guidance(law, t, pos, f_pair)
+
+
+def _guidance_cases(n: int = 24, seed: int = 19):
+    """Generated (law, t, pos, f_pair): rings with and without the exponential term, capped
+    and uncapped speed, an agent on the axis."""
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        k = int(rng.integers(1, 8))
+        law = SpeedHeading(BoundedRing(Ch=float(rng.uniform(0.1, 2.0)),
+                                       r=float(rng.uniform(0.0, 80.0)), Cz=0.0,
+                                       mu=float(rng.normal()) if i & 1 else 0.0,
+                                       Ce=float(rng.uniform(0.0, 3.0)),
+                                       Le=float(rng.uniform(0.5, 50.0))),
+                           PairParams(Cr=1.0, Lr=1.0), u_c=float(rng.uniform(0.0, 15.0)),
+                           V_max=float(rng.uniform(1.0, 20.0)) if i & 2 else math.inf)
+        t = float(rng.uniform(0.0, 100.0))
+        pos = rng.normal(0.0, 60.0, (k, 3))
+        if i % 4 == 0:
+            pos[0, :2] = (law.u_c * t, 0.0)
+        yield law, t, pos, rng.normal(0.0, 1.0, (k, 3))
+
+
+@functools.cache
+def batch_why_not() -> str | None:
+    """Why the batch simulator's small swarms take the numpy path in this process (None:
+    they take ``_native.swarm`` and ``_native.guidance``), checked once on generated cases."""
+    reason = why_not()
+    if reason is not None:
+        return reason
+    for pos, vel, params in _swarm_cases():
+        if _swarm(pos, vel, params).tolist() != [list(f) for f in swarm_expected(pos, vel,
+                                                                                   params)]:
+            return "_agent_native's swarm pair force differs from the Python path"
+    for law, t, pos, f in _guidance_cases():
+        if not np.array_equal(_guidance(law, t, pos, f), law.numpy_command(t, pos, pos, f),
+                              equal_nan=True):
+            return "_agent_native's guidance differs from the Python path"
     return None
 
 

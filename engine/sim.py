@@ -430,5 +430,4 @@ def _hold_defect(cfg: SimConfig, t: float, x: Array, u_old: Array, u_new: Array,
     drifted from u_old to u_new while u_old was held)."""
     if u_old.shape != u_new.shape:
         return 0.0
-    d = cfg.model.rhs(t, x, u_new, vector) - cfg.model.rhs(t, x, u_old, vector)
-    return 0.5 * period * float(np.abs(d).max()) if d.size else 0.0
+    return 0.5 * period * cfg.model.defect(t, x, u_old, u_new, vector)

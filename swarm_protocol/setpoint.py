@@ -40,5 +40,12 @@ def from_setpoint(sp: NDArray) -> Array:
 
 
 def through_wire(u: Array) -> Array:
-    """u (N, 2) as the autopilot receives it: to float32 setpoints and back."""
-    return from_setpoint(to_setpoint(u))
+    """u (N, 2) as the autopilot receives it: ``from_setpoint(to_setpoint(u))``, the same
+    operations without the setpoint array (the batch simulator calls it every tick)."""
+    u = np.asarray(u, dtype=np.float64).reshape(-1, 2)
+    out = np.empty_like(u)
+    vx = (u[:, 0] * np.cos(u[:, 1])).astype(np.float32)
+    vy = (u[:, 0] * np.sin(u[:, 1])).astype(np.float32)
+    np.hypot(vx, vy, out=out[:, 0], dtype=np.float64)
+    out[:, 1] = u[:, 1].astype(np.float32)
+    return out

@@ -78,6 +78,37 @@ def test_compiled_hold_equals_rk4_steps_bit_for_bit(name):
 
 
 @pytest.mark.parametrize("name", list(MODELS))
+def test_compiled_defect_is_the_largest_change_of_the_derivative(name):
+    """Model.defect (the sampled mode's error estimate, every tick): max |f(x, u_new) -
+    f(x, u_old)| as numpy computes it from two right-hand sides, NaN when one is."""
+    model = get_model(name)
+    p = PARAMS[name]
+    rng = np.random.default_rng(11)
+    x = model.make_state(rng.normal(scale=20.0, size=(5, 3)), rng.normal(size=(5, 3)))
+    u_old, u_new = rng.normal(size=(2, 5, model.n_input))
+    for bad in (False, True):
+        if bad:
+            x[2, 1] = math.nan
+        with np.errstate(invalid="ignore"):
+            want = np.abs(model.f(0.0, x, u_new, p) - model.f(0.0, x, u_old, p)).max()
+        got = model.defect(0.0, x, u_old, u_new, p.vector())
+        assert got == want or (bad and math.isnan(got) and math.isnan(want))
+
+
+def test_compiled_uav_velocity_is_the_ground_velocity_formula():
+    """x' = (u0 + u) cos psi - v sin psi, y' = (u0 + u) sin psi + v cos psi, h' = u0 theta
+    - w, evaluated in numpy, bit for bit."""
+    from world.core.dynamics import uav_velocity
+    from world.core.uav import U0
+
+    x = np.random.default_rng(5).normal(scale=3.0, size=(50, 16))
+    speed, c, s = U0 + x[:, 3], np.cos(x[:, 11]), np.sin(x[:, 11])
+    want = np.column_stack([speed * c - x[:, 7] * s, speed * s + x[:, 7] * c,
+                            U0 * x[:, 6] - x[:, 4]])
+    assert uav_velocity(x).tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("name", list(MODELS))
 def test_state_round_trip(name):
     model = get_model(name)
     rng = np.random.default_rng(1)

@@ -73,6 +73,8 @@ def test_the_agents_setpoint_is_a_mavlink2_frame_the_autopilot_reads_back_exactl
     back = from_setpoint(np.array([[m.vx, m.vy, m.vz, m.yaw]]))
     assert np.array_equal(back[0], through_wire(u)[0])  # bit for bit: the batch flies this
     assert np.abs(through_wire(u) - u).max() < 1e-5  # float32 of 15 m/s, 3 rad
+    many = np.random.default_rng(2).uniform([0.0, -7.0], [20.0, 7.0], (1000, 2))
+    assert through_wire(many).tobytes() == from_setpoint(to_setpoint(many)).tobytes()
 
 
 @pytest.mark.parametrize("mutate, reason", [

@@ -10,7 +10,11 @@ code it stands for, bit for bit:
   with the same values; it never raises or crashes;
 * ``command`` gives encode()'s bytes;
 * a lockstep run over the memory bus equals the batch run bit for bit with the compiled
-  path (which its agents take) and without it.
+  path (which its agents take) and without it;
+* the batch simulator's small-swarm kernels (``swarm``: every agent's pair force, and
+  ``guidance``: a UAV swarm's speed and heading on the bounded ring) give the Python path's
+  bits, their own check catches a kernel one bit off, and a sampled Table 7.3 run is the
+  same on either path.
 """
 
 import math
@@ -247,3 +251,115 @@ def test_the_c_path_reads_its_field_names_and_limits_from_the_python_schema():
     finally:
         c.configure(schema)
     assert c.sense(payload, own, native.pair_constants(params)) == good
+
+
+def test_the_batch_kernels_are_enabled_here():
+    """What the batch simulator's small swarms run here (else the numpy and numba path)."""
+    assert native.batch_why_not() is None
+
+
+@st.composite
+def swarms(draw):
+    """1-10 agents anywhere in coords (two at one place now and then), any pair parameters."""
+    n = draw(st.integers(1, 10))
+    pos = np.array(draw(st.lists(st.lists(coords, min_size=3, max_size=3), min_size=n,
+                                 max_size=n)))
+    if n > 2 and draw(st.booleans()):
+        pos[1] = pos[0]
+    vel = np.array(draw(st.lists(st.lists(coords, min_size=3, max_size=3), min_size=n,
+                                 max_size=n)))
+    return pos, vel, draw(pair_params())
+
+
+@settings(max_examples=150, deadline=None)
+@given(swarms())
+def test_swarm_pair_force_is_each_agents_and_the_dense_kernels_bit_for_bit(case):
+    """native.swarm_pair_force: what each agent computes from the others (pair_force_flat)
+    and what the numba dense kernel gives, repr-equal (-0.0 and NaN included)."""
+    from agent.core.pairwise import _dense_forces, _soa
+
+    pos, vel, params = case
+    got = native.swarm_pair_force(pos, vel, params).tolist()
+    assert repr(got) == repr([list(f) for f in native.swarm_expected(pos, vel, params)])
+    n = pos.shape[0]
+    assert repr(got) == repr(_dense_forces(_soa(pos, n), _soa(vel, n), params).T.tolist())
+
+
+@st.composite
+def guidance_cases(draw):
+    """A bounded-ring speed-heading law (exponential term on or off, speed capped or not),
+    a time and 1-8 UAVs (one on the ring's moving axis now and then), their pair forces."""
+    from agent.core.control import SpeedHeading
+    from agent.core.steering import BoundedRing
+
+    law = SpeedHeading(BoundedRing(Ch=draw(st.floats(0.01, 5.0)), r=draw(st.floats(0.0, 200.0)),
+                                   Cz=0.0, mu=draw(st.sampled_from([0.0]) | st.floats(-5, 5)),
+                                   Ce=draw(st.floats(0.0, 5.0)), Le=draw(st.floats(0.1, 100.0))),
+                       PairParams(Cr=1.0, Lr=1.0), u_c=draw(st.floats(0.0, 20.0)),
+                       V_max=draw(st.sampled_from([math.inf]) | st.floats(0.1, 30.0)))
+    t = draw(st.floats(0.0, 1e4))
+    n = draw(st.integers(1, 8))
+    pos = np.array(draw(st.lists(st.lists(coords, min_size=3, max_size=3), min_size=n,
+                                 max_size=n)))
+    if draw(st.booleans()):
+        pos[0, :2] = (law.u_c * t, 0.0)
+    f = np.array(draw(st.lists(st.lists(st.floats(-10, 10), min_size=3, max_size=3),
+                               min_size=n, max_size=n)))
+    return law, t, pos, f
+
+
+@settings(max_examples=200, deadline=None)
+@given(guidance_cases())
+def test_guidance_is_the_numpy_law_bit_for_bit(case):
+    law, t, pos, f = case
+    got = native.guidance(law, t, pos, f)
+    with np.errstate(all="ignore"):  # far out of range, the numpy path overflows (as the C)
+        want = law.numpy_command(t, pos, pos, f)
+    assert repr(got.tolist()) == repr(want.tolist())
+
+
+@pytest.mark.parametrize("kernel", ["swarm", "guidance"])
+def test_the_batch_check_catches_a_kernel_one_bit_off(kernel, monkeypatch):
+    """The check that enables the batch kernels (positive control: the real kernels pass
+    it, test_the_batch_kernels_are_enabled_here) refuses one whose first output is one ulp
+    off, and names it; the batch then takes the numpy path."""
+    real = getattr(native._native, kernel)
+
+    def off(*args):
+        real(*args)
+        args[-1][0, 0] = np.nextafter(args[-1][0, 0], math.inf)
+
+    monkeypatch.setattr(native._native, kernel, off)
+    native.batch_why_not.cache_clear()
+    try:
+        reason = native.batch_why_not()
+        assert reason is not None and ("swarm pair force" if kernel == "swarm"
+                                       else "guidance") in reason
+        pos = np.zeros((2, 3))
+        assert native.swarm_pair_force(pos, pos, PairParams(Cr=1.0, Lr=1.0)) is None
+    finally:
+        monkeypatch.undo()
+        native.batch_why_not.cache_clear()
+    assert native.batch_why_not() is None
+
+
+def test_a_sampled_uav_run_is_the_same_on_the_compiled_and_the_numpy_path(monkeypatch):
+    """Table 7.3's three UAVs, 60 s of sampled guidance: the same JSON, bit for bit, with the
+    batch kernels (counted: every tick takes both) and without them."""
+    from engine.run import run_scenario
+    from tests.runtime_util import scenario
+
+    over = ["t_end=60.0", "schedule=[]"]
+    calls = {"swarm": 0, "guidance": 0}
+    for name in calls:
+        real = getattr(native._native, name)
+        monkeypatch.setattr(native._native, name,
+                            lambda *a, real=real, name=name: calls.__setitem__(
+                                name, calls[name] + 1) or real(*a))
+    compiled = run_scenario(scenario("table7_3_uav", over)).to_json()
+    assert calls["swarm"] >= 600 and calls["guidance"] >= 600
+    monkeypatch.setattr(native, "batch_why_not", lambda: "off for this test")
+    before = dict(calls)
+    numpy_path = run_scenario(scenario("table7_3_uav", over)).to_json()
+    assert calls == before
+    assert compiled == numpy_path

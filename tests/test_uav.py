@@ -48,6 +48,43 @@ def test_closed_loop_poles_are_where_they_were_placed():
         np.testing.assert_allclose(got, np.sort_complex(np.array(poles)), atol=1e-6)
 
 
+def test_placed_gains_are_cached_on_disk_and_are_scipys_bit_for_bit(tmp_path, monkeypatch,
+                                                                      capsys):
+    """The autopilot's gains come from scipy.signal.place_poles once, then from the cache
+    (importing scipy.signal costs over a second per run): the first placement says so, once;
+    a cached, a corrupted (placed again) and an uncachable (no folder can be made) design all
+    give scipy's gains bit for bit."""
+    from scipy import signal
+
+    from world.core import uav
+
+    monkeypatch.setattr(uav, "GAIN_CACHE", tmp_path / "cache")
+    monkeypatch.setattr(uav, "_placing_noted", [])
+    want = [signal.place_poles(*augmented(*m), np.asarray(poles)).gain_matrix
+            for m, poles in ((longitudinal(), LON_POLES), (lateral(), LAT_POLES))]
+
+    def placed():
+        p = UAVParams()
+        return [np.hstack(p.lon_gains), np.hstack(p.lat_gains)]
+
+    for K, W in zip(placed(), want, strict=True):
+        assert K.tobytes() == W.tobytes()
+    assert capsys.readouterr().err.count("placing the UAV autopilot's poles once") == 1
+    files = sorted((tmp_path / "cache").glob("uav_gains-*.npy"))
+    assert len(files) == 2
+    for K, W in zip(placed(), want, strict=True):  # from the cache, silently
+        assert K.tobytes() == W.tobytes()
+    assert capsys.readouterr().err == ""
+    files[0].write_bytes(files[0].read_bytes()[:40])  # truncated: placed again
+    for K, W in zip(placed(), want, strict=True):
+        assert K.tobytes() == W.tobytes()
+    blocker = tmp_path / "a file"  # no folder can be made under it, even by root
+    blocker.write_text("")
+    monkeypatch.setattr(uav, "GAIN_CACHE", blocker / "cache")
+    for K, W in zip(placed(), want, strict=True):
+        assert K.tobytes() == W.tobytes()
+
+
 def test_speed_step_is_tracked_without_steady_error():
     """A 1 m/s speed request: u settles to +1 m/s (within 1e-3) at level pitch, inside the
     surface limits (the thrust peaks near 0.6 N of its 5.45 N)."""

@@ -58,8 +58,8 @@ from swarm_protocol.mavlink import (
 )
 from swarm_protocol.messages import DecodeError
 from swarm_protocol.setpoint import from_setpoint
-from world.core.dynamics import uav_surfaces
-from world.core.uav import LON_MAX, LON_MIN, THETA0, U0, UAVParams, uav_velocity
+from world.core.dynamics import uav_surfaces, uav_velocity
+from world.core.uav import LON_MAX, LON_MIN, THETA0, U0, UAVParams
 
 Array = NDArray[np.float64]
 

@@ -30,7 +30,15 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.core.pairwise import PairParams, as_floats, as_ids, pair_force_flat, pair_force_swarm
+from agent.core.pairwise import (
+    NATIVE_ROWS,
+    PairParams,
+    _agent_native,
+    as_floats,
+    as_ids,
+    pair_force_flat,
+    pair_force_swarm,
+)
 from agent.core.steering import SteeringTerm, force_at
 from swarm_protocol.validate import check_finite, check_nonnegative, check_positive_or_inf
 
@@ -126,10 +134,21 @@ class SpeedHeading:
         return v
 
     def command(self, t: float, pos: Array, vel: Array, f_pair: Array) -> Array:
+        if pos.shape[0] <= NATIVE_ROWS:  # a small swarm: compiled where it can be
+            u = _agent_native().guidance(self, t, pos, f_pair)
+            if u is not None:
+                return u
+        return self.numpy_command(t, pos, vel, f_pair)
+
+    def numpy_command(self, t: float, pos: Array, vel: Array, f_pair: Array) -> Array:
+        """:meth:`command` in numpy, for every steering term (agent.native.guidance gives
+        the same bits, compiled, for the bounded ring)."""
         v = self.desired_velocity(t, pos, f_pair)
-        V = np.minimum(np.hypot(v[:, 0], v[:, 1]), self.V_max)  # Eq. 5.20
-        psi = np.arctan2(v[:, 1], v[:, 0])  # Eq. 5.21, in the right quadrant
-        return np.column_stack([V, psi])
+        out = np.empty((v.shape[0], 2))
+        np.minimum(np.hypot(v[:, 0], v[:, 1], out=out[:, 0]), self.V_max,
+                   out=out[:, 0])  # Eq. 5.20
+        np.arctan2(v[:, 1], v[:, 0], out=out[:, 1])  # Eq. 5.21, in the right quadrant
+        return out
 
     def command_at(self, t: float, p: Vec, v: Vec, f: Vec) -> tuple[float, ...]:
         sx, sy, _ = force_at(self.steering, t, (p[0] - self.u_c * t, p[1], p[2]))
@@ -143,8 +162,12 @@ def pco_velocity(pos: Array, rho_c: float, omega: float) -> Array:
     thesis writes it with the constant alpha_0 of one spacecraft's initial condition; for a
     swarm spread around the orbit, each spacecraft's own phase keeps it on its PCO."""
     a = np.arctan2(pos[:, 2], pos[:, 1])
-    s, c = np.sin(a), np.cos(a)
-    return np.column_stack([rho_c / 2 * omega * c, -rho_c * omega * s, rho_c * omega * c])
+    out = np.empty((a.shape[0], 3))
+    c = np.cos(a, out=out[:, 2])
+    np.multiply(rho_c / 2 * omega, c, out=out[:, 0])
+    np.multiply(-rho_c * omega, np.sin(a), out=out[:, 1])
+    out[:, 2] *= rho_c * omega
+    return out
 
 
 @dataclass(frozen=True)

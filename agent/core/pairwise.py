@@ -421,6 +421,22 @@ def _dense_forces(s: Array, sv: Array, params: PairParams, rows: int | None = No
     return f
 
 
+#: up to this many agents the dense path takes the agents' own compiled kernel,
+#: ``agent.native.swarm_pair_force`` (the same bits as the numba kernels, checked once per
+#: process; each pair is evaluated twice, once per agent, which a small swarm does not
+#: notice, and no numba is loaded): beyond it, or where that module is not enabled, numba.
+#: A UAV swarm's guidance takes ``agent.native.guidance`` up to the same size.
+NATIVE_ROWS = 64
+
+
+@functools.cache
+def _agent_native():
+    """agent.native, imported on first use (it imports this module and agent.core.control)."""
+    from agent import native
+
+    return native
+
+
 def pair_force_swarm(
     pos: Array,
     vel: Array | None,
@@ -434,6 +450,12 @@ def pair_force_swarm(
     path; it still applies the Zr cut-off). ``vel`` may be None when alignment is off.
     """
     n = np.shape(pos)[0]
+    if neighbours is None and n <= NATIVE_ROWS:
+        f = _agent_native().swarm_pair_force(np.asarray(pos, dtype=np.float64),
+                                    None if vel is None else np.asarray(vel, dtype=np.float64),
+                                    params)
+        if f is not None:
+            return f
     s, sv = _soa(pos, n), _soa(vel, n)
     if neighbours is None:
         return np.ascontiguousarray(_dense_forces(s, sv, params).T)

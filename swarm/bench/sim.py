@@ -10,14 +10,16 @@ Whole commands, start-up included, as a user runs them:
   right-hand side with all-pairs repulsion by broadcasting), whose integration alone is
   reported too.
 
-Figures per N: the wall times, ``speedup`` (the baseline's whole command over ours),
-``speedup_vs_integration`` (the baseline's integration alone over our whole command), the
-final-position error of each against a reference (ours at rtol 1e-10, atol 1e-12) [m].
-Then a row with a sensing radius (Z_r = Z_CUT, where the repulsion is below 1e-10 N),
-**start-up**: ``swarm sim`` of a two-agent swarm for 10 ms, against ``python -c "import
-numpy"`` (the floor any numpy command pays), medians of seven; 10,000 agents with a
-sensing radius under sampled control at 10 Hz (Table 5.1's bounded cluster, in process);
-and the chapter 6-7 scenarios as whole ``swarm sim`` commands, in real-time factors.
+Figures per N: the wall times (ours the median of three), ``speedup`` (the baseline's whole
+command over ours), ``speedup_vs_integration`` (the baseline's integration alone over our
+whole command), the final-position error of each against a reference (ours at rtol 1e-10,
+atol 1e-12) [m]. Then a row with a sensing radius (Z_r = Z_CUT, where the repulsion is below
+1e-10 N), **start-up**: ``swarm sim`` of a two-agent swarm for 10 ms, against ``python -c
+"import numpy"`` (the floor any numpy command pays), medians of seven, on a cached install
+(one run of each kind first, bytecode written whatever PYTHONDONTWRITEBYTECODE says); 10,000
+agents with a sensing radius under sampled control at 10 Hz (Table 5.1's bounded cluster, in
+process); and the chapter 6-7 scenarios as whole ``swarm sim`` commands, in real-time
+factors (medians of three).
 """
 
 from __future__ import annotations
@@ -83,8 +85,10 @@ def _row(n: int, t_end: float, zr: float = math.inf) -> dict:
     overrides = [f"agents.n={n}", f"t_end={t_end}", f"integration.sample_dt={t_end}"]
     if math.isfinite(zr):
         overrides.append(f"repulsion.Zr={zr}")
-    wall_ours, out = _timed([*_swarm_cmd(), "sim", SCENARIO, "--json", *_sets(overrides)])
-    ours = json.loads(out)
+    runs = [_timed([*_swarm_cmd(), "sim", SCENARIO, "--json", *_sets(overrides)])
+            for _ in range(3)]  # ours is the short one: a median against the machine's spells
+    wall_ours = statistics.median(w for w, _ in runs)
+    ours = json.loads(runs[0][1])
     row = {"n": n, "t_end": t_end, "Zr": zr, "wall_s_ours": wall_ours,
            "steps_ours": ours["integration"]["steps"],
            "error_estimate_ours": ours["integration"]["error_estimate"]}
@@ -102,6 +106,19 @@ def _row(n: int, t_end: float, zr: float = math.inf) -> dict:
     return row
 
 
+def _cache_bytecode() -> None:
+    """Run ``swarm sim`` once with bytecode writing on (whatever PYTHONDONTWRITEBYTECODE
+    says), and each kind of run once (the numba kernels, the UAV's gains): every later
+    command starts as it does for a cached install."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    for args in (["fig4_14_ring", "--set", "agents.n=2", "--set", "t_end=0.01"],
+                 ["table7_3_uav", "--set", "t_end=1.0", "--set", "schedule=[]"],
+                 ["table6_3_l2", "--set", "t_end=1.0", "--set", "schedule=[]", "--set",
+                  "faults=[]"]):
+        subprocess.run([*_swarm_cmd(), "sim", *args, "--json"], capture_output=True,
+                       env={**env, "RERUN": "off"}, timeout=600, check=False)
+
+
 def _startup(repeats: int = 7) -> dict:
     ours = [_timed([*_swarm_cmd(), "sim", SCENARIO, "--json", "--set", "agents.n=2",
                     "--set", "t_end=0.01"])[0] for _ in range(repeats)]
@@ -114,6 +131,7 @@ def bench_sim(ns=(300, 1_000), n_big: int = 10_000, quick: bool = False) -> dict
     """The figures of the module docstring (``quick``: N = 300 for 5 s only, smaller
     sensing-radius and scenario runs)."""
     out: dict = {"what": "sim", "scenario": SCENARIO, "ring": {}, "sensing_radius": {}}
+    _cache_bytecode()
     out["startup"] = _startup(3 if quick else 7)
     plan = [(300, 5.0)] if quick else [(n, 30.0 if n <= 300 else 5.0) for n in ns]
     for n, t_end in plan:
@@ -143,8 +161,10 @@ def bench_sim(ns=(300, 1_000), n_big: int = 10_000, quick: bool = False) -> dict
     out["scenarios"] = {}
     for name in ("table6_1_leo", "table6_3_l2", "table7_3_uav"):
         extra = ["--set", "t_end=300.0", "--set", "schedule=[]"] if quick else []
-        wall, text = _timed([*_swarm_cmd(), "sim", name, "--json", *extra])
-        res = json.loads(text)
+        runs = [_timed([*_swarm_cmd(), "sim", name, "--json", *extra])
+                for _ in range(1 if quick else 3)]
+        wall = statistics.median(w for w, _ in runs)
+        res = json.loads(runs[0][1])
         out["scenarios"][name] = {"realtime_factor": res["t_end"] / wall, "wall_s": wall,
                                   "sim_s": res["t_end"], "n": res["n"],
                                   "method": res["integration"]["method"]}

@@ -4,6 +4,9 @@
  * rhs(kind, t, x, u, p, out)      out <- f(t, x, u, p), the model `kind` (dynamics.POINT_MASS ..)
  * hold(kind, t, x, u, p, h, n, out)  out <- x after n classical RK4 steps of h with u held
  * surfaces(x, p, d, held)         the UAV autopilot's saturated outputs, d (N, 4), held (N, 2)
+ * defect(kind, t, x, u_old, u_new, p)  max |f(t, x, u_new) - f(t, x, u_old)| over every
+ *                                 element (NaN if one is): the sampled hold's drift
+ * uav_velocity(x, u0, out)        the UAV's ground velocity (N, 3) from x (N, 16), trim u0
  * configure(offsets)              the UAV parameter vector's block offsets, in the order of
  *                                 dynamics._UAV_BLOCKS (world.core.uav.VECTOR_LAYOUT's)
  *
@@ -245,6 +248,12 @@ static int model_args(int kind, PyObject **objs, Py_buffer *bufs, Dims *D)
     return 1;
 }
 
+/* (kind, t, four arrays): the arguments of rhs and defect */
+static int kind_t_arrays(PyObject *args, int *kind, double *t, PyObject **o)
+{
+    return PyArg_ParseTuple(args, "idOOOO", kind, t, &o[0], &o[1], &o[2], &o[3]);
+}
+
 static PyObject *py_rhs(PyObject *self, PyObject *args)
 {
     int kind;
@@ -252,8 +261,7 @@ static PyObject *py_rhs(PyObject *self, PyObject *args)
     PyObject *o[4];
     Py_buffer b[4];
     Dims D;
-    if (!PyArg_ParseTuple(args, "idOOOO", &kind, &t, &o[0], &o[1], &o[2], &o[3])
-        || !model_args(kind, o, b, &D))
+    if (!kind_t_arrays(args, &kind, &t, o) || !model_args(kind, o, b, &D))
         return NULL;
     rhs_all(kind, &D, b[0].buf, b[1].buf, b[2].buf, b[3].buf);
     release_all(4, b);
@@ -342,6 +350,72 @@ static PyObject *py_surfaces(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+static PyObject *py_defect(PyObject *self, PyObject *args)
+{
+    static const char *names[4] = {"x", "u_old", "u_new", "p"};
+    int kind;
+    double t;
+    PyObject *o[4];
+    Py_buffer b[4];
+    Dims D;
+    if (!kind_t_arrays(args, &kind, &t, o) || !get_all(4, o, b, 0, names))
+        return NULL;
+    /* the shapes as rhs's: x (N, m), u (N, k), an output like x */
+    if (!dims(kind, &b[0], &b[1], &b[0], &D) || !dims(kind, &b[0], &b[2], &b[0], &D)) {
+        release_all(4, b);
+        return NULL;
+    }
+    double *f_old = malloc(sizeof(double) * (size_t)(D.n * D.m + 1));
+    double *f_new = malloc(sizeof(double) * (size_t)(D.n * D.m + 1));
+    double worst = 0.0;
+    if (f_old && f_new) {
+        rhs_all(kind, &D, b[0].buf, b[1].buf, b[3].buf, f_old);
+        rhs_all(kind, &D, b[0].buf, b[2].buf, b[3].buf, f_new);
+        for (Py_ssize_t i = 0; i < D.n * D.m; i++) {
+            double d = fabs(f_new[i] - f_old[i]);
+            if (isnan(d)) {
+                worst = d;
+                break;
+            }
+            if (d > worst)
+                worst = d;
+        }
+    }
+    int ok = f_old && f_new;
+    free(f_old);
+    free(f_new);
+    release_all(4, b);
+    if (!ok)
+        return PyErr_NoMemory();
+    return PyFloat_FromDouble(worst);
+}
+
+static PyObject *py_uav_velocity(PyObject *self, PyObject *args)
+{
+    static const char *names[2] = {"x", "out"};
+    PyObject *o[2];
+    Py_buffer b[2];
+    double u0;
+    if (!PyArg_ParseTuple(args, "OdO", &o[0], &u0, &o[1]) || !get_all(2, o, b, 1, names))
+        return NULL;
+    if (!(b[0].ndim == 2 && b[0].shape[1] == 16 && b[1].ndim == 2
+          && b[1].shape[0] == b[0].shape[0] && b[1].shape[1] == 3)) {
+        release_all(2, b);
+        PyErr_SetString(PyExc_ValueError, "x (N, 16) and out (N, 3) expected");
+        return NULL;
+    }
+    const double *x = b[0].buf;
+    double *v = b[1].buf;
+    for (Py_ssize_t i = 0; i < b[0].shape[0]; i++, x += 16, v += 3) {
+        double speed = u0 + x[3], c = cos(x[11]), s = sin(x[11]);
+        v[0] = speed * c - x[7] * s;
+        v[1] = speed * s + x[7] * c;
+        v[2] = u0 * x[6] - x[4];
+    }
+    release_all(2, b);
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_configure(PyObject *self, PyObject *offsets)
 {
     PyObject *seq = PySequence_Fast(offsets, "offsets must be a sequence of ints");
@@ -371,6 +445,10 @@ static PyMethodDef methods[] = {
      "hold(kind, t, x, u, p, h, n, out): out <- x after n RK4 steps of h with u held"},
     {"surfaces", py_surfaces, METH_VARARGS,
      "surfaces(x, p, d, held): the UAV autopilot's saturated outputs"},
+    {"defect", py_defect, METH_VARARGS,
+     "defect(kind, t, x, u_old, u_new, p): max |f(x, u_new) - f(x, u_old)|"},
+    {"uav_velocity", py_uav_velocity, METH_VARARGS,
+     "uav_velocity(x, u0, out): out <- the UAV's ground velocity"},
     {"configure", py_configure, METH_O, "configure(offsets): the UAV vector's block offsets"},
     {NULL, NULL, 0, NULL},
 };

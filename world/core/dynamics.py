@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from swarm_protocol.setpoint import through_wire
 from swarm_protocol.validate import check_choice, check_positive, check_positive_or_inf
 from world.core.orbital import SunEarth, sun_earth_l2
-from world.core.uav import U0, UAVParams, uav_state, uav_velocity, vector_offsets
+from world.core.uav import U0, UAVParams, uav_state, vector_offsets
 
 Array = NDArray[np.float64]
 
@@ -62,6 +62,7 @@ __all__ = [
     "speed_heading",
     "uav",
     "uav_surfaces",
+    "uav_velocity",
     "wrap_angle",
 ]
 
@@ -207,6 +208,15 @@ def _rhs(kind: int, t: float, x: Array, u: Array, vector: Array) -> Array:
     return out
 
 
+def uav_velocity(x: Array) -> Array:
+    """The ground velocity (N, 3) [m/s] of UAV states x (N, 16) (compiled): x' = (u0 + u)
+    cos psi - v sin psi, y' = (u0 + u) sin psi + v cos psi, h' = u0 theta - w."""
+    x = _f64(x)
+    out = np.empty((x.shape[0], 3))
+    _native.uav_velocity(x, U0, out)
+    return out
+
+
 def _numpy_rhs(kind: int, name: str):
     """The model's f(t, x, u, params) -> dx/dt over numpy arrays."""
 
@@ -302,6 +312,11 @@ class Model:
         """f(t, x, u) with the parameters as ``vector`` = params.vector() (made once by a
         caller that evaluates f many times)."""
         return _rhs(self.kind, t, x, u, vector)
+
+    def defect(self, t: float, x: Array, u_old: Array, u_new: Array, vector: Array) -> float:
+        """max |f(t, x, u_new) - f(t, x, u_old)| over every element (compiled; NaN if one
+        is): how far a command change moves the state's derivative."""
+        return _native.defect(self.kind, float(t), _f64(x), _f64(u_old), _f64(u_new), vector)
 
     def hold(self, t: float, x: Array, u: Array, vector: Array, h: float, n: int) -> Array:
         """x after n RK4 steps of h [s] from t with u held (compiled; ``vector`` =

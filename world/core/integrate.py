@@ -102,6 +102,14 @@ def _initial_step(g, t0, x0, f0, t_end, rtol, atol, max_step) -> float:
     return min(100.0 * h0, h1, max_step)
 
 
+def _weighted(w: Array, K: Array) -> Array:
+    """sum_s w[..., s] K[s]: w (s,) or (m, s), K (s, *shape) -> shape or (m, *shape); the
+    product np.tensordot(w, K, axes=1) forms (one BLAS call on K's rows flattened), without
+    its per-call bookkeeping, which a small swarm's step notices."""
+    flat = np.dot(w.reshape(-1, w.shape[-1]), K.reshape(K.shape[0], -1))
+    return flat.reshape(w.shape[:-1] + K.shape[1:])
+
+
 def dopri5(
     g: Callable[[float, Array], Array],
     t0: float,
@@ -158,14 +166,14 @@ def dopri5(
             h = min(h, t_end - t)
             K[0] = f
             for s in range(1, 6):
-                dx = np.tensordot(_A_ROWS[s], K[:s], axes=1)
+                dx = _weighted(_A_ROWS[s], K[:s])
                 K[s] = g(t + _C[s] * h, x + h * dx)
-            x_new = x + h * np.tensordot(_B, K[:6], axes=1)
+            x_new = x + h * _weighted(_B, K[:6])
             f_new = g(t + h, x_new)
             K[6] = f_new
             nfev += 6
             scale = atol + np.maximum(np.abs(x), np.abs(x_new)) * rtol
-            local = h * np.tensordot(_E, K, axes=1)
+            local = h * _weighted(_E, K)
             err = _rms(local / scale)
             if err < 1.0:
                 if err == 0.0:
@@ -185,11 +193,11 @@ def dopri5(
         # dense output for the requested times inside (t, t_new], and for on_step
         wanted = k_out < t_out.size and t_out[k_out] <= t_new
         if wanted or on_step is not None:
-            C = h * np.tensordot(_P.T, K, axes=([1], [0]))  # (4, *shape)
+            C = h * _weighted(_P.T, K)  # (4, *shape)
             while k_out < t_out.size and t_out[k_out] <= t_new:
                 theta = (t_out[k_out] - t) / h
                 pw = np.array([theta, theta**2, theta**3, theta**4])
-                out[k_out] = x + np.tensordot(pw, C, axes=1)
+                out[k_out] = x + _weighted(pw, C)
                 if t_out[k_out] == t_new:
                     out[k_out] = x_new
                 k_out += 1

@@ -28,7 +28,9 @@ value already includes -u0 the Dutch roll changes (the closed loop is placed eit
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -107,11 +109,51 @@ def gains(A: Array, B: Array, C: Array, poles) -> tuple[Array, Array]:
     n = A.shape[0]
     if controllability_rank(A, B, C) != n + C.shape[0]:
         raise ParameterError("poles", "Eq. 7.11: the augmented system is not controllable")
-    from scipy import signal  # here: importing scipy.signal takes 0.5 s, a UAV needs it once
-
     Aa, Ba = augmented(A, B, C)
-    K = signal.place_poles(Aa, Ba, np.asarray(poles)).gain_matrix
+    K = _placed(Aa, Ba, np.asarray(poles, dtype=np.complex128))
     return K[:, :n], K[:, n:]
+
+
+_placing_noted: list[bool] = []
+
+#: where placed gains are kept (numba's kernels are kept there too)
+GAIN_CACHE = Path(__file__).with_name("__pycache__")
+
+
+def _placed(Aa: Array, Ba: Array, poles: NDArray[np.complex128]) -> Array:
+    """scipy.signal.place_poles(Aa, Ba, poles).gain_matrix, cached on disk next to this file
+    (as numba caches its kernels) under a digest of the inputs and scipy's version: importing
+    scipy.signal takes over a second, and a UAV's design changes only with this file. The
+    first run that places a design says so; an unwritable cache is only a slower start."""
+    import hashlib
+    import sys
+    from importlib.metadata import version
+
+    key = hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in (Aa, Ba, poles))
+                         + version("scipy").encode()).hexdigest()[:24]
+    path = GAIN_CACHE / f"uav_gains-{key}.npy"
+    try:
+        K = np.load(path, allow_pickle=False)
+        if K.dtype == np.float64 and K.shape == (Ba.shape[1], Aa.shape[0]):
+            return K
+    except (OSError, ValueError, EOFError):
+        pass  # none yet, or unreadable: placed again
+    if not _placing_noted:
+        _placing_noted.append(True)
+        print("swarm: placing the UAV autopilot's poles once (scipy.signal; cached on disk "
+              "for later runs)", file=sys.stderr, flush=True)
+    from scipy import signal
+
+    K = signal.place_poles(Aa, Ba, poles).gain_matrix
+    try:
+        path.parent.mkdir(exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        with open(tmp, "wb") as fh:
+            np.save(fh, K, allow_pickle=False)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+    return K
 
 
 @dataclass(frozen=True)
@@ -176,18 +218,6 @@ def uav_state(pos: Array, vel: Array) -> Array:
     x[:, POS] = pos
     x[:, 11] = np.arctan2(vel[:, 1], vel[:, 0])
     return x
-
-
-def uav_velocity(x: Array) -> Array:
-    """The ground velocity (N, 3) [m/s] of UAV states x (N, 16): x' = (u0 + u) cos psi -
-    v sin psi, y' = (u0 + u) sin psi + v cos psi, h' = u0 theta - w."""
-    speed, v = U0 + x[:, 3], x[:, 7]
-    c, s = np.cos(x[:, 11]), np.sin(x[:, 11])
-    out = np.empty((x.shape[0], 3))
-    out[:, 0] = speed * c - v * s
-    out[:, 1] = speed * s + v * c
-    out[:, 2] = U0 * x[:, 6] - x[:, 4]
-    return out
 
 
 UAV = UAVParams

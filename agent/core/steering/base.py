@@ -48,17 +48,11 @@ def force_at(term: SteeringTerm, t: float, p: Sequence[float]) -> tuple[float, f
 
 def _unit(v: Array, norm: Array) -> Array:
     """v / norm row-wise, with 0 where norm == 0 (no NaN at the origin)."""
+    if norm.all():
+        return v / norm[:, None]
     out = np.zeros_like(v)
     np.divide(v, norm[:, None], out=out, where=norm[:, None] > 0.0)
     return out
-
-
-def _cylindrical(x: Array) -> tuple[Array, Array]:
-    """rho = sqrt(x^2 + y^2) [m], shape (N,), and the unit radial vector (N, 3) (z = 0)."""
-    rho = np.hypot(x[:, 0], x[:, 1])
-    radial = np.zeros_like(x)
-    radial[:, :2] = x[:, :2]
-    return rho, _unit(radial, rho)
 
 
 def _radius(x: Array) -> Array:

@@ -14,9 +14,9 @@ from numpy.typing import NDArray
 
 from agent.core.steering.base import (
     _as_positions,
-    _cylindrical,
     _radius,
     _spherical,
+    _unit,
 )
 from swarm_protocol.validate import (
     ParameterError,
@@ -72,8 +72,10 @@ class Radial:
     def force(self, t: float, x: Array) -> Array:
         x = _as_positions(x)
         if self.geometry == "ring":
-            rho, e = _cylindrical(x)
-            f = -self.dprofile(rho - self.r)[:, None] * e
+            rho = np.hypot(x[:, 0], x[:, 1])
+            f = np.empty_like(x)
+            np.multiply(-self.dprofile(rho - self.r)[:, None], _unit(x[:, :2], rho),
+                        out=f[:, :2])
             f[:, 2] = -self.dplane(x[:, 2])
             return f
         R, e = _spherical(x)
@@ -213,8 +215,11 @@ class _BoundedProfile:
         return self.Ch * np.sqrt(s * s + 1.0) + self.mu * self.Ce * np.exp(-s * s / self.Le)
 
     def dprofile(self, s):
+        hyperbolic = self.Ch * s / np.sqrt(s * s + 1.0)
+        if self.mu * self.Ce == 0.0:  # no exponential term (one ring): nothing to subtract
+            return hyperbolic
         g = np.exp(-s * s / self.Le)
-        return self.Ch * s / np.sqrt(s * s + 1.0) - 2.0 * self.mu * self.Ce / self.Le * s * g
+        return hyperbolic - 2.0 * self.mu * self.Ce / self.Le * s * g
 
     def d2profile(self, s):
         g = np.exp(-s * s / self.Le)
@@ -251,6 +256,8 @@ class BoundedRing(_BoundedProfile, Radial):
         return self.Cz * np.sqrt(z * z + 1.0)
 
     def dplane(self, z):
+        if self.Cz == 0.0:  # the same bits as 0 z / sqrt(z^2 + 1): a signed zero, or NaN
+            return self.Cz * z
         return self.Cz * z / np.sqrt(z * z + 1.0)
 
     def d2plane(self, z):
@@ -337,12 +344,12 @@ class PCO:
 
     def to_local(self, x: Array) -> Array:
         """(y, z, x - rho_c/2): the ring's frame, (N, 3) [m]."""
-        x = _as_positions(x)
-        return np.column_stack([x[:, 1], x[:, 2], x[:, 0] - 0.5 * self.rho_c])
+        local = _as_positions(x)[:, (1, 2, 0)]
+        local[:, 2] -= 0.5 * self.rho_c
+        return local
 
     def potential(self, t, x):
         return self.ring.potential(t, self.to_local(x))
 
     def force(self, t, x):
-        f = self.ring.force(t, self.to_local(x))
-        return np.column_stack([f[:, 2], f[:, 0], f[:, 1]])
+        return self.ring.force(t, self.to_local(x))[:, (2, 0, 1)]
