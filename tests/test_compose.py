@@ -1,6 +1,6 @@
-"""compose.yaml. There is no container engine here, so the file is
-checked against the Compose Specification's JSON schema (as check-jsonschema vendors it),
-and every `swarm` command in it is parsed by the CLI the native launcher runs."""
+"""compose.yaml and the Dockerfile, read: the file against the Compose Specification's JSON
+schema (as check-jsonschema vendors it), every `swarm` command in it parsed by the CLI the
+native launcher runs. tests/test_containers.py runs them with a container engine."""
 
 from __future__ import annotations
 
@@ -80,7 +80,9 @@ def test_every_swarm_command_in_compose_is_the_native_cli():
 
 def test_the_dockerfile_installs_the_project_and_every_package_it_needs():
     text = (ROOT / "Dockerfile").read_text()
-    assert text.startswith("#") and "FROM python:3.11" in text and "pip install" in text
+    # the base image is a build argument, the official python image by default
+    assert text.startswith("#") and "ARG BASE=python:3.11-slim" in text
+    assert "FROM ${BASE}" in text and "pip install" in text
     packages = {p.parent.name for p in ROOT.glob("*/__init__.py")} - {"tests"}
     copied = set(re.findall(r"^COPY (\w+) ", text, re.M))
     assert packages <= copied, packages - copied
@@ -88,3 +90,12 @@ def test_the_dockerfile_installs_the_project_and_every_package_it_needs():
     # checked (_agent_native is optional: pip would go on without it)
     assert re.search(r"^COPY .*\bsetup\.py\b", text, re.M) and "gcc" in text
     assert 'python -c "import _world_dynamics, _agent_dense, _agent_native"' in text
+
+
+def test_swarm_image_build_names_a_checkout_without_a_dockerfile(tmp_path):
+    """A user mistake is one line naming the option (no traceback, nothing built)."""
+    proc = subprocess.run([sys.executable, "-m", "swarm", "image", "build", "--context",
+                           str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--context" in lines[0] and "no Dockerfile" in lines[0]

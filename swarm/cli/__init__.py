@@ -5,7 +5,8 @@ configuration and calls a ``run`` that tests can call directly (STYLE.md 9).
 Verbs: ``sim`` (batch simulation), ``up`` (the distributed swarm: router, world, agents),
 ``router``, ``world``, ``agent`` (one process each), ``supervise`` (a host's agents),
 ``credentials``, ``gs`` (the ground station: console, commands, missions, the MAVLink
-bridge, a viewer), ``replay`` (a flight record), ``bench`` (benchmarks).
+bridge, a viewer), ``replay`` (a flight record), ``bench`` (benchmarks), ``image`` (the
+container images).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from swarm.cli import (
     bench,
     credentials,
     gs,
+    image,
     replay,
     router,
     sim,
@@ -32,7 +34,7 @@ from swarm_protocol.validate import ParameterError, RunFailure
 
 __all__ = ["build_parser", "main"]
 
-VERBS = (sim, up, router, world, agent, supervise, credentials, gs, replay, bench)
+VERBS = (sim, up, router, world, agent, supervise, credentials, gs, replay, bench, image)
 
 
 def build_parser() -> argparse.ArgumentParser:
