@@ -1,20 +1,26 @@
-# The whole swarm on a host with a container engine (DESIGN.md section 2): `docker compose
-# up`. Without one, `swarm up` (the native launcher) starts the same processes with the
-# same commands; tests/test_compose.py checks this file against the Compose Specification
-# and each command against the `swarm` CLI.
+# The whole swarm on a host with a container engine (DESIGN.md section 2). Without one,
+# `swarm up` (the native launcher) starts the same processes with the same commands;
+# tests/test_compose.py checks this file against the Compose Specification and each command
+# against the `swarm` CLI, tests/test_containers.py runs it with Podman.
 #
-#   docker compose up                       the demo (20 agents), as `swarm up` runs it
-#   SCENARIO=fig4_32_pitchfork AGENTS=12 IDS=0-11 docker compose up
-#   docker compose run --rm gs              the console, attached to the terminal
-#   http://localhost:9090                   the rerun web viewer
+# Access control is on. The credentials are made once, on the host, with the agents'
+# services beside them (one service per agent, each with its own credential):
 #
-# Access control is on: the one-shot `credentials` service makes a password per process
-# (`swarm credentials make`) in the `credentials` volume, the router checks them and
-# allows each process only its own keys, and each process reads only its own file there.
+#   swarm image build                                    # the images (no registry needed)
+#   swarm credentials make credentials --agents 20 --compose compose.agents.yaml
+#   docker compose -f compose.yaml -f compose.agents.yaml up       # the demo, 20 agents
+#   SCENARIO=fig4_32_pitchfork AGENTS=12 docker compose -f compose.yaml \
+#       -f compose.agents.yaml up router viewer world agent-0 ... agent-11
+#   docker compose run --rm gs                           # the console, attached
+#   http://localhost:9090                                # the rerun web viewer
 #
-# Past one host: on host A, `AGENTS=20 docker compose up router viewer world`, then copy
-# the volume's files to hosts B and C (each needs launcher and its agents' agent-K); there,
-# `ROUTER=tcp/HOST_A:7447 IDS=0-9 docker compose up --no-deps agents` (IDS=10-19 on C):
+# Each service is given its own secret only (compose secrets, from ${CREDENTIALS}, default
+# ./credentials): the router the users dictionary and the access-control list, the world
+# and the console theirs, agent K agent-K.
+#
+# Past one host: on host A, `AGENTS=20 docker compose up router viewer world`; on host B,
+# with the credentials folder holding only its agents' files, `ROUTER=tcp/HOST_A:7447
+# docker compose -f compose.yaml -f compose.agents.yaml up --no-deps agent-0 ... agent-9`:
 # the world waits for its 20 agents to join, from wherever they run.
 
 name: bifurcating-swarm
@@ -25,25 +31,13 @@ x-swarm: &swarm
   restart: "no"
 
 services:
-  credentials:
-    <<: *swarm
-    # a fresh password per process for this swarm: agents 0..AGENTS-1, the world, gs
-    command: ["swarm", "credentials", "make", "/credentials", "--agents", "${AGENTS:-20}",
-              "--force"]
-    volumes:
-      - credentials:/credentials
-
   router:
     <<: *swarm
     command: ["swarm", "router", "--listen", "tcp/0.0.0.0:7447",
-              "--credentials", "/credentials"]
-    volumes:
-      - credentials:/credentials:ro
+              "--users", "/run/secrets/users", "--acl", "/run/secrets/acl"]
+    secrets: [users, acl]
     ports:
       - "7447:7447"
-    depends_on:
-      credentials:
-        condition: service_completed_successfully
 
   viewer:
     <<: *swarm
@@ -59,12 +53,12 @@ services:
     <<: *swarm
     command: ["swarm", "world", "${SCENARIO:-demo}",
               "--set", "agents.n=${AGENTS:-20}",
-              "--connect", "${ROUTER:-tcp/router:7447}", "--credentials", "/credentials",
+              "--connect", "${ROUTER:-tcp/router:7447}", "--auth", "/run/secrets/world",
               "--record", "/runs/flight.rec", "--json-out", "/runs/result.json",
               "--rerun", "connect=rerun+http://viewer:9876/proxy"]
+    secrets: [world]
     volumes:
       - runs:/runs
-      - credentials:/credentials:ro
     # a realtime world runs its clock at SCHED_FIFO where permitted (--rt-priority); without
     # this it runs on at an ordinary priority and its log says so
     cap_add:
@@ -73,28 +67,26 @@ services:
       - router
       - viewer
 
-  agents:
-    <<: *swarm
-    # this host's agents, one process each with its own credential, owned by a supervisor
-    command: ["swarm", "supervise", "--ids", "${IDS:-0-19}",
-              "--connect", "${ROUTER:-tcp/router:7447}", "--credentials", "/credentials"]
-    volumes:
-      - credentials:/credentials:ro
-    depends_on:
-      - router
-
   gs:
     <<: *swarm
     command: ["swarm", "gs", "--connect", "${ROUTER:-tcp/router:7447}",
-              "--credentials", "/credentials"]
-    volumes:
-      - credentials:/credentials:ro
+              "--auth", "/run/secrets/gs"]
+    secrets: [gs]
     stdin_open: true
     tty: true
     profiles: ["console"]
     depends_on:
       - world
 
+secrets:
+  users:
+    file: ${CREDENTIALS:-./credentials}/users
+  acl:
+    file: ${CREDENTIALS:-./credentials}/acl.json
+  world:
+    file: ${CREDENTIALS:-./credentials}/world
+  gs:
+    file: ${CREDENTIALS:-./credentials}/gs
+
 volumes:
   runs:
-  credentials:

@@ -21,7 +21,7 @@ from swarm_protocol.access import (
 )
 from swarm_protocol.keys import Keys
 
-__all__ = ["existing_credentials", "make_credentials", "write_credentials"]
+__all__ = ["compose_agents", "existing_credentials", "make_credentials", "write_credentials"]
 
 
 def _write(path: Path, text: str) -> None:
@@ -87,3 +87,20 @@ def existing_credentials(folder: Path) -> tuple[dict[str, Path], range]:
     if ids != list(range(len(ids))):
         raise AccessError(f"--credentials {folder}: agent ids must be 0..K-1, got {ids[:5]}...")
     return out, range(len(ids))
+
+
+def compose_agents(agent_ids: range) -> dict:
+    """compose.yaml's agents, one service each (``agent-K``: ``swarm agent --id K``), each
+    with its own credential as a compose secret (``agent-K``, from
+    ``${CREDENTIALS:-./credentials}/agent-K``, mounted at /run/secrets/agent-K): the file
+    ``swarm credentials make --compose`` writes beside the credentials."""
+    services, secrets_ = {}, {}
+    for a in agent_ids:
+        user = agent_user(a)
+        services[user] = {
+            "image": "bifurcating-swarm:latest", "restart": "no",
+            "command": ["swarm", "agent", "--id", str(a), "--connect",
+                        "${ROUTER:-tcp/router:7447}", "--auth", f"/run/secrets/{user}"],
+            "secrets": [user]}
+        secrets_[user] = {"file": f"${{CREDENTIALS:-./credentials}}/{user}"}
+    return {"services": services, "secrets": secrets_}

@@ -43,32 +43,52 @@ def test_compose_yaml_meets_the_compose_specification():
         jsonschema.validate(bad, schema)  # the schema refuses a misspelt key
 
 
-def test_every_swarm_command_in_compose_is_the_native_cli():
-    services = _compose()["services"]
-    assert {"credentials", "router", "world", "agents", "gs", "viewer"} <= set(services)
+def _agents_file(tmp_path, n: int) -> dict:
+    """The agents' services ``swarm credentials make --compose`` writes for n agents."""
+    out = tmp_path / "compose.agents.yaml"
+    subprocess.run([sys.executable, "-m", "swarm", "credentials", "make",
+                    str(tmp_path / "credentials"), "--agents", str(n), "--compose", str(out)],
+                   check=True, capture_output=True, timeout=60)
+    return YAML(typ="safe").load(out.read_text())
+
+
+def test_every_swarm_command_in_compose_is_the_native_cli(tmp_path):
+    """Every `swarm` command parses; each service is given its own secret only, and uses
+    it (the router the users dictionary and the access list, the world and the console
+    their files, agent K agent-K, from the file swarm credentials make writes); the world
+    runs swarm up's default, the demo, with as many agents as that file has services."""
+    doc = _compose()
+    services = doc["services"]
+    assert {"router", "world", "gs", "viewer"} <= set(services)
+    agents = _agents_file(tmp_path, 20)
+    schema = json.loads(resources.files("check_jsonschema.builtin_schemas.vendor")
+                        .joinpath("compose-spec.json").read_text())
+    jsonschema.validate(agents, schema)
+    assert set(agents["services"]) == {f"agent-{k}" for k in range(20)}
+    every = {**services, **agents["services"]}
+    secrets = {**doc["secrets"], **agents["secrets"]}
     parser = build_parser()
-    swarm = {n: s for n, s in services.items() if s.get("command", [""])[0] == "swarm"}
-    assert set(swarm) == {"credentials", "router", "world", "agents", "gs"}
+    swarm = {n: s for n, s in every.items() if s.get("command", [""])[0] == "swarm"}
+    assert set(swarm) == {"router", "world", "gs", *agents["services"]}
+    own = {"router": ["users", "acl"], "world": ["world"], "gs": ["gs"],
+           **{a: [a] for a in agents["services"]}}
     for name, s in swarm.items():
         argv = [_expand(w) for w in s["command"][1:]]
         args = parser.parse_args(argv)  # SystemExit on a flag the CLI does not have
-        if name not in ("credentials", "router"):
-            assert getattr(args, "connect", None) == "tcp/router:7447", argv
-        # access control: every process has the credentials volume, read-only but where
-        # they are made, and uses its own file in it
-        mounts = s.get("volumes", [])
-        assert ("credentials:/credentials" if name == "credentials"
-                else "credentials:/credentials:ro") in mounts, name
-        assert (args.folder if name == "credentials" else args.credentials) == "/credentials"
+        assert s["secrets"] == own[name], name
+        assert not any("credentials" in v for v in s.get("volumes", [])), name
+        for secret in own[name]:
+            assert secrets[secret]["file"] == "${CREDENTIALS:-./credentials}/" + (
+                "acl.json" if secret == "acl" else secret)
+        if name == "router":
+            assert (args.users, args.acl) == ("/run/secrets/users", "/run/secrets/acl")
+        else:
+            assert args.connect == "tcp/router:7447", argv
+            assert args.auth == f"/run/secrets/{name}", name
+    for k in range(20):
+        assert parser.parse_args(every[f"agent-{k}"]["command"][1:]).id == k
     world = parser.parse_args([_expand(w) for w in services["world"]["command"][1:]])
-    agents = parser.parse_args([_expand(w) for w in services["agents"]["command"][1:]])
-    made = parser.parse_args([_expand(w) for w in services["credentials"]["command"][1:]])
-    # the world runs swarm up's default, the demo, with as many agents as are supervised
-    from swarm.host import parse_ids
-
-    n = len(parse_ids(agents.ids))
-    assert world.record == "/runs/flight.rec" and world.overrides == [f"agents.n={n}"]
-    assert made.agents == n
+    assert world.record == "/runs/flight.rec" and world.overrides == ["agents.n=20"]
     assert world.scenario == "demo" and (ROOT / "scenarios" / "demo.toml").exists()
     viewer = services["viewer"]["command"]
     help_text = subprocess.run([sys.executable, "-m", "rerun", "--help"], capture_output=True,

@@ -1,8 +1,9 @@
 """The swarm in containers, for real: Podman builds the images without a registry
 (``swarm image build``: a debootstrapped Debian base, then the Dockerfile on it), the image
-runs ``swarm sim`` as the host does, and podman-compose runs compose.yaml's router, world
-and agents (a short lockstep Fig. 4.14 ring of three agents), whose result equals the batch
-run's to 1e-9; then everything is torn down, leaving no container, network or volume.
+runs ``swarm sim`` as the host does, and podman-compose runs compose.yaml's router and world
+and three agents' containers (a short lockstep Fig. 4.14 ring), whose result equals the
+batch run's to 1e-9; one agent's container killed, the world removes that agent; then
+everything is torn down, leaving no container, network or volume.
 
 Marked ``containers``: it needs root, podman, podman-compose and debootstrap (``.ci/run``
 installs them from Debian's packages on a fresh machine; elsewhere the test is skipped and
@@ -86,57 +87,87 @@ def _project_objects(project: str) -> list[str]:
     return out
 
 
-@pytest.mark.timeout(900)
-def test_compose_runs_the_swarm_and_its_result_is_the_batch_runs(image, tmp_path):
-    """compose.yaml's credentials, router, world and agents services under podman-compose
-    (the world's command given by an override: a 2 s lockstep ring of three agents, its
-    result to a folder of the host's, no viewer): the world's final state equals the
-    sampled batch run's to 1e-9, and `down -v` leaves nothing behind."""
-    project = f"swarmtest{uuid.uuid4().hex[:8]}"
-    runs = tmp_path / "runs"
-    runs.mkdir()
-    # compose.yaml as it is, but for the world's command (podman-compose 1.0.3 cannot merge
-    # an override's command into it) and where it writes (a folder of the host's)
+def _status(name: str) -> str:
+    return _run(["podman", "ps", "-a", "--filter", f"name=^{name}$", "--format",
+                 "{{.Status}}"]).stdout.strip()
+
+
+def _wait_exited(name: str, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while not _status(name).startswith("Exited"):
+        assert time.monotonic() < deadline, (
+            f"{name}: {_status(name)!r}\n"
+            + _run(["podman", "logs", name], check=False).stderr[-2000:])
+        time.sleep(0.5)
+
+
+def _compose_files(tmp_path: Path, world_args: list[str], tag: str) -> list[str]:
+    """compose.yaml as it is but for the world's command (the scenario of the test, its
+    result to a folder of the host's; no viewer) and the build (swarm image build made the
+    image), with the agents' file swarm credentials make wrote: podman-compose 1.0.3 cannot
+    merge an override's command into a service's, so the world's is a whole copy."""
     doc = YAML(typ="safe").load((ROOT / "compose.yaml").read_text())
-    world = ["swarm", "world", "fig4_14_ring", *[a for o in RING for a in ("--set", o)],
-             "--clock", "lockstep", "--connect", "tcp/router:7447", "--credentials",
-             "/credentials", "--json-out", "/out/result.json"]
     svc = doc["services"]["world"]
-    svc["command"] = world
-    svc["volumes"] = [*svc["volumes"], f"{runs}:/out"]
+    svc["command"] = ["swarm", "world", "fig4_14_ring", *world_args, "--connect",
+                      "tcp/router:7447", "--auth", "/run/secrets/world", "--json-out",
+                      "/out/result.json"]
+    svc["volumes"] = [f"{tmp_path / tag}:/out"]
     svc["depends_on"] = ["router"]
     for s in doc["services"].values():
-        s.pop("build", None)  # the image is built (swarm image build)
-    compose_file = tmp_path / "compose.yaml"
-    compose_file.write_text(json.dumps(doc))
-    compose = ["podman-compose", "-p", project, "-f", str(compose_file)]
-    env = {"AGENTS": "3", "IDS": "0-2"}
+        s.pop("build", None)
+    (tmp_path / tag).mkdir()
+    base = tmp_path / f"compose.{tag}.yaml"
+    base.write_text(json.dumps(doc))
+    return ["-f", str(base), "-f", str(tmp_path / "compose.agents.yaml")]
+
+
+@pytest.mark.timeout(900)
+def test_compose_runs_the_swarm_and_its_result_is_the_batch_runs(image, tmp_path):
+    """compose.yaml's router and world and the three agents' services that `swarm
+    credentials make --compose` writes (each service mounting its own secret only), under
+    podman-compose: a 2 s lockstep ring gives the batch run's final state (1e-9 m); then,
+    in a realtime run, one agent's container is killed and the world removes that agent
+    (its liveliness token lost) while the other two fly on; `down -v` leaves no
+    container, network or volume of the project."""
+    project = f"swarmtest{uuid.uuid4().hex[:8]}"
+    creds = tmp_path / "credentials"
+    _run([sys.executable, "-m", "swarm", "credentials", "make", str(creds), "--agents", "3",
+          "--compose", str(tmp_path / "compose.agents.yaml")])
+    env = {"AGENTS": "3", "CREDENTIALS": str(creds)}
+    agents = ["agent-0", "agent-1", "agent-2"]
+    sets = [a for o in RING for a in ("--set", o)]
+    lockstep = _compose_files(tmp_path, [*sets, "--clock", "lockstep"], "lockstep")
+    realtime = _compose_files(tmp_path, ["--set", "agents.n=3", "--set", "t_end=12.0",
+                                         "--clock", "realtime"], "realtime")
+    compose = ["podman-compose", "-p", project]
     try:
-        _run([*compose, "up", "-d", "credentials"], env=env)
-        deadline = time.monotonic() + 120
-        while "Exited (0)" not in _run(["podman", "ps", "-a", "--filter",
-                                        f"name={project}_credentials_1", "--format",
-                                        "{{.Status}}"]).stdout:
-            assert time.monotonic() < deadline, "the credentials service did not finish"
-            time.sleep(0.5)
-        _run([*compose, "up", "-d", "--no-deps", "router", "agents", "world"],
-             env=env)
-        deadline = time.monotonic() + 300
-        while "Exited" not in _run(["podman", "ps", "-a", "--filter",
-                                    f"name={project}_world_1", "--format",
-                                    "{{.Status}}"]).stdout:
-            assert time.monotonic() < deadline, _run(
-                ["podman", "logs", f"{project}_world_1"], check=False).stderr[-2000:]
-            time.sleep(0.5)
-        logs = _run(["podman", "logs", f"{project}_world_1"], check=False).stderr
-        assert (runs / "result.json").exists(), logs[-2000:]
-        got = json.loads((runs / "result.json").read_text())
+        _run([*compose, *lockstep, "up", "-d", "router", "world", *agents], env=env)
+        _wait_exited(f"{project}_world_1", 300)
+        got = json.loads((tmp_path / "lockstep" / "result.json").read_text())
         ref = batch_json("fig4_14_ring", RING)
+        assert got["final"]["ids"] == [0, 1, 2]
         assert np.abs(np.array(got["final"]["positions"])
                       - np.array(ref["final"]["positions"])).max() < 1e-9
-        assert got["final"]["ids"] == [0, 1, 2]
+        for a in agents:  # each agent's container saw the run end, and left
+            _wait_exited(f"{project}_{a}_1", 60)
+
+        _run([*compose, *realtime, "up", "-d", "--force-recreate", "--no-deps", "world",
+              *agents], env=env)
+        deadline = time.monotonic() + 120
+        while "agent 2 joined" not in _run(["podman", "logs", f"{project}_world_1"],
+                                           check=False).stderr:
+            assert time.monotonic() < deadline, "the agents did not join"
+            time.sleep(0.5)
+        time.sleep(3.0)  # flying
+        _run(["podman", "kill", f"{project}_agent-1_1"])
+        _wait_exited(f"{project}_world_1", 120)
+        got = json.loads((tmp_path / "realtime" / "result.json").read_text())
+        fails = [e for e in got["events"] if e["event"] == "fail" and "agent" in e]
+        assert [e["agent"] for e in fails] == [1], got["events"]
+        assert "liveliness token lost" in fails[0]["text"]
+        assert got["final"]["ids"] == [0, 2]
     finally:
-        _run([*compose, "down", "-v"], env=env, check=False, timeout=300)
+        _run([*compose, *lockstep, "down", "-v"], env=env, check=False, timeout=300)
         # podman-compose 1.0.3's down leaves the project's network (operations.md)
         _run(["podman", "network", "rm", f"{project}_default"], check=False)
     assert _project_objects(project) == []

@@ -22,6 +22,9 @@ def add_parser(sub) -> None:
                    help="agent ids 0..N-1 get credentials")
     p.add_argument("--swarm", default="default", help="swarm name (key prefix)")
     p.add_argument("--force", action="store_true", help="replace credentials already in DIR")
+    p.add_argument("--compose", metavar="FILE", default=None,
+                   help="also write FILE: compose.yaml's agents, a service each with its "
+                   "own credential as a secret (docker compose -f compose.yaml -f FILE up)")
     p.set_defaults(func=main)
 
 
@@ -37,6 +40,15 @@ def main(args: argparse.Namespace) -> int:
         raise ParameterError(args.folder, "already holds credentials (--force replaces "
                              "them, and every process must then be given the new ones)")
     made = make_credentials(folder, Keys(args.swarm), range(args.agents))
+    if args.compose:
+        import json
+
+        from swarm.credentials import compose_agents
+
+        Path(args.compose).write_text(
+            "# made by swarm credentials make: one service per agent, each with its own "
+            "secret\n" + json.dumps(compose_agents(range(args.agents)), indent=2) + "\n",
+            encoding="utf-8")
     print(f"swarm credentials: {len(made) - 2} users for swarm {args.swarm!r} in {folder}: "
           f"router --credentials (users, acl.json), world, gs, launcher, "
           f"agent-0..agent-{args.agents - 1}", file=sys.stderr)
