@@ -94,6 +94,17 @@ def pair_constants(p: PairParams) -> tuple:
     return (*p.kernel_tuple, p.Lr, p.La, p.Lo, p.has_attraction, p.has_alignment)
 
 
+def _random_pair_params(rng: np.random.Generator, i: int) -> PairParams:
+    """Case i's pair parameters: a sensing radius every third case, attraction on odd
+    cases, alignment when bit 1 of i is set."""
+    return PairParams(Cr=float(rng.uniform(0.5, 3.0)), Lr=float(rng.uniform(0.2, 2.0)),
+                      Zr=math.inf if i % 3 else float(rng.uniform(0.5, 3.0)),
+                      Ca=float(rng.uniform(0.1, 1.0)) if i & 1 else 0.0,
+                      La=float(rng.uniform(0.5, 3.0)),
+                      Co=float(rng.uniform(0.1, 1.0)) if i & 2 else 0.0,
+                      Lo=float(rng.uniform(0.5, 3.0)))
+
+
 def _cases(n: int = 48, seed: int = 13):
     """Generated (sense message, its agent's id, pair parameters): 0-6 neighbours, some
     beyond Z_r, one at the agent's own position, every combination of attraction and
@@ -107,12 +118,7 @@ def _cases(n: int = 48, seed: int = 13):
         nbr = pos + rng.normal(0.0, 1.5, (k, 3))
         if k and i % 5 == 0:
             nbr[0] = pos  # coincident: weight 0
-        params = PairParams(Cr=float(rng.uniform(0.5, 3.0)), Lr=float(rng.uniform(0.2, 2.0)),
-                            Zr=math.inf if i % 3 else float(rng.uniform(0.5, 3.0)),
-                            Ca=float(rng.uniform(0.1, 1.0)) if i & 1 else 0.0,
-                            La=float(rng.uniform(0.5, 3.0)),
-                            Co=float(rng.uniform(0.1, 1.0)) if i & 2 else 0.0,
-                            Lo=float(rng.uniform(0.5, 3.0)))
+        params = _random_pair_params(rng, i)
         yield encode(Sense(tick=i, t=0.05 * i, t_now=0.05 * i, id=own, pos=pos,
                            vel=rng.normal(0.0, 1.0, 3), nbr_ids=ids.astype(np.int64),
                            nbr_pos=nbr, nbr_vel=rng.normal(0.0, 1.0, (k, 3)),
@@ -159,11 +165,7 @@ def _swarm_cases(n: int = 24, seed: int = 17):
         pos = rng.normal(0.0, 2.0, (k, 3))
         if k > 2 and i % 4 == 0:
             pos[2] = pos[1]
-        yield pos, rng.normal(0.0, 1.0, (k, 3)), PairParams(
-            Cr=float(rng.uniform(0.5, 3.0)), Lr=float(rng.uniform(0.2, 2.0)),
-            Zr=math.inf if i % 3 else float(rng.uniform(0.5, 3.0)),
-            Ca=float(rng.uniform(0.1, 1.0)) if i & 1 else 0.0, La=float(rng.uniform(0.5, 3.0)),
-            Co=float(rng.uniform(0.1, 1.0)) if i & 2 else 0.0, Lo=float(rng.uniform(0.5, 3.0)))
+        yield pos, rng.normal(0.0, 1.0, (k, 3)), _random_pair_params(rng, i)
 
 
 def swarm_expected(pos, vel, params: PairParams) -> list[tuple[float, float, float]]:
@@ -178,10 +180,10 @@ def swarm_expected(pos, vel, params: PairParams) -> list[tuple[float, float, flo
     return out
 
 
-def _swarm(pos: np.ndarray, vel: np.ndarray | None, params: PairParams) -> np.ndarray:
+def _swarm(pos, vel, params: PairParams) -> np.ndarray:
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
     out = np.empty((pos.shape[0], 3))
-    _native.swarm(np.ascontiguousarray(pos, dtype=np.float64),
-                  None if vel is None else np.ascontiguousarray(vel, dtype=np.float64),
+    _native.swarm(pos, None if vel is None else np.ascontiguousarray(vel, dtype=np.float64),
                   pair_constants(params), out)
     return out
 

@@ -451,9 +451,7 @@ def pair_force_swarm(
     """
     n = np.shape(pos)[0]
     if neighbours is None and n <= NATIVE_ROWS:
-        f = _agent_native().swarm_pair_force(np.asarray(pos, dtype=np.float64),
-                                    None if vel is None else np.asarray(vel, dtype=np.float64),
-                                    params)
+        f = _agent_native().swarm_pair_force(pos, vel, params)
         if f is not None:
             return f
     s, sv = _soa(pos, n), _soa(vel, n)

@@ -71,6 +71,16 @@ static void autopilot(const double *xi, const double *p, double d[4], int *held_
     }
 }
 
+/* a UAV's ground velocity from its state (position rows of Eqs. 7.1-7.2): x' = (u0 + u)
+   cos psi - v sin psi, y' = (u0 + u) sin psi + v cos psi, h' = u0 theta - w */
+static void uav_ground_velocity(const double *xi, double u0, double o[3])
+{
+    double speed = u0 + xi[3], c = cos(xi[11]), s = sin(xi[11]), v = xi[7];
+    o[0] = speed * c - v * s;
+    o[1] = speed * s + v * c;
+    o[2] = u0 * xi[6] - xi[4];
+}
+
 static void rhs_row(int kind, const double *xi, const double *ui, const double *p, double *o)
 {
     switch (kind) {
@@ -146,10 +156,8 @@ static void rhs_row(int kind, const double *xi, const double *ui, const double *
         for (int r = 0; r < 5; r++) /* Eq. 7.2 */
             o[7 + r] = (dot(p, OFF[A_LAT], r, 5, xi, 7)
                         + (p[OFF[B_LAT] + 2 * r] * d[2] + p[OFF[B_LAT] + 2 * r + 1] * d[3]));
-        double speed = u0 + xi[3], psi = xi[11], v = xi[7];
-        o[0] = speed * cos(psi) - v * sin(psi);
-        o[1] = speed * sin(psi) + v * cos(psi);
-        o[2] = u0 * xi[6] - xi[4];
+        double psi = xi[11];
+        uav_ground_velocity(xi, u0, o);
         /* the servo's errors (Eq. 7.7); a group's integrators hold while its surfaces are
            at a limit (anti-windup, world.core.uav) */
         if (held_lon) {
@@ -406,12 +414,8 @@ static PyObject *py_uav_velocity(PyObject *self, PyObject *args)
     }
     const double *x = b[0].buf;
     double *v = b[1].buf;
-    for (Py_ssize_t i = 0; i < b[0].shape[0]; i++, x += 16, v += 3) {
-        double speed = u0 + x[3], c = cos(x[11]), s = sin(x[11]);
-        v[0] = speed * c - x[7] * s;
-        v[1] = speed * s + x[7] * c;
-        v[2] = u0 * x[6] - x[4];
-    }
+    for (Py_ssize_t i = 0; i < b[0].shape[0]; i++, x += 16, v += 3)
+        uav_ground_velocity(x, u0, v);
     release_all(2, b);
     Py_RETURN_NONE;
 }
