@@ -523,7 +523,8 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None,
                                 method=method, dt=integ["dt"],
                                 control_dt=sc["control"]["dt"], sample_dt=integ["sample_dt"],
                                 u_max=sc["actuator"]["u_max"], rtol=integ["rtol"],
-                                atol=integ["atol"], d_collision=sc["safety"]["d_collision"])
+                                atol=integ["atol"], d_collision=sc["safety"]["d_collision"],
+                                threads=integ["threads"])
                 src = runtime.source(cfg, live)
                 res = simulate(cfg, x, t0=t, progress=progress, monitor=watch.tick, u0=u_prev,
                                source=src, watch=watch.step)

@@ -24,6 +24,7 @@ This module holds the loop only; laws, dynamics, integrators and metrics are the
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Protocol
@@ -91,7 +92,9 @@ class SimConfig:
     ``sample_dt`` [s] how often the trajectory is kept; ``u_max`` the actuator limit on
     |u| (force [N] or speed command [m/s]; speed/heading commands are not saturated here:
     their limits are in the vehicle model); ``rtol``/``atol`` for dopri5;
-    ``d_collision`` [m]: dopri5 reports the pairs that come closer than this in a step.
+    ``d_collision`` [m]: dopri5 reports the pairs that come closer than this in a step;
+    ``threads``: how many threads share dopri5's pair pass (None: :func:`cpu_threads`), which
+    changes its speed only.
     """
 
     law: Law
@@ -106,6 +109,7 @@ class SimConfig:
     rtol: float = DEFAULT_RTOL
     atol: float = DEFAULT_ATOL
     d_collision: float = 0.0
+    threads: int | None = None
 
     def __post_init__(self) -> None:
         check_choice("integration.method", self.method, METHODS)
@@ -113,6 +117,10 @@ class SimConfig:
         check_positive("integration.dt", self.dt)
         check_positive("integration.sample_dt", self.sample_dt)
         check_positive_or_inf("u_max", self.u_max)
+        if self.threads is not None and not (isinstance(self.threads, int)
+                                             and self.threads >= 1):
+            raise ParameterError("integration.threads",
+                                 f"must be a whole number >= 1, got {self.threads!r}")
         if self.control_dt is not None:
             check_positive("control.dt", self.control_dt)
             ratio = self.control_dt / self.dt
@@ -259,6 +267,15 @@ class LawSource:
         pass
 
 
+def cpu_threads() -> int:
+    """dopri5's pair pass threads by default: the CPUs this process may run on, at most 8
+    (the pass's ranges)."""
+    try:
+        return max(1, min(8, len(os.sched_getaffinity(0))))
+    except (AttributeError, OSError):  # no affinity on this platform
+        return max(1, min(8, os.cpu_count() or 1))
+
+
 class _ContinuousLaw:
     """The continuous law's right-hand side g(t, x) = f(t, x, u(t, x)): the law inside the
     model, with what each evaluation saw of the swarm (the last command, the smallest
@@ -275,13 +292,15 @@ class _ContinuousLaw:
         self.geometry = replace(pair, Co=0.0)  # the distances and the potential only
         self.cache = None if self.dense else NeighbourCache(pair.Zr)
         self.min_sep, self.pair_energy = math.inf, 0.0
+        self.threads = cpu_threads() if cfg.threads is None else cfg.threads
 
     def command(self, t: float, x: Array) -> Array:
         cfg = self.cfg
         pos = cfg.model.positions(x)
         vel = cfg.model.velocity(x, self.u)
         if self.dense:
-            f_pair, self.min_sep, self.pair_energy = pair_force_dense(pos, vel, cfg.law.pair)
+            f_pair, self.min_sep, self.pair_energy = pair_force_dense(pos, vel, cfg.law.pair,
+                                                                        self.threads)
             u = cfg.law.command(t, pos, vel, f_pair)
         else:
             u = swarm_command(cfg.law, t, pos, vel, self.cache.get(pos))
@@ -339,7 +358,7 @@ def _separation_and_energy(g: _ContinuousLaw, pos: Array) -> tuple[float, float]
     """The smallest separation [m] and pair potential [J] of positions (N, 3): one compiled
     pass for a swarm the dense pass serves, a KD-tree and the neighbour lists beyond."""
     if g.dense:
-        _, sep, u = pair_force_dense(pos, None, g.geometry)
+        _, sep, u = pair_force_dense(pos, None, g.geometry, g.threads)
         return sep, u
     return separation(pos), pair_energy_swarm(pos, g.cfg.law.pair, g.cache.get(pos))
 

@@ -22,7 +22,7 @@ Layout (see ``scenarios/README.md`` for the full key list)::
     [[obstacles]]  centre, C_ob, L_ob
     [repulsion]    Cr, Lr, Zr          [attraction] Ca, La          [alignment] Co, Lo
     [actuator]     u_max
-    [integration]  method, dt, sample_dt, rtol, atol          [control] dt
+    [integration]  method, dt, sample_dt, rtol, atol, threads         [control] dt
     [safety]       d_collision
     [[schedule]]   t, then changes to steering/walls/obstacles/repulsion/attraction/alignment
                    and dynamics.sigma, dynamics.u_c, dynamics.V_max
@@ -159,7 +159,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     "actuator": {"u_max": (NUMBER, INF)},  # [N] (second order) or [m/s] (first order)
     "integration": {"method": (str, "dopri5"), "dt": (NUMBER, 0.01),
                     "sample_dt": (NUMBER, 0.1), "rtol": (NUMBER, DEFAULT_RTOL),
-                    "atol": (NUMBER, DEFAULT_ATOL)},
+                    "atol": (NUMBER, DEFAULT_ATOL),
+                    # the continuous law's pair pass on this many threads (default: the
+                    # CPUs the process may use, at most 8); the result is the same for any
+                    "threads": (int, None)},
     "control": {"dt": (NUMBER, None)},  # [s] control period; default: integration.dt
     "safety": {"d_collision": (NUMBER, 0.05)},  # [m] closer than this is a collision
     "schedule": {"t": (NUMBER, REQUIRED)},  # plus changes (LAW_TABLES)
@@ -454,6 +457,8 @@ def _check_values(fail, data: dict[str, Any]) -> None:
     for key in ("dt", "sample_dt", "rtol", "atol"):
         if not 0 < integ[key] < math.inf:
             fail(f"integration.{key}", f"must be > 0 and finite, got {quote(integ[key])}")
+    if integ["threads"] is not None and integ["threads"] < 1:
+        fail("integration.threads", f"must be >= 1, got {quote(integ['threads'])}")
     if data["control"]["dt"] is not None:
         ratio = data["control"]["dt"] / integ["dt"]
         if (not 0 < data["control"]["dt"] < math.inf or not math.isfinite(ratio)

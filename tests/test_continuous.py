@@ -13,6 +13,7 @@
 """
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -208,6 +209,102 @@ def test_the_compiled_pair_pass_agrees_with_the_exact_kernels(n):
         d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)[np.triu_indices(n, 1)]
         assert sep == pytest.approx(d.min(), rel=1e-15)
         assert u == pytest.approx(pair_energy_swarm(pos, params), rel=1e-13, abs=1e-300)
+
+
+_MIXED = PairParams(2.0, 1.0, Ca=0.5, La=2.0, Co=0.3, Lo=1.5)
+
+
+@pytest.mark.parametrize("n", [127, 128, 129, 301])
+def test_the_pair_pass_gives_the_same_bits_on_any_number_of_threads(n):
+    """From 128 agents the pass is cut into ranges that threads share: the sums are the same
+    for one thread and for eight, and still agree with the exact kernels."""
+    rng = np.random.default_rng(n)
+    pos, vel = rng.standard_normal((n, 3)) * 4, rng.standard_normal((n, 3))
+    for params in (PairParams(1.0, 0.5), _MIXED):
+        runs = [pair_force_dense(pos, vel, params, threads) for threads in (1, 2, 3, 8)]
+        for f, sep, u in runs[1:]:
+            assert f.tobytes() == runs[0][0].tobytes()
+            assert (sep, u) == runs[0][1:]
+        exact = pair_force_swarm(pos, vel, params)
+        np.testing.assert_allclose(runs[0][0], exact, rtol=0,
+                                   atol=1e-14 * max(1.0, np.abs(exact).max()))
+
+
+def test_callers_on_several_threads_each_get_their_own_swarm():
+    """Python threads calling the pass at once (one has the workers, the others run every
+    range themselves): each result is its own swarm's."""
+    import threading
+
+    rng = np.random.default_rng(5)
+    swarms = [rng.standard_normal((200 + 17 * k, 3)) * 3 for k in range(6)]
+    vels = [rng.standard_normal(p.shape) for p in swarms]
+    want = [pair_force_dense(p, v, _MIXED, 1)[0] for p, v in zip(swarms, vels, strict=True)]
+    got, errors = [None] * 6, []
+
+    def run(k):
+        try:
+            for _ in range(20):
+                got[k] = pair_force_dense(swarms[k], vels[k], _MIXED, 2)[0]
+                assert got[k].tobytes() == want[k].tobytes()
+        except AssertionError as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not errors and all(not t.is_alive() for t in threads)
+
+
+def test_a_forked_child_starts_its_own_workers(tmp_path):
+    """The workers are threads, which a fork does not copy: a child that uses the pass after
+    its parent did starts its own, a real thread, and gets the same bits."""
+    script = tmp_path / "fork.py"
+    script.write_text("""
+import os, sys
+import numpy as np
+import _agent_dense
+from agent.core.pairwise import PairParams, pair_force_dense
+pos = np.random.default_rng(1).standard_normal((400, 3))
+want = pair_force_dense(pos, None, PairParams(1.0, 0.5), 2)[0]
+assert _agent_dense.workers() == 1
+pid = os.fork()
+if pid == 0:
+    before = (_agent_dense.workers(), len(os.listdir("/proc/self/task")))
+    got = pair_force_dense(pos, None, PairParams(1.0, 0.5), 2)[0]
+    after = (_agent_dense.workers(), len(os.listdir("/proc/self/task")))
+    print(before, after, file=sys.stderr)
+    if got.tobytes() != want.tobytes():
+        os._exit(3)
+    os._exit(0 if before[0] == 0 and after == (1, before[1] + 1) else 4)
+_, status = os.waitpid(pid, 0)
+sys.exit(os.waitstatus_to_exitcode(status))
+""")
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, str(script)], timeout=120, capture_output=True,
+                          text=True, cwd=Path(__file__).resolve().parent.parent)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_a_scenario_is_the_same_on_one_thread_and_two():
+    runs = [run_scenario(_scenario("fig4_14_ring", ["agents.n=150", "t_end=3",
+                                                      f"integration.threads={k}"]))
+            for k in (1, 2)]
+    assert runs[0].final_state.tobytes() == runs[1].final_state.tobytes()
+    assert runs[0].to_json() == runs[1].to_json()
+
+
+@pytest.mark.parametrize("value, why", [("0", "must be >= 1, got 0"),
+                                        ('"two"', "must be a whole number, got 'two'"),
+                                        ("1.5", "must be a whole number, got 1.5")])
+def test_a_bad_thread_count_is_named(value, why):
+    from swarm_protocol.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=f"integration.threads: {why}"):
+        _scenario("fig4_14_ring", [f"integration.threads={value}"])
 
 
 def test_rk4_is_a_renamed_mode_with_a_clear_error():

@@ -568,20 +568,23 @@ def pair_energy_swarm(
     return energies(d2[:m], d[:m])
 
 
-def pair_force_dense(pos: Array, vel: Array | None, params: PairParams) -> tuple[Array, float,
-                                                                              float]:
+def pair_force_dense(pos: Array, vel: Array | None, params: PairParams,
+                     threads: int = 1) -> tuple[Array, float, float]:
     """The whole swarm's pair forces (N, 3) over every pair within Zr, with the smallest
     separation [m] (inf for one agent) and the pair potential (Eq. 3.52's pair part, as
     :func:`pair_energy_swarm`), in one pass: the continuous law's right-hand side.
 
     Compiled and vectorised (``agent/_dense.c``: four pairs at a time, its own exp), so it
     agrees with :func:`pair_force_swarm` to rounding, not bit for bit (the sampled mode and
-    the agents use that one)."""
+    the agents use that one). ``threads`` (>= 1): how many threads may share the pass (from
+    128 agents up, at most 8); the result is the same bits for any number."""
     pos = np.ascontiguousarray(pos, dtype=np.float64)
     out = np.empty((pos.shape[0], 3))
     v = None if vel is None else np.ascontiguousarray(vel, dtype=np.float64)
-    min_q, u = _dense.dense(pos, v if params.has_alignment else None, params.dense_tuple, out)
+    min_q, u = _dense.dense(pos, v if params.has_alignment else None, params.dense_tuple, out,
+                            threads)
     return out, math.sqrt(min_q), u
+
 
 
 def near_pairs(pos: Array, r: float) -> IndexArray:

@@ -10,16 +10,17 @@ Whole commands, start-up included, as a user runs them:
   right-hand side with all-pairs repulsion by broadcasting), whose integration alone is
   reported too.
 
-Figures per N: the wall times (ours the median of three), ``speedup`` (the baseline's whole
-command over ours), ``speedup_vs_integration`` (the baseline's integration alone over our
-whole command), the final-position error of each against a reference (ours at rtol 1e-10,
-atol 1e-12) [m]. Then a row with a sensing radius (Z_r = Z_CUT, where the repulsion is below
-1e-10 N), **start-up**: ``swarm sim`` of a two-agent swarm for 10 ms, against ``python -c
-"import numpy"`` (the floor any numpy command pays), medians of seven, on a cached install
-(one run of each kind first, bytecode written whatever PYTHONDONTWRITEBYTECODE says); 10,000
-agents with a sensing radius under sampled control at 10 Hz (Table 5.1's bounded cluster, in
-process); and the chapter 6-7 scenarios as whole ``swarm sim`` commands, in real-time
-factors (medians of three).
+Figures per N: the wall times (ours the median of three, on the threads
+:func:`engine.sim.cpu_threads` gives, and again on one), ``speedup`` (the baseline's whole
+command over ours; ``speedup_1thread`` over ours on one thread), ``speedup_vs_integration``
+(the baseline's integration alone over our whole command), the final-position error of each
+against a reference (ours at rtol 1e-10, atol 1e-12) [m]. Then a row with a sensing radius
+(Z_r = Z_CUT, where the repulsion is below 1e-10 N), **start-up**: ``swarm sim`` of two
+agents for 10 ms, against ``python -c "import numpy"`` (the floor any numpy command pays),
+medians of seven, on a cached install (one run of each kind first, bytecode written whatever
+PYTHONDONTWRITEBYTECODE says); 10,000 agents with a sensing radius under sampled control at
+10 Hz (Table 5.1's bounded cluster, in process); and the chapter 6-7 scenarios as whole
+``swarm sim`` commands, in real-time factors (medians of three).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ import numpy as np
 from agent.core.control import SecondOrder
 from agent.core.pairwise import PairParams
 from agent.core.steering import BoundedRing
-from engine.sim import SimConfig, simulate
+from engine.sim import SimConfig, cpu_threads, simulate
 from world.core.dynamics import PointMass, get_model
 
 CR, LR = 1.0, 0.5  # Fig. 4.14's repulsion
@@ -88,8 +89,12 @@ def _row(n: int, t_end: float, zr: float = math.inf) -> dict:
     runs = [_timed([*_swarm_cmd(), "sim", SCENARIO, "--json", *_sets(overrides)])
             for _ in range(3)]  # ours is the short one: a median against the machine's spells
     wall_ours = statistics.median(w for w, _ in runs)
+    one = statistics.median(
+        _timed([*_swarm_cmd(), "sim", SCENARIO, "--json",
+                *_sets([*overrides, "integration.threads=1"])])[0] for _ in range(3))
     ours = json.loads(runs[0][1])
     row = {"n": n, "t_end": t_end, "Zr": zr, "wall_s_ours": wall_ours,
+           "threads": cpu_threads(), "wall_s_ours_1thread": one,
            "steps_ours": ours["integration"]["steps"],
            "error_estimate_ours": ours["integration"]["error_estimate"]}
     ref = _reference(overrides)
@@ -100,7 +105,7 @@ def _row(n: int, t_end: float, zr: float = math.inf) -> dict:
     row.update({"wall_s_thesis": wall_base, "wall_s_thesis_integration": base["wall_s"],
                 "nfev_thesis": base["nfev"],
                 "error_thesis": float(np.abs(np.asarray(base["positions"]) - ref).max()),
-                "speedup": wall_base / wall_ours,
+                "speedup": wall_base / wall_ours, "speedup_1thread": wall_base / one,
                 "speedup_vs_integration": base["wall_s"] / wall_ours,
                 "realtime_factor": t_end / wall_ours})
     return row
@@ -175,13 +180,15 @@ def table(result: dict) -> str:
     st = result["startup"]
     lines = [f"start-up (swarm sim, 2 agents, 10 ms): {st['wall_s']:.3f} s; python -c 'import "
              f"numpy': {st['numpy_import_s']:.3f} s ({st['ratio_to_numpy_import']:.2f}x)", "",
-             "| N | t_end [s] | swarm sim [s] | thesis's method [s] (integration) | speed-up "
-             "(vs integration) | steps | final error ours / thesis [m] |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+             "| N | t_end [s] | swarm sim [s] (threads) | thesis's method [s] (integration) "
+             "| speed-up (vs integration) | one thread [s] (speed-up) | steps | final error "
+             "ours / thesis [m] |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for key, r in result["ring"].items():
-        lines.append(f"| {key} | {r['t_end']:g} | {r['wall_s_ours']:.2f} | "
+        lines.append(f"| {key} | {r['t_end']:g} | {r['wall_s_ours']:.2f} ({r['threads']}) | "
                      f"{r['wall_s_thesis']:.2f} ({r['wall_s_thesis_integration']:.2f}) | "
                      f"{r['speedup']:.1f}x ({r['speedup_vs_integration']:.1f}x) | "
+                     f"{r['wall_s_ours_1thread']:.2f} ({r['speedup_1thread']:.1f}x) | "
                      f"{r['steps_ours']:,} | {r['error_ours']:.1e} / {r['error_thesis']:.1e} |")
     lines += ["", "| run | wall [s] | real-time factor |", "|---|---:|---:|"]
     for n, r in result["sensing_radius"].items():
