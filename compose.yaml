@@ -9,14 +9,15 @@
 #   swarm image build                                    # the images (no registry needed)
 #   swarm credentials make credentials --agents 20 --compose compose.agents.yaml
 #   docker compose -f compose.yaml -f compose.agents.yaml up       # the demo, 20 agents
+#   # without a registry (eclipse/zenoh cannot be pulled): add -f compose.no-registry.yaml
 #   SCENARIO=fig4_32_pitchfork AGENTS=12 docker compose -f compose.yaml \
 #       -f compose.agents.yaml up router viewer world agent-0 ... agent-11
 #   docker compose run --rm gs                           # the console, attached
 #   http://localhost:9090                                # the rerun web viewer
 #
 # Each service is given its own secret only (compose secrets, from ${CREDENTIALS}, default
-# ./credentials): the router the users dictionary and the access-control list, the world
-# and the console theirs, agent K agent-K.
+# ./credentials): the router the users dictionary and its configuration (zenohd.json5, the
+# access-control list inside), the world and the console theirs, agent K agent-K.
 #
 # Past one host: on host A, `AGENTS=20 docker compose up router viewer world`; on host B,
 # with the credentials folder holding only its agents' files, `ROUTER=tcp/HOST_A:7447
@@ -32,10 +33,16 @@ x-swarm: &swarm
 
 services:
   router:
-    <<: *swarm
-    command: ["swarm", "router", "--listen", "tcp/0.0.0.0:7447",
-              "--users", "/run/secrets/users", "--acl", "/run/secrets/acl"]
-    secrets: [users, acl]
+    # the official router, zenohd, of the zenoh release the project pins (eclipse-zenoh
+    # 1.10), from the configuration swarm credentials make --compose wrote: where no
+    # registry is reachable, compose.no-registry.yaml runs `swarm router` from the same file
+    image: docker.io/eclipse/zenoh:1.10.2
+    restart: "no"
+    command: ["--config", "/run/secrets/zenohd.json5"]
+    secrets:
+      - users
+      - source: zenohd
+        target: zenohd.json5
     ports:
       - "7447:7447"
 
@@ -81,8 +88,8 @@ services:
 secrets:
   users:
     file: ${CREDENTIALS:-./credentials}/users
-  acl:
-    file: ${CREDENTIALS:-./credentials}/acl.json
+  zenohd:
+    file: ${CREDENTIALS:-./credentials}/zenohd.json5
   world:
     file: ${CREDENTIALS:-./credentials}/world
   gs:

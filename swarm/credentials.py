@@ -21,7 +21,12 @@ from swarm_protocol.access import (
 )
 from swarm_protocol.keys import Keys
 
-__all__ = ["compose_agents", "existing_credentials", "make_credentials", "write_credentials"]
+__all__ = ["ROUTER_CONFIG", "compose_agents", "compose_router", "existing_credentials",
+           "make_credentials", "write_credentials", "write_private"]
+
+#: the router's zenoh configuration file in a credentials folder (for compose) or a run's
+#: folder (swarm up): swarm_protocol.zenoh_bus.router_config, as zenohd --config reads it
+ROUTER_CONFIG = "zenohd.json5"
 
 
 def _write(path: Path, text: str) -> None:
@@ -29,6 +34,12 @@ def _write(path: Path, text: str) -> None:
     with os.fdopen(fd, "w", encoding="utf-8") as f:
         f.write(text)
     os.chmod(path, 0o600)
+
+
+def write_private(path: Path, doc: dict) -> Path:
+    """A JSON document (valid JSON5: a zenoh configuration file) to ``path``, 0600."""
+    _write(path, json.dumps(doc, indent=2) + "\n")
+    return path
 
 
 def write_credentials(folder: Path, agent_ids: range) -> dict[str, Path]:
@@ -87,6 +98,20 @@ def existing_credentials(folder: Path) -> tuple[dict[str, Path], range]:
     if ids != list(range(len(ids))):
         raise AccessError(f"--credentials {folder}: agent ids must be 0..K-1, got {ids[:5]}...")
     return out, range(len(ids))
+
+
+#: inside compose.yaml's router container: where it listens, where its users secret is
+COMPOSE_LISTEN, COMPOSE_USERS = "tcp/0.0.0.0:7447", "/run/secrets/users"
+
+
+def compose_router(keys: Keys, agent_ids: range) -> dict:
+    """compose.yaml's router configuration (``zenohd.json5``, mounted as a secret): zenohd's
+    or ``swarm router --config``'s, listening on every address of its container, the users
+    dictionary from its secret, the access-control list for ``keys``' swarm inline."""
+    from swarm_protocol.zenoh_bus import Auth, router_config
+
+    return router_config(COMPOSE_LISTEN, auth=Auth(users=COMPOSE_USERS,
+                                                  acl=acl(keys, agent_ids)))
 
 
 def compose_agents(agent_ids: range) -> dict:

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarm.credentials import existing_credentials, make_credentials
+from swarm.credentials import ROUTER_CONFIG, existing_credentials, make_credentials, write_private
 from swarm.sinks import Sinks
 from swarm.supervise import LAUNCHER_ENV
 from swarm_protocol.access import ACL_FILE, USERS_FILE, acl, agent_user, read_credential
@@ -198,7 +198,7 @@ class Processes:
 
 def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
     """Run the swarm to t_end and return the world's JSON (raises UpError)."""
-    from swarm_protocol.zenoh_bus import Auth, ZenohBus, open_router
+    from swarm_protocol.zenoh_bus import Auth, ZenohBus, open_router, router_config
 
     cfg.run_dir.mkdir(parents=True, exist_ok=True)
     procs = Processes(cfg.run_dir, cfg.env)
@@ -232,9 +232,15 @@ def up(cfg: Launch, on_start: Any = None) -> dict[str, Any]:
             # the router's port must be free: find out here, with one clear error
             probe = open_router(cfg.connect, auth=_tls(router_tls))
             probe.close()
-            router_argv = _cmd("router", "--listen", cfg.connect, *router_tls) + (
-                ["--users", str(creds[USERS_FILE]), "--acl", str(creds["acl"])] if creds
-                else [])
+            # the router runs from a configuration file, as zenohd would (compose.yaml)
+            router_auth = _tls(router_tls)
+            if creds:
+                router_auth = dataclasses.replace(
+                    router_auth or Auth(), users=str(creds[USERS_FILE]),
+                    acl=json.loads(Path(creds["acl"]).read_text()))
+            router_file = cfg.run_dir / ROUTER_CONFIG
+            write_private(router_file, router_config(cfg.connect, auth=router_auth))
+            router_argv = _cmd("router", "--config", str(router_file))
             procs.start("router", router_argv)
         own = Auth(read_credential(creds["launcher"]) if creds else None,
                    **_tls_fields(tls)) if creds or tls else None

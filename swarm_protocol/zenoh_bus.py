@@ -22,7 +22,8 @@ from swarm_protocol.bus import Inbox
 from swarm_protocol.keys import leaf
 from swarm_protocol.validate import RunFailure
 
-__all__ = ["MAX_MESSAGE", "Auth", "BusError", "ZenohBus", "auth_from_args", "open_router"]
+__all__ = ["MAX_MESSAGE", "Auth", "BusError", "ZenohBus", "auth_from_args", "open_router",
+           "open_router_file", "router_config"]
 
 
 class BusError(RunFailure):
@@ -38,31 +39,54 @@ class BusError(RunFailure):
 MAX_MESSAGE = 1 << 20
 
 
-def _config(mode: str, listen: list[str] | None = None,
-            connect: list[str] | None = None, auth: Auth | None = None,
-            max_message: int = MAX_MESSAGE) -> zenoh.Config:
-    c = zenoh.Config()
-    c.insert_json5("mode", json.dumps(mode))
-    c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("scouting/gossip/enabled", "false" if mode == "client" else "true")
+def _settings(mode: str, listen: list[str] | None = None,
+              connect: list[str] | None = None, auth: Auth | None = None,
+              max_message: int = MAX_MESSAGE) -> dict[str, Any]:
+    """A session's zenoh configuration: config path ("transport/shared_memory/enabled")
+    -> value."""
+    out: dict[str, Any] = {"mode": mode, "scouting/multicast/enabled": False,
+                           "scouting/gossip/enabled": mode != "client"}
     # no shared memory: zenoh's default puts every message over 3 KB (a formation's tables,
     # a telemetry frame) in a 16 MB pool that each receiving process maps and faults in;
     # 60 agents doing that at the first formation took the machine's two cores for a second
     # (kernel time), and the processes may be on different hosts anyway
-    c.insert_json5("transport/shared_memory/enabled", "false")
+    out["transport/shared_memory/enabled"] = False
     if mode == "router":
-        c.insert_json5("transport/link/rx/max_message_size", json.dumps(int(max_message)))
+        out["transport/link/rx/max_message_size"] = int(max_message)
     if listen is not None:
-        c.insert_json5("listen/endpoints", json.dumps(listen))
+        out["listen/endpoints"] = list(listen)
     if connect is not None:
-        c.insert_json5("connect/endpoints", json.dumps(connect))
+        out["connect/endpoints"] = list(connect)
     if mode == "client":  # a router that restarts is found again within 0.1-1 s
-        c.insert_json5("connect/retry", json.dumps(
-            {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}))
+        out["connect/retry"] = {"period_init_ms": 100, "period_max_ms": 1000,
+                                "period_increase_factor": 2}
     if auth is not None:
-        for key, value in auth.config(mode).items():
-            c.insert_json5(key, json.dumps(value))
+        out.update(auth.config(mode))
+    return out
+
+
+def _config(mode: str, **settings: Any) -> zenoh.Config:
+    c = zenoh.Config()
+    for key, value in _settings(mode, **settings).items():
+        c.insert_json5(key, json.dumps(value))
     return c
+
+
+def router_config(endpoint: str, peers: list[str] | None = None, auth: Auth | None = None,
+                  max_message: int = MAX_MESSAGE) -> dict[str, Any]:
+    """The router's whole zenoh configuration as a document (nested tables), the one
+    :func:`open_router` opens: written as JSON (valid JSON5), it is also a configuration
+    file for zenohd, the official router (``zenohd --config FILE``), or for ``swarm router
+    --config FILE``."""
+    doc: dict[str, Any] = {}
+    for path, value in _settings("router", listen=[endpoint], connect=peers or None,
+                                 auth=auth, max_message=max_message).items():
+        *tables, leaf_key = path.split("/")
+        node = doc
+        for t in tables:
+            node = node.setdefault(t, {})
+        node[leaf_key] = value
+    return doc
 
 
 @dataclass(frozen=True)
@@ -104,6 +128,17 @@ class Auth:
         return out
 
 
+def _one_line(text: str) -> str:
+    """A parser's report in one line: a JSON5 error's ``--> LINE:COL`` and its ``= what``
+    lines become "what (line LINE:COL)"; at most 200 characters."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    where = next((ln[3:].strip() for ln in lines if ln.startswith("-->")), None)
+    what = next((ln[1:].strip() for ln in reversed(lines) if ln.startswith("=")), None)
+    if where and what:
+        return f"{what} (line {where})"[:200]
+    return " ".join(text.split())[:200]
+
+
 def _reason(exc: Exception) -> str:
     text = str(exc).split(" at /")[0].strip()
     return text.rstrip(".!") or type(exc).__name__
@@ -115,11 +150,34 @@ def open_router(endpoint: str, peers: list[str] | None = None, auth: Auth | None
     at ``peers``; with ``auth``, refusing clients without credentials and applying the
     access-control list; dropping messages over ``max_message`` bytes); BusError if it
     cannot."""
+    return _open(zenoh.Config.from_json5(json.dumps(
+        router_config(endpoint, peers, auth, max_message))), f"router on {endpoint}")
+
+
+def open_router_file(path: str | Path) -> tuple[zenoh.Session, list[str]]:
+    """A router from a zenoh configuration file, as zenohd reads one (JSON5 or YAML, by
+    its name's ending; mode router where it names none), and the endpoints it listens on;
+    BusError naming the file if it cannot."""
     try:
-        return zenoh.open(_config("router", listen=[endpoint], connect=peers or None,
-                                  auth=auth, max_message=max_message))
+        config = zenoh.Config.from_file(str(path))
+        mode = json.loads(config.get_json("mode") or "null")
+        listen = json.loads(config.get_json("listen/endpoints") or "[]")
+    except (zenoh.ZError, ValueError) as exc:
+        raise BusError(f"--config {str(path)[:200]}: {_one_line(_reason(exc))}") from None
+    if mode is None:
+        config.insert_json5("mode", '"router"')
+    elif mode != "router":
+        raise BusError(f"--config {str(path)[:200]}: mode is {mode!r}, not \"router\"")
+    if isinstance(listen, dict):  # per mode: {"router": [...], ...}
+        listen = listen.get("router", [])
+    return _open(config, f"router from {str(path)[:200]}"), list(listen)
+
+
+def _open(config: zenoh.Config, what: str) -> zenoh.Session:
+    try:
+        return zenoh.open(config)
     except zenoh.ZError as exc:
-        raise BusError(f"router on {endpoint}: {_reason(exc)}") from None
+        raise BusError(f"{what}: {_reason(exc)}") from None
 
 
 def _user(args: Any) -> str:

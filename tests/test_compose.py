@@ -22,8 +22,8 @@ from swarm.cli import build_parser
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _compose() -> dict:
-    return YAML(typ="safe").load((ROOT / "compose.yaml").read_text())
+def _compose(name: str = "compose.yaml") -> dict:
+    return YAML(typ="safe").load((ROOT / name).read_text())
 
 
 def _expand(word: str) -> str:
@@ -37,6 +37,7 @@ def test_compose_yaml_meets_the_compose_specification():
                         .joinpath("compose-spec.json").read_text())
     doc = _compose()
     jsonschema.validate(doc, schema)
+    jsonschema.validate(_compose("compose.no-registry.yaml"), schema)
     bad = dict(doc, services={**doc["services"], "world": {**doc["services"]["world"],
                                                               "comand": ["x"]}})
     with pytest.raises(jsonschema.ValidationError, match="comand"):
@@ -52,9 +53,51 @@ def _agents_file(tmp_path, n: int) -> dict:
     return YAML(typ="safe").load(out.read_text())
 
 
+def test_the_router_is_zenohd_or_swarm_router_from_one_configuration(tmp_path):
+    """compose.yaml's router is the official image of the zenoh release the project pins,
+    given the configuration swarm credentials make --compose wrote (its secret, mounted
+    where the command names it); compose.no-registry.yaml keeps that command and makes the
+    entrypoint `swarm router`, which parses it. The file is a zenoh configuration (read by
+    zenoh's own parser) listening on the port the services connect to, the users
+    dictionary at the users secret, the access list default-deny."""
+    import zenoh
+
+    base = _compose()["services"]["router"]
+    override = _compose("compose.no-registry.yaml")["services"]
+    assert set(override) == {"router"} and set(override["router"]) == {"image", "entrypoint"}
+    image, tag = base["image"].rsplit(":", 1)
+    assert image == "docker.io/eclipse/zenoh"
+    pin = re.search(r'"eclipse-zenoh>=([\d.]+),<([\d.]+)"',
+                    (ROOT / "pyproject.toml").read_text())
+    version = tuple(int(x) for x in tag.split("."))
+    assert (tuple(int(x) for x in pin.group(1).split(".")) <= version
+            < tuple(int(x) for x in pin.group(2).split("."))), (tag, pin.groups())
+    assert "entrypoint" not in base  # the image's: /zenohd with the command's arguments
+    local = {**base, **override["router"]}
+    assert local["image"] == "bifurcating-swarm:latest"
+    args = build_parser().parse_args([*local["entrypoint"][1:], *base["command"]])
+    assert local["entrypoint"][0] == "swarm" and args.verb == "router"
+    assert base["command"] == ["--config", args.config]
+    mounted = {s if isinstance(s, str) else s["target"]: s for s in base["secrets"]}
+    assert set(mounted) == {"users", Path(args.config).name}
+    assert args.config == f"/run/secrets/{Path(args.config).name}"
+
+    _agents_file(tmp_path, 2)
+    config = zenoh.Config.from_file(str(tmp_path / "credentials" / "zenohd.json5"))
+    assert json.loads(config.get_json("mode")) == "router"
+    port = json.loads(config.get_json("listen/endpoints"))[0].rsplit(":", 1)[1]
+    assert base["ports"] == [f"{port}:{port}"]
+    world = _compose()["services"]["world"]["command"]
+    assert _expand(world[world.index("--connect") + 1]) == f"tcp/router:{port}"
+    assert json.loads(config.get_json("transport/auth/usrpwd/dictionary_file")) \
+        == "/run/secrets/users"
+    assert json.loads(config.get_json("access_control/default_permission")) == "deny"
+    assert json.loads(config.get_json("scouting/multicast/enabled")) is False
+
+
 def test_every_swarm_command_in_compose_is_the_native_cli(tmp_path):
     """Every `swarm` command parses; each service is given its own secret only, and uses
-    it (the router the users dictionary and the access list, the world and the console
+    it (the router the users dictionary and its configuration, the world and the console
     their files, agent K agent-K, from the file swarm credentials make writes); the world
     runs swarm up's default, the demo, with as many agents as that file has services."""
     doc = _compose()
@@ -69,22 +112,21 @@ def test_every_swarm_command_in_compose_is_the_native_cli(tmp_path):
     secrets = {**doc["secrets"], **agents["secrets"]}
     parser = build_parser()
     swarm = {n: s for n, s in every.items() if s.get("command", [""])[0] == "swarm"}
-    assert set(swarm) == {"router", "world", "gs", *agents["services"]}
-    own = {"router": ["users", "acl"], "world": ["world"], "gs": ["gs"],
+    assert set(swarm) == {"world", "gs", *agents["services"]}  # the router: the test above
+    own = {"router": ["users", "zenohd"], "world": ["world"], "gs": ["gs"],
            **{a: [a] for a in agents["services"]}}
-    for name, s in swarm.items():
-        argv = [_expand(w) for w in s["command"][1:]]
-        args = parser.parse_args(argv)  # SystemExit on a flag the CLI does not have
-        assert s["secrets"] == own[name], name
+    for name, s in {**swarm, "router": services["router"]}.items():
+        names = [x if isinstance(x, str) else x["source"] for x in s["secrets"]]
+        assert names == own[name], name
         assert not any("credentials" in v for v in s.get("volumes", [])), name
         for secret in own[name]:
             assert secrets[secret]["file"] == "${CREDENTIALS:-./credentials}/" + (
-                "acl.json" if secret == "acl" else secret)
-        if name == "router":
-            assert (args.users, args.acl) == ("/run/secrets/users", "/run/secrets/acl")
-        else:
-            assert args.connect == "tcp/router:7447", argv
-            assert args.auth == f"/run/secrets/{name}", name
+                "zenohd.json5" if secret == "zenohd" else secret)
+    for name, s in swarm.items():
+        argv = [_expand(w) for w in s["command"][1:]]
+        args = parser.parse_args(argv)  # SystemExit on a flag the CLI does not have
+        assert args.connect == "tcp/router:7447", argv
+        assert args.auth == f"/run/secrets/{name}", name
     for k in range(20):
         assert parser.parse_args(every[f"agent-{k}"]["command"][1:]).id == k
     world = parser.parse_args([_expand(w) for w in services["world"]["command"][1:]])

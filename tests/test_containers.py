@@ -1,9 +1,11 @@
-"""The swarm in containers, for real: Podman builds the images without a registry
-(``swarm image build``: a debootstrapped Debian base, then the Dockerfile on it), the image
-runs ``swarm sim`` as the host does, and podman-compose runs compose.yaml's router and world
-and three agents' containers (a short lockstep Fig. 4.14 ring), whose result equals the
-batch run's to 1e-9; one agent's container killed, the world removes that agent; then
-everything is torn down, leaving no container, network or volume.
+"""The swarm in containers, for real: Podman builds the images without a registry (``swarm
+image build``: a debootstrapped Debian base, then the Dockerfile on it), the image runs
+``swarm sim`` as the host does, and podman-compose runs compose.yaml's router (with
+compose.no-registry.yaml: ``swarm router`` from zenohd's configuration file, as the official
+image cannot be pulled here) and world and three agents' containers (a short lockstep Fig.
+4.14 ring), whose result equals the batch run's to 1e-9; one agent's container killed, the
+world removes that agent; then everything is torn down, leaving no container, network or
+volume.
 
 Marked ``containers``: it needs root, podman, podman-compose and debootstrap (``.ci/run``
 installs them from Debian's packages on a fresh machine; elsewhere the test is skipped and
@@ -104,8 +106,10 @@ def _wait_exited(name: str, timeout: float) -> None:
 def _compose_files(tmp_path: Path, world_args: list[str], tag: str) -> list[str]:
     """compose.yaml as it is but for the world's command (the scenario of the test, its
     result to a folder of the host's; no viewer) and the build (swarm image build made the
-    image), with the agents' file swarm credentials make wrote: podman-compose 1.0.3 cannot
-    merge an override's command into a service's, so the world's is a whole copy."""
+    image), then compose.no-registry.yaml as a user without a registry gives it (the router
+    `swarm router` from the same configuration file as zenohd), then the agents' file
+    swarm credentials make wrote: podman-compose 1.0.3 cannot merge an override's command
+    into a service's (it appends lists), so the world's is a whole copy."""
     doc = YAML(typ="safe").load((ROOT / "compose.yaml").read_text())
     svc = doc["services"]["world"]
     svc["command"] = ["swarm", "world", "fig4_14_ring", *world_args, "--connect",
@@ -118,7 +122,8 @@ def _compose_files(tmp_path: Path, world_args: list[str], tag: str) -> list[str]
     (tmp_path / tag).mkdir()
     base = tmp_path / f"compose.{tag}.yaml"
     base.write_text(json.dumps(doc))
-    return ["-f", str(base), "-f", str(tmp_path / "compose.agents.yaml")]
+    return ["-f", str(base), "-f", str(ROOT / "compose.no-registry.yaml"),
+            "-f", str(tmp_path / "compose.agents.yaml")]
 
 
 @pytest.mark.timeout(900)

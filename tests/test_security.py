@@ -71,6 +71,71 @@ def test_credentials_are_private_and_a_session_without_them_is_refused(tmp_path)
     assert "as gs" in seen["wrong"] and "Unable to connect" in seen["wrong"]
 
 
+def _swarm(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "swarm", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, cwd=ROGUE.parents[1])
+
+
+def _router_from(config: Path, log: Path) -> subprocess.Popen:
+    """`swarm router --config FILE`, once it listens."""
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "swarm", "router", "--config", str(config)],
+                            stderr=log.open("w"), cwd=ROGUE.parents[1])
+    deadline = time.monotonic() + 60
+    while "listening on" not in log.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+        time.sleep(0.1)
+    return proc
+
+
+def test_the_router_runs_from_the_file_zenohd_would(tmp_path):
+    """`swarm router --write-config FILE` writes the configuration its flags give (0600: a
+    zenoh configuration file, zenohd's format) and `swarm router --config FILE` runs it,
+    as zenohd --config does in compose.yaml (swarm up runs its router so too, so every run
+    of this file goes through one). From the file made with the credentials, a session
+    without them is refused and the world's is taken; the positive control: from a file
+    made without them, the same session connects. Mistakes are one line."""
+    folder = tmp_path / "c"
+    assert _swarm("credentials", "make", folder, "--agents", "1").returncode == 0
+    results = {}
+    for name, flags in (("guarded", ["--credentials", folder]), ("open", [])):
+        endpoint = free_endpoint()
+        config = tmp_path / f"{name}.json5"
+        made = _swarm("router", "--listen", endpoint, *flags, "--write-config", config)
+        assert made.returncode == 0, made.stderr
+        assert stat.S_IMODE(config.stat().st_mode) == 0o600
+        proc = _router_from(config, tmp_path / f"{name}.log")
+        try:
+            assert f"listening on {endpoint} ({config})" in (tmp_path / f"{name}.log").read_text()
+            try:
+                ZenohBus(endpoint, retry=1.0).close()
+                results[name] = "connected"
+            except BusError as exc:
+                results[name] = str(exc)
+            if name == "guarded":
+                ZenohBus(endpoint, retry=5.0, auth=Auth(read_credential(folder / "world"))
+                         ).close()
+        finally:
+            proc.terminate()
+            proc.wait(30)
+    assert "Unable to connect" in results["guarded"] and results["open"] == "connected"
+
+    client = tmp_path / "client.json5"
+    client.write_text(json.dumps({"mode": "client"}))
+    (tmp_path / "bad.json5").write_text("{mode: ")
+    for args, words in (
+            (["--config", tmp_path / "open.json5", "--listen", "tcp/127.0.0.1:1"],
+             "--config: the file is the whole configuration: drop --listen"),
+            (["--config", tmp_path / "none.json5"], f"--config {tmp_path / 'none.json5'}: "),
+            (["--config", tmp_path / "bad.json5"], f"--config {tmp_path / 'bad.json5'}: "),
+            (["--config", client], "mode is 'client', not \"router\""),
+            (["--write-config", tmp_path / "no" / "such.json5"], "--write-config")):
+        r = _swarm("router", *args)
+        assert r.returncode == 2 and words in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
 PEEK = """
 import argparse, sys
 from swarm_protocol.zenoh_bus import auth_from_args

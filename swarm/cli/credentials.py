@@ -24,7 +24,8 @@ def add_parser(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace credentials already in DIR")
     p.add_argument("--compose", metavar="FILE", default=None,
                    help="also write FILE: compose.yaml's agents, a service each with its "
-                   "own credential as a secret (docker compose -f compose.yaml -f FILE up)")
+                   "own credential as a secret (docker compose -f compose.yaml -f FILE up), "
+                   "and DIR/zenohd.json5, the router's configuration there")
     p.set_defaults(func=main)
 
 
@@ -43,13 +44,20 @@ def main(args: argparse.Namespace) -> int:
     if args.compose:
         import json
 
-        from swarm.credentials import compose_agents
+        from swarm.credentials import (
+            ROUTER_CONFIG,
+            compose_agents,
+            compose_router,
+            write_private,
+        )
 
+        write_private(folder / ROUTER_CONFIG, compose_router(Keys(args.swarm),
+                                                             range(args.agents)))
         Path(args.compose).write_text(
             "# made by swarm credentials make: one service per agent, each with its own "
             "secret\n" + json.dumps(compose_agents(range(args.agents)), indent=2) + "\n",
             encoding="utf-8")
     print(f"swarm credentials: {len(made) - 2} users for swarm {args.swarm!r} in {folder}: "
-          f"router --credentials (users, acl.json), world, gs, launcher, "
-          f"agent-0..agent-{args.agents - 1}", file=sys.stderr)
+          f"router --credentials (users, acl.json{', zenohd.json5' if args.compose else ''}), "
+          f"world, gs, launcher, agent-0..agent-{args.agents - 1}", file=sys.stderr)
     return 0

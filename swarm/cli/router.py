@@ -19,8 +19,12 @@ def add_parser(sub) -> None:
     from swarm_protocol.keys import DEFAULT_ENDPOINT
 
     p = sub.add_parser("router", help="the zenoh router every process connects to",
-                       description="A zenoh session in router mode (no separate binary).")
-    p.add_argument("--listen", default=DEFAULT_ENDPOINT, help="endpoint to listen on")
+                       description="A zenoh session in router mode (no separate binary). "
+                       "Its configuration comes from the flags below, or whole from a "
+                       "zenoh configuration file (--config, as zenohd takes one); "
+                       "--write-config writes the flags' configuration as such a file.")
+    p.add_argument("--listen", default=None,
+                   help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="another router to mesh with (repeatable)")
     p.add_argument("--users", metavar="FILE", default=None,
@@ -37,7 +41,18 @@ def add_parser(sub) -> None:
     p.add_argument("--max-message", type=common.byte_count, default=None, metavar="BYTES",
                    help="drop any message larger than this (e.g. 1MiB, 4MB, 65536; "
                    "default 1MiB)")
+    p.add_argument("--config", metavar="FILE.json5", default=None,
+                   help="run from this zenoh configuration file (zenohd's format; "
+                   "compose.yaml's, made by swarm credentials make --compose) instead of "
+                   "the flags above")
+    p.add_argument("--write-config", metavar="FILE.json5", default=None,
+                   help="write the configuration the flags give to FILE (for zenohd "
+                   "--config FILE or swarm router --config FILE) and exit")
     p.set_defaults(func=main)
+
+#: the flags a --config file replaces
+_CONFIG_FLAGS = ("listen", "connect", "users", "acl", "credentials", "tls_ca", "tls_cert",
+                 "tls_key", "mtls", "max_message")
 
 
 @dataclass(frozen=True)
@@ -48,12 +63,22 @@ class RouterConfig:
     connect: tuple[str, ...] = ()
     auth: Any = None  # swarm_protocol.zenoh_bus.Auth: users, ACL, TLS (None: open)
     max_message: int | None = None  # [bytes] larger messages are dropped (None: 1 MiB)
+    config_file: str | None = None  # the whole configuration from this file instead
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> RouterConfig:
-        """``swarm router``'s flags; a --credentials folder gives --users and --acl."""
+        """``swarm router``'s flags; a --credentials folder gives --users and --acl; or a
+        --config file, with none of them."""
+        from swarm_protocol.keys import DEFAULT_ENDPOINT
         from swarm_protocol.zenoh_bus import Auth
 
+        if args.config is not None:
+            given = [f"--{f.replace('_', '-')}" for f in _CONFIG_FLAGS if getattr(args, f)]
+            if given or args.write_config:
+                raise ParameterError("--config", "the file is the whole configuration: "
+                                     f"drop {', '.join(given or ['--write-config'])}")
+            return cls(listen="", config_file=args.config)
+        args.listen = args.listen or DEFAULT_ENDPOINT
         users, acl_file = args.users, args.acl
         if args.credentials:
             from swarm_protocol.access import ACL_FILE, USERS_FILE, own_credential
@@ -74,13 +99,32 @@ class RouterConfig:
         return cls(args.listen, tuple(args.connect), auth, args.max_message)
 
 
+def write_config(cfg: RouterConfig, path: str | Path) -> Path:
+    """The configuration ``cfg`` gives the router, as a zenoh configuration file (JSON,
+    which is JSON5; 0600: it holds the access-control list)."""
+    from swarm.credentials import write_private
+    from swarm_protocol.zenoh_bus import MAX_MESSAGE, router_config
+
+    doc = router_config(cfg.listen, list(cfg.connect), cfg.auth,
+                        cfg.max_message or MAX_MESSAGE)
+    try:
+        return write_private(Path(path), doc)
+    except OSError as exc:
+        raise ParameterError("--write-config", f"{path}: {exc.strerror or exc}") from None
+
+
 def run(cfg: RouterConfig, stop: threading.Event) -> int:
     """The router, until ``stop`` is set (it is the bus: no bus is given)."""
-    from swarm_protocol.zenoh_bus import MAX_MESSAGE, open_router
+    from swarm_protocol.zenoh_bus import MAX_MESSAGE, open_router, open_router_file
 
-    session = open_router(cfg.listen, list(cfg.connect), cfg.auth,
-                          cfg.max_message or MAX_MESSAGE)
-    print(f"swarm router: listening on {cfg.listen}", file=sys.stderr, flush=True)
+    if cfg.config_file is not None:
+        session, listen = open_router_file(cfg.config_file)
+        where = f"{', '.join(listen) or 'no endpoint'} ({cfg.config_file})"
+    else:
+        session = open_router(cfg.listen, list(cfg.connect), cfg.auth,
+                              cfg.max_message or MAX_MESSAGE)
+        where = cfg.listen
+    print(f"swarm router: listening on {where}", file=sys.stderr, flush=True)
     try:
         stop.wait()
     finally:
@@ -90,6 +134,9 @@ def run(cfg: RouterConfig, stop: threading.Event) -> int:
 
 def main(args: argparse.Namespace) -> int:
     cfg = RouterConfig.from_args(args)
+    if args.write_config:
+        print(f"swarm router: wrote {write_config(cfg, args.write_config)}", file=sys.stderr)
+        return 0
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
