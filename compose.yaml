@@ -38,6 +38,7 @@ services:
     # registry is reachable, compose.no-registry.yaml runs `swarm router` from the same file
     image: docker.io/eclipse/zenoh:1.10.2
     restart: "no"
+    init: true  # as zenoh's docs run it (docker run --init): signals reach the router
     command: ["--config", "/run/secrets/zenohd.json5"]
     secrets:
       - users
