@@ -20,13 +20,13 @@ from swarm_protocol.mavlink import (
     AUTOPILOT,
     GCS_COMP,
     GCS_SYSID,
-    MODES,
     POSITION_XY,
     VELOCITY,
     VELOCITY_YAW,
     Endpoint,
     Retry,
     agent_of,
+    heartbeat_mode,
     mav2,
     sysid,
 )
@@ -46,7 +46,7 @@ class UavLink:
         self.tx = Endpoint(GCS_SYSID, GCS_COMP, mavlink_key)
         self.rx = Endpoint(GCS_SYSID, GCS_COMP, mavlink_key)
         self.retry, self.resend, self.deadline = retry, resend, deadline  # [s wall]
-        #: agent id -> (wall time, HEARTBEAT custom mode name) of each UAV heard
+        #: agent id -> (wall time, its mode: heartbeat_mode of its HEARTBEAT) of each UAV
         self.mode: dict[int, tuple[float, str]] = {}
         self.acks: list[tuple[float, int, Any]] = []  # (wall, agent, COMMAND_ACK)
 
@@ -61,7 +61,7 @@ class UavLink:
             if a is None:
                 continue
             if m.get_type() == "HEARTBEAT":
-                self.mode[a] = (now, MODES.get(m.custom_mode, str(m.custom_mode)))
+                self.mode[a] = (now, heartbeat_mode(m))
             elif m.get_type() == "COMMAND_ACK" and m.target_system == GCS_SYSID:
                 self.acks.append((now, a, m))
         self.cond.notify_all()

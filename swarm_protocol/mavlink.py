@@ -14,9 +14,17 @@ The contract every side keeps (agent, world, ground station, and any MAVLink pro
   COMMAND_LONG) and ``mavlink/<sysid>/up`` frames from it (telemetry, COMMAND_ACK); the
   agent's guidance rides inside its :class:`~swarm_protocol.messages.Command` (the lockstep
   envelope) as one SET_POSITION_TARGET_LOCAL_NED frame.
-* Custom modes (HEARTBEAT.custom_mode): 0 FORMATION (the companion computer's guidance),
-  1 GUIDED (a ground-station setpoint overrides it), 2 HOLD (present speed and heading),
-  3 FAILSAFE (the companion computer asked for it: trim speed, heading held).
+* Each UAV presents itself as ArduPlane does (HEARTBEAT: MAV_TYPE_FIXED_WING,
+  MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode ArduPlane's mode number), so pymavlink's mode
+  mapping, MAVProxy and QGroundControl name its modes (:data:`MODES`): the formation
+  flight is AUTO (the companion computer's guidance), the ground station's override GUIDED
+  (a setpoint), hold CRUISE (ArduPlane's hold of heading and speed: the present ones), and
+  the failsafe CRUISE too (the companion computer asked for it: trim speed, heading held),
+  told apart by HEARTBEAT.system_status CRITICAL (:func:`heartbeat_mode`). ArduPlane
+  rather than PX4: ArduPilot's
+  custom mode is the mode number itself (PX4 packs a main and a sub mode), its GUIDED takes
+  a ground station's position and velocity targets as this override does, and MAVProxy,
+  ArduPilot's own ground station, is the reference client.
 * MAVLink 2 signing (optional): an :class:`Endpoint` given a 32-byte key signs every frame
   it packs and, with ``signed_only``, rejects unsigned or wrongly signed frames.
 
@@ -44,7 +52,10 @@ __all__ = [
     "GCS_COMP",
     "GCS_SYSID",
     "MODES",
+    "MODE_NAME",
+    "MODE_NUMBER",
     "POSITION_XY",
+    "SETTABLE",
     "SWARM_SYSID",
     "VELOCITY",
     "VELOCITY_YAW",
@@ -52,6 +63,7 @@ __all__ = [
     "MavlinkError",
     "Retry",
     "agent_of",
+    "heartbeat_mode",
     "key_from_text",
     "mav2",
     "setpoint_guidance",
@@ -84,8 +96,21 @@ _ACC = (_T.POSITION_TARGET_TYPEMASK_AX_IGNORE | _T.POSITION_TARGET_TYPEMASK_AY_I
         | _T.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
 _YAW = _T.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 
-MODES = {0: "formation", 1: "guided", 2: "hold", 3: "failsafe"}
-MODE_NUMBER = {v: k for k, v in MODES.items()}
+#: ArduPlane's mode numbers (HEARTBEAT.custom_mode, DO_SET_MODE's param2, SET_MODE) ->
+#: the autopilot's modes; the names ArduPlane gives them in :data:`MODE_NAME`
+MODES = {10: "formation", 15: "guided", 7: "hold"}
+MODE_NUMBER = {**{v: k for k, v in MODES.items()}, "failsafe": 7}
+MODE_NAME = {"formation": "AUTO", "guided": "GUIDED", "hold": "CRUISE", "failsafe": "CRUISE"}
+#: the modes a ground station may choose (failsafe is the companion computer's)
+SETTABLE = ("formation", "guided", "hold")
+
+
+def heartbeat_mode(msg: Any) -> str:
+    """A UAV's HEARTBEAT -> its mode (:data:`MODES`; "failsafe" for CRUISE with system
+    status CRITICAL; the number itself for any other)."""
+    if msg.custom_mode == MODE_NUMBER["failsafe"] and msg.system_status == _T.MAV_STATE_CRITICAL:
+        return "failsafe"
+    return MODES.get(msg.custom_mode, str(msg.custom_mode))
 
 #: sensors a small fixed wing has (SYS_STATUS)
 _SENSORS = (_T.MAV_SYS_STATUS_SENSOR_3D_GYRO | _T.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -174,15 +199,20 @@ class Endpoint:
             0.0, 0.0, 0.0, _f(sp[3]), 0.0))
 
     def heartbeat(self, mode: str, vehicle: bool = True) -> bytes:
-        """HEARTBEAT: a fixed wing in custom mode ``mode`` (MODES), or the ground station."""
+        """HEARTBEAT: ArduPlane, armed, in mode ``mode`` (its number, :data:`MODE_NUMBER`;
+        the base mode's flags as ArduPlane sets them: guided for AUTO and GUIDED,
+        stabilised only for CRUISE), or the ground station."""
         if not vehicle:
             return self.pack(self.mav.heartbeat_encode(
                 _T.MAV_TYPE_GCS, _T.MAV_AUTOPILOT_INVALID, 0, 0, _T.MAV_STATE_ACTIVE))
         base = (_T.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | _T.MAV_MODE_FLAG_SAFETY_ARMED
-                | _T.MAV_MODE_FLAG_GUIDED_ENABLED | _T.MAV_MODE_FLAG_STABILIZE_ENABLED)
+                | _T.MAV_MODE_FLAG_STABILIZE_ENABLED)
+        if MODE_NAME[mode] != "CRUISE":
+            base |= _T.MAV_MODE_FLAG_GUIDED_ENABLED
         state = _T.MAV_STATE_CRITICAL if mode == "failsafe" else _T.MAV_STATE_ACTIVE
         return self.pack(self.mav.heartbeat_encode(
-            _T.MAV_TYPE_FIXED_WING, _T.MAV_AUTOPILOT_GENERIC, base, MODE_NUMBER[mode], state))
+            _T.MAV_TYPE_FIXED_WING, _T.MAV_AUTOPILOT_ARDUPILOTMEGA, base, MODE_NUMBER[mode],
+            state))
 
     def attitude(self, t: float, euler: Sequence[float], rates: Sequence[float]) -> bytes:
         """ATTITUDE: roll, pitch, yaw [rad] and their body rates p, q, r [rad/s]."""

@@ -67,7 +67,8 @@ def main(port: int, out_path: str) -> int:
                   and m.get_srcSystem() == target and m.time_boot_ms > t0 + 30_000 else None)
     seen["followed"] = [follow.vx, follow.vy] if follow else None
     guided = recv(lambda m: m if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == target
-                  and m.custom_mode == 1 else None)
+                  and m.autopilot == mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+                  and mavutil.mode_string_v10(m) == "GUIDED" else None)
     seen["guided_heartbeat"] = guided is not None
 
     # 2. back to formation guidance, under the command protocol
@@ -95,7 +96,8 @@ def main(port: int, out_path: str) -> int:
     seen["guidance_ack"] = command(target, 1, mav2.MAV_CMD_NAV_GUIDED_ENABLE,
                                    [1, 0, 0, 0, 0, 0, 0])
     back = recv(lambda m: m if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == target
-                and m.custom_mode == 0 else None)
+                and m.autopilot == mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+                and mavutil.mode_string_v10(m) == "AUTO" else None)
     seen["formation_heartbeat"] = back is not None
     seen["unsupported_ack"] = command(target, 1, mav2.MAV_CMD_DO_SET_SERVO,
                                       [1, 1500, 0, 0, 0, 0, 0])

@@ -26,12 +26,15 @@ from swarm_protocol.keys import Keys
 from swarm_protocol.mavlink import (
     AUTOPILOT,
     COMPANION,
+    MODE_NAME,
+    MODES,
     POSITION_XY,
     SWARM_SYSID,
     VELOCITY,
     VELOCITY_YAW,
     Endpoint,
     MavlinkError,
+    heartbeat_mode,
     key_from_text,
     setpoint_guidance,
     sysid,
@@ -192,12 +195,57 @@ def test_autopilot_command_protocol_every_copy_acked_effect_once():
     assert all(a.target_system == 255 and a.command == 92 for a in acks)
     assert sum("-> FORMATION" in line for line in log) == 1  # once, though acked twice
     assert ap.vehicles[2].mode == "formation"
-    acks = _acks(ap, 2, [gcs.command_long(sysid(2), 1, 176, [0, 1]),
-                         gcs.command_long(sysid(2), 1, 176, [1, 2]),
+    acks = _acks(ap, 2, [gcs.command_long(sysid(2), 1, 176, [0, 15]),
+                         gcs.command_long(sysid(2), 1, 176, [1, 7]),
                          gcs.command_long(sysid(2), 1, 183, [1, 1500])])
     assert [a.result for a in acks] == [mav2.MAV_RESULT_DENIED, mav2.MAV_RESULT_ACCEPTED,
                                         mav2.MAV_RESULT_UNSUPPORTED]
     assert ap.vehicles[2].mode == "hold" and not bad
+
+
+def test_each_uav_is_arduplane_and_pymavlinks_mode_mapping_names_every_mode():
+    """HEARTBEAT: a fixed wing with ArduPilot's autopilot id, armed, custom mode
+    ArduPlane's number: pymavlink's own mapping (what MAVProxy shows) names the formation
+    flight AUTO, the override GUIDED, hold and failsafe CRUISE (the failsafe's system
+    status CRITICAL, which tells the two apart)."""
+    from pymavlink import mavutil
+
+    plane = mavutil.mode_mapping_bynumber(mav2.MAV_TYPE_FIXED_WING)
+    gcs = Endpoint(255, 190)
+    for mode, name in MODE_NAME.items():
+        (hb,), _ = gcs.parse(Endpoint(sysid(0), AUTOPILOT).heartbeat(mode))
+        assert (hb.type, hb.autopilot) == (mav2.MAV_TYPE_FIXED_WING,
+                                           mav2.MAV_AUTOPILOT_ARDUPILOTMEGA)
+        assert hb.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED
+        assert hb.base_mode & mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        assert mavutil.mode_string_v10(hb) == name == plane[hb.custom_mode]
+        assert heartbeat_mode(hb) == mode
+        assert (hb.system_status == mav2.MAV_STATE_CRITICAL) == (mode == "failsafe")
+    assert set(MODES.values()) == {"formation", "guided", "hold"}
+
+
+def test_set_mode_by_name_as_pymavlink_sends_it():
+    """SET_MODE (pymavlink's set_mode for ArduPilot: the custom-mode flag and ArduPlane's
+    number, as MAVProxy's `mode CRUISE` sends) is answered with a COMMAND_ACK for
+    DO_SET_MODE: CRUISE, GUIDED and AUTO accepted; LOITER and MANUAL, which this autopilot
+    does not fly, denied, with the modes it has in the log."""
+    from pymavlink import mavutil
+
+    ap, bad, log = _autopilots()
+    numbers = mavutil.mode_mapping_byname(mav2.MAV_TYPE_FIXED_WING)
+    gcs = Endpoint(255, 190)
+    flag = mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    for name, want, mode in (("CRUISE", mav2.MAV_RESULT_ACCEPTED, "hold"),
+                             ("GUIDED", mav2.MAV_RESULT_ACCEPTED, "guided"),
+                             ("LOITER", mav2.MAV_RESULT_DENIED, "guided"),
+                             ("MANUAL", mav2.MAV_RESULT_DENIED, "guided"),
+                             ("AUTO", mav2.MAV_RESULT_ACCEPTED, "formation")):
+        frame = gcs.pack(gcs.mav.set_mode_encode(sysid(1), flag, numbers[name]))
+        (ack,) = _acks(ap, 1, [frame])
+        assert (ack.command, ack.result) == (mav2.MAV_CMD_DO_SET_MODE, want), name
+        assert ap.vehicles[1].mode == mode, name
+    assert any("denied (modes: AUTO 10, GUIDED 15, CRUISE 7)" in line for line in log), log
+    assert not bad
 
 
 def test_autopilot_with_signing_ignores_unsigned_commands():

@@ -3,36 +3,41 @@
 Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component 1
 (:mod:`swarm_protocol.mavlink` holds the conventions). It
 
+* presents itself as ArduPlane (:mod:`swarm_protocol.mavlink`: its modes' numbers and
+  names);
 * takes its companion computer's guidance (the agent's SET_POSITION_TARGET_LOCAL_NED,
-  velocity and yaw, inside the agent's command) and flies it in mode FORMATION;
+  velocity and yaw, inside the agent's command) and flies it in mode AUTO (formation);
 * takes frames from the ground station on ``mavlink/<sysid>/down`` through that vehicle's
   command path (the world injects its latency and loss, as for formations):
   a SET_POSITION_TARGET_LOCAL_NED overrides the guidance (mode GUIDED: a velocity, or a
-  position to fly toward at trim speed); COMMAND_LONG follows the MAVLink command protocol,
-  every copy (a retry has a higher ``confirmation``) answered with a COMMAND_ACK, its
-  effect idempotent:
+  position to fly toward at trim speed); SET_MODE (the custom-mode flag and ArduPlane's
+  mode number, as pymavlink and MAVProxy send a mode by name) is answered as ArduPilot
+  answers it, with a COMMAND_ACK for DO_SET_MODE; COMMAND_LONG follows the MAVLink command
+  protocol, every copy (a retry has a higher ``confirmation``) answered with a COMMAND_ACK,
+  its effect idempotent:
 
   ===========================  ===============================================  =========
   command                      effect                                           result
   ===========================  ===============================================  =========
-  NAV_GUIDED_ENABLE (92)       param1 >= 0.5: back to formation guidance;        ACCEPTED
-                               < 0.5: HOLD the present speed and heading
+  NAV_GUIDED_ENABLE (92)       param1 >= 0.5: back to formation guidance         ACCEPTED
+                               (AUTO); < 0.5: CRUISE (hold the present speed
+                               and heading)
   DO_SET_MODE (176)            param1 with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,    ACCEPTED
-                               param2 the custom mode: 0 FORMATION, 1 GUIDED,    (DENIED
-                               2 HOLD                                            otherwise)
-  DO_CHANGE_SPEED (178)        param2 [m/s]: the speed held in GUIDED or HOLD    ACCEPTED
-                               (FORMATION flies the guidance's own speed)        (TEMP. REJ.)
+                               param2 ArduPlane's mode: 10 AUTO, 15 GUIDED,      (DENIED
+                               7 CRUISE                                          otherwise)
+  DO_CHANGE_SPEED (178)        param2 [m/s]: the speed held in GUIDED or CRUISE  ACCEPTED
+                               (AUTO flies the guidance's own speed)             (TEMP. REJ.)
   any other                    none                                              UNSUPPORTED
   ===========================  ===============================================  =========
 
-* sends HEARTBEAT (fixed wing, its custom mode) and SYS_STATUS at 1 Hz, ATTITUDE and
+* sends HEARTBEAT (ArduPlane, its mode) and SYS_STATUS at 1 Hz, ATTITUDE and
   LOCAL_POSITION_NED at 10 Hz, VFR_HUD at 4 Hz (sim time) on ``mavlink/<sysid>/up``, through
   the same command path back (lost or delayed as configured).
 
 A malformed or unsigned (when signing is on) frame is counted and dropped by the world's
-bad-message accounting, never acted on. In FORMATION a vehicle whose companion computer
-asked for failsafe flies the failsafe (trim speed, heading held); GUIDED and HOLD are the
-ground station's and win over it.
+bad-message accounting, never acted on. In AUTO a vehicle whose companion computer asked
+for failsafe flies the failsafe (trim speed, heading held: CRUISE, its HEARTBEAT's system
+status CRITICAL); GUIDED and CRUISE are the ground station's and win over it.
 """
 
 from __future__ import annotations
@@ -48,7 +53,9 @@ from swarm_protocol.keys import Keys
 from swarm_protocol.mavlink import (
     AUTOPILOT,
     COMPANION,
+    MODE_NAME,
     MODES,
+    SETTABLE,
     VELOCITY_YAW,
     Endpoint,
     MavlinkError,
@@ -77,7 +84,7 @@ class _Vehicle:
     ep: Endpoint
     mode: str = "formation"
     override: object | None = None  # the ground station's SET_POSITION_TARGET_LOCAL_NED
-    held: Array | None = None  # HOLD / GUIDED: the setpoint row [vx, vy, vz, yaw] flown
+    held: Array | None = None  # CRUISE (hold) / GUIDED: the setpoint row [vx, vy, vz, yaw] flown
     speed: float | None = None  # DO_CHANGE_SPEED [m/s]
     due: dict = field(default_factory=lambda: dict.fromkeys(RATES, 0.0))
     setpoints: int = 0
@@ -168,19 +175,30 @@ class Autopilots:
                 result = self._command(agent, v, m, vel)
                 out.append(v.ep.command_ack(m.command, result, m.get_srcSystem(),
                                             m.get_srcComponent()))
+            elif kind == "SET_MODE":  # answered as DO_SET_MODE, as ArduPilot does
+                result = self._mode_by_number(agent, v, m.base_mode, m.custom_mode, vel)
+                out.append(v.ep.command_ack(_R.MAV_CMD_DO_SET_MODE, result,
+                                            m.get_srcSystem(), m.get_srcComponent()))
         return out
 
+    def _mode_by_number(self, agent: int, v: _Vehicle, base: float, number: float,
+                        vel: Array) -> int:
+        """DO_SET_MODE's or SET_MODE's (base mode, custom mode): a mode of :data:`SETTABLE`
+        by ArduPlane's number, with the custom-mode flag; DENIED otherwise."""
+        ok = math.isfinite(base) and math.isfinite(number)
+        mode = MODES.get(round(number)) if ok else None
+        if (not ok or not int(base) & _R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                or mode not in SETTABLE):
+            self.log(f"UAV {sysid(agent)}: set mode {base:g} {number:g} denied (modes: "
+                     + ", ".join(f"{MODE_NAME[m]} {n}" for n, m in MODES.items()) + ")")
+            return _R.MAV_RESULT_DENIED
+        return self._set_mode(agent, v, mode, vel)
+
     def _command(self, agent: int, v: _Vehicle, m, vel: Array) -> int:
-        me = sysid(agent)
         if m.command == _R.MAV_CMD_NAV_GUIDED_ENABLE:
             return self._set_mode(agent, v, "formation" if m.param1 >= 0.5 else "hold", vel)
         if m.command == _R.MAV_CMD_DO_SET_MODE:
-            mode = MODES.get(round(m.param2)) if math.isfinite(m.param2) else None
-            if (not int(m.param1) & _R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or mode is None
-                    or mode == "failsafe"):
-                self.log(f"UAV {me}: DO_SET_MODE {m.param1:g} {m.param2:g} denied")
-                return _R.MAV_RESULT_DENIED
-            return self._set_mode(agent, v, mode, vel)
+            return self._mode_by_number(agent, v, m.param1, m.param2, vel)
         if m.command == _R.MAV_CMD_DO_CHANGE_SPEED:
             if not (math.isfinite(m.param2) and 0 < m.param2 <= self.params.V_max):
                 return _R.MAV_RESULT_DENIED
@@ -203,14 +221,15 @@ class Autopilots:
             speed = v.speed or math.hypot(vel[0], vel[1])
             v.held = np.array([speed * math.cos(yaw), speed * math.sin(yaw), 0.0, yaw])
             v.override = None
-        self.log(f"UAV {sysid(agent)}: {v.mode.upper()} -> {mode.upper()}")
+        self.log(f"UAV {sysid(agent)}: {v.mode.upper()} -> {mode.upper()} "
+                 f"({MODE_NAME[mode]})")
         v.mode = mode
         return _R.MAV_RESULT_ACCEPTED
 
     # ---------------------------------------------------------------- each tick
 
     def inputs(self, ids: NDArray[np.int64], pos: Array, u: Array) -> Array:
-        """u (N, 2) with the rows of vehicles in GUIDED or HOLD replaced by the ground
+        """u (N, 2) with the rows of vehicles in GUIDED or CRUISE replaced by the ground
         station's setpoint (a position target re-aimed from pos (N, 3))."""
         rows = [(i, self.vehicles[a]) for i, a in enumerate(ids.tolist())
                 if a in self.vehicles and self.vehicles[a].mode != "formation"]

@@ -137,7 +137,7 @@ class Commands:
     def apply(self, t: float, u: Array, ids: NDArray[np.int64], pos: Array | None,
               u_max: float) -> Array:
         """Commands whose uplink delivered them by t [s sim], into the rows of u (N, m) (a
-        copy); then a UAV in GUIDED or HOLD flies the ground station's setpoint instead
+        copy); then a UAV in GUIDED or CRUISE (hold) flies the ground station's setpoint instead
         (``pos``: positions (N, 3) [m] at the last control tick)."""
         due = self.up.due(t + 1e-9)
         if not due and self.autopilots is None:
