@@ -254,6 +254,24 @@ class Endpoint:
     def statustext(self, text: str, severity: int = _T.MAV_SEVERITY_WARNING) -> bytes:
         return self.pack(self.mav.statustext_encode(severity, text[:50].encode()))
 
+    def param_value(self, name: str, value: float, count: int, index: int) -> bytes:
+        """PARAM_VALUE: parameter ``name`` (at most 16 characters) = value, a REAL32, the
+        index-th of count."""
+        return self.pack(self.mav.param_value_encode(name.encode()[:16], float(value),
+                                                     _T.MAV_PARAM_TYPE_REAL32, count, index))
+
+    def autopilot_version(self, uid: int, version: tuple[int, int, int]) -> bytes:
+        """AUTOPILOT_VERSION: what this autopilot does (MAVLink 2, float parameters, local
+        position and velocity targets), its software version (major, minor, patch, as
+        ArduPilot encodes it: one byte each, then the release type, here development), and
+        ``uid`` (the system id)."""
+        caps = (_T.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | _T.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | _T.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+        major, minor, patch = (min(max(int(x), 0), 255) for x in version)
+        sw = (major << 24) | (minor << 16) | (patch << 8) | _T.FIRMWARE_VERSION_TYPE_DEV
+        return self.pack(self.mav.autopilot_version_encode(
+            caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid))
+
     # ---------------------------------------------------------------- parsing
 
     def parse(self, data: bytes) -> tuple[list[Any], list[str]]:

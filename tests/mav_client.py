@@ -5,8 +5,9 @@ It listens on udpin:127.0.0.1:PORT (where the bridge's udpout sends), waits for 
 systems with HEARTBEAT and LOCAL_POSITION_NED, overrides UAV 2's guidance with a
 SET_POSITION_TARGET_LOCAL_NED (fly east at 14 m/s), watches it follow, sends it back to
 formation guidance with COMMAND_LONG (the command protocol: re-sent with a rising
-confirmation until COMMAND_ACK), sends the swarm (system 251) formation commands, and a
-malformed frame, and writes what it saw to OUT.json.
+confirmation until COMMAND_ACK), sends the swarm (system 251) formation commands, fetches
+UAV 3's parameters, sets one and asks for its AUTOPILOT_VERSION, sends a malformed frame,
+and writes what it saw to OUT.json.
 """
 
 from __future__ import annotations
@@ -106,7 +107,28 @@ def main(port: int, out_path: str) -> int:
     seen["set_bad_code"] = command(251, 1, mav2.MAV_CMD_USER_1, [99, 1.0, 0, 0, 0, 0, 0])
     seen["pause"] = command(251, 1, mav2.MAV_CMD_DO_PAUSE_CONTINUE, [0, 0, 0, 0, 0, 0, 0])
     seen["resume"] = command(251, 1, mav2.MAV_CMD_DO_PAUSE_CONTINUE, [1, 0, 0, 0, 0, 0, 0])
-    # 4. a malformed frame, then the link still works
+    # 4. what a ground station asks on connect: UAV 3's parameters (the list, one set, as
+    # MAVProxy's `param fetch` and `param set` do) and its AUTOPILOT_VERSION
+    conn.mav.param_request_list_send(3, 1)
+    params: dict = {}
+
+    def listed(m):
+        if m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == 3:
+            params[m.param_id] = (m.param_value, m.param_index, m.param_count)
+            return len(params) == m.param_count
+        return False
+
+    seen["params"] = params if recv(listed, 30.0) else None
+    conn.mav.param_set_send(3, 1, b"AIRSPEED_CRUISE", 13.0, mav2.MAV_PARAM_TYPE_REAL32)
+    now = recv(lambda m: m if m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == 3
+               and m.param_id == "AIRSPEED_CRUISE" else None, 30.0)
+    seen["param_set"] = now.param_value if now else None
+    conn.mav.command_long_send(3, 1, mav2.MAV_CMD_REQUEST_MESSAGE, 0,
+                               mav2.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    version = recv(lambda m: m if m.get_type() == "AUTOPILOT_VERSION"
+                   and m.get_srcSystem() == 3 else None, 30.0)
+    seen["autopilot_version"] = [version.uid, version.capabilities] if version else None
+    # 5. a malformed frame, then the link still works
     conn.write(b"\xfd\x09\x00\x00\x07\xff\xbe\x4c\x00\x00garbage!!")
     seen["after_garbage"] = recv(lambda m: m.get_type() == "HEARTBEAT", 30.0) is True
     with open(out_path, "w", encoding="utf-8") as f:

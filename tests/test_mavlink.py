@@ -248,6 +248,76 @@ def test_set_mode_by_name_as_pymavlink_sends_it():
     assert not bad
 
 
+def _replies(ap, a, frames):
+    gcs = Endpoint(255, 190)
+    out = []
+    for f in frames:
+        for r in ap.on_down(a, f, np.zeros(3), np.array([12.5, 0.0, 0.0])):
+            out += gcs.parse(r)[0]
+    return out
+
+
+def test_the_parameter_protocol_as_a_ground_station_uses_it():
+    """PARAM_REQUEST_LIST: every parameter (ArduPlane's names, REAL32, the count and each
+    index); PARAM_REQUEST_READ by name and by index; PARAM_SET AIRSPEED_CRUISE = 14 taken
+    (and flown: a position target is then flown at 14 m/s); refused sets (over the speed
+    limit, NaN, a read-only one) answered with the value unchanged and a STATUSTEXT; an
+    unknown name, a STATUSTEXT."""
+    ap, bad, log = _autopilots()
+    gcs = Endpoint(255, 190)
+    s = sysid(1)
+    got = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_list_encode(s, 1))])
+    assert [(m.param_id, m.param_value, m.param_index, m.param_count, m.param_type)
+            for m in got] == [("AIRSPEED_CRUISE", 12.5, 0, 3, mav2.MAV_PARAM_TYPE_REAL32),
+                              ("AIRSPEED_MAX", 15.0, 1, 3, mav2.MAV_PARAM_TYPE_REAL32),
+                              ("SYSID_THISMAV", float(s), 2, 3, mav2.MAV_PARAM_TYPE_REAL32)]
+    (by_name,) = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_read_encode(
+        s, 1, b"AIRSPEED_MAX", -1))])
+    (by_index,) = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_read_encode(s, 1, b"", 2))])
+    assert (by_name.param_id, by_index.param_id) == ("AIRSPEED_MAX", "SYSID_THISMAV")
+
+    def set_(name, value):
+        return _replies(ap, 1, [gcs.pack(gcs.mav.param_set_encode(
+            s, 1, name, value, mav2.MAV_PARAM_TYPE_REAL32))])
+
+    (ok,) = set_(b"AIRSPEED_CRUISE", 14.0)
+    assert (ok.param_id, ok.param_value) == ("AIRSPEED_CRUISE", 14.0)
+    for name, value, why in ((b"AIRSPEED_CRUISE", 99.0, "not in (0, 15]"),
+                             (b"AIRSPEED_CRUISE", float("nan"), "not in (0, 15]"),
+                             (b"AIRSPEED_MAX", 20.0, "read-only")):
+        same, text = set_(name, value)
+        assert same.param_value == (14.0 if name == b"AIRSPEED_CRUISE" else 15.0)
+        assert text.get_type() == "STATUSTEXT" and why in text.text
+    (text,) = set_(b"ARSPD_FBW_MAX", 20.0)
+    assert "no parameter 'ARSPD_FBW_MAX'" in text.text
+    ap.on_down(1, gcs.setpoint(0.0, s, [0, 0, 0, 0], POSITION_XY, pos=[0.0, 500.0, 0.0]),
+               np.zeros(3), np.zeros(3))
+    u = ap.inputs(np.array([0, 1, 2]), np.zeros((3, 3)), np.zeros((3, 2)))
+    assert u[1] == pytest.approx([14.0, math.pi / 2])
+    assert any("AIRSPEED_CRUISE = 14" in line for line in log) and not bad
+
+
+def test_autopilot_version_on_either_request():
+    """MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and MAV_CMD_REQUEST_MESSAGE(148): ACCEPTED,
+    then AUTOPILOT_VERSION (MAVLink 2, float parameters, local targets; uid the system id);
+    REQUEST_MESSAGE for a message it does not send: UNSUPPORTED."""
+    ap, _, _ = _autopilots()
+    gcs = Endpoint(255, 190)
+    s = sysid(2)
+    for cmd, p1 in ((mav2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1),
+                    (mav2.MAV_CMD_REQUEST_MESSAGE, mav2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)):
+        ack, version = _replies(ap, 2, [gcs.command_long(s, 1, cmd, [p1])])
+        assert (ack.command, ack.result) == (cmd, mav2.MAV_RESULT_ACCEPTED)
+        assert version.get_type() == "AUTOPILOT_VERSION" and version.uid == s
+        for cap in (mav2.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+                    mav2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
+                    mav2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED):
+            assert version.capabilities & cap
+        assert not version.capabilities & mav2.MAV_PROTOCOL_CAPABILITY_FTP
+    (ack,) = _replies(ap, 2, [gcs.command_long(s, 1, mav2.MAV_CMD_REQUEST_MESSAGE, [242])])
+    assert ack.result == mav2.MAV_RESULT_UNSUPPORTED
+
+
 def test_autopilot_with_signing_ignores_unsigned_commands():
     """A keyed autopilot answers a signed COMMAND_LONG and ignores an unsigned one; its
     telemetry is signed (mutation "signing off": the unsigned one is answered)."""
@@ -496,22 +566,22 @@ def test_uav_guidance_over_mavlink_equals_the_batch_run_exactly():
 
 
 def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
-    """`swarm up` on Table 7.3's UAVs (lockstep, real processes, a real zenoh router) with
-    the bridge sending to 127.0.0.1:PORT, where an independent pymavlink client in its own
-    process listens (tests/mav_client.py). It sees three UAV systems with HEARTBEAT (fixed
-    wing) and LOCAL_POSITION_NED; it sends UAV 2 a SET_POSITION_TARGET_LOCAL_NED (east at
-    14 m/s) and 30 sim seconds later that UAV flies it (0.1 m/s) in mode GUIDED; a
-    COMMAND_LONG back to formation guidance is ACCEPTED at the first attempt and the mode
-    is FORMATION again; a stranger's socket on this machine sending the bridge a pause and
-    a setpoint for UAV 3 is refused (no order, UAV 3 never GUIDED, one line: checked
-    against the bridge filter off, which puts UAV 3 in GUIDED); an unsupported command
-    gets UNSUPPORTED; the swarm's formation
-    commands are answered IN_PROGRESS then DENIED (Table 7.3's parameters fail Eq. 5.26:
-    the pre-flight check's reason comes as a STATUSTEXT) or ACCEPTED (pause, resume); a
-    malformed frame is dropped and the link goes on. Meanwhile `swarm gs exec` flies UAV 0
-    from the console: a setpoint (GUIDED seen in its HEARTBEAT), `guidance 0 off` (HOLD,
-    COMMAND_ACK ACCEPTED), `status` showing the mode, `guidance 0` back to formation; an
-    unknown UAV is refused."""
+    """`swarm up` on Table 7.3's UAVs (lockstep, real processes, a real zenoh router) with the
+    bridge sending to 127.0.0.1:PORT, where an independent pymavlink client in its own
+    process listens (tests/mav_client.py). It sees three UAV systems with HEARTBEAT
+    (ArduPlane) and LOCAL_POSITION_NED; it sends UAV 2 a SET_POSITION_TARGET_LOCAL_NED (east
+    at 14 m/s) and 30 sim seconds later that UAV flies it (0.1 m/s) in mode GUIDED; a
+    COMMAND_LONG back to formation guidance is ACCEPTED at the first attempt and the mode is
+    AUTO again; a stranger's socket on this machine sending the bridge a pause and a
+    setpoint for UAV 3 is refused (no order, UAV 3 never GUIDED, one line: checked against
+    the bridge filter off, which puts UAV 3 in GUIDED); an unsupported command gets
+    UNSUPPORTED; the swarm's formation commands are answered IN_PROGRESS then DENIED (Table
+    7.3's parameters fail Eq. 5.26: the pre-flight check's reason comes as a STATUSTEXT) or
+    ACCEPTED (pause, resume); UAV 3's parameters are listed (three, each with its index),
+    one is set, its AUTOPILOT_VERSION comes on request; a malformed frame is dropped and the
+    link goes on. Meanwhile `swarm gs exec` flies UAV 0 from the console: a setpoint (GUIDED
+    seen in its HEARTBEAT), `guidance 0 off` (CRUISE, COMMAND_ACK ACCEPTED), `status`
+    showing the mode, `guidance 0` back to formation; an unknown UAV is refused."""
     port = _udp_port()
     out = tmp_path / "client.json"
     client = subprocess.Popen([sys.executable, str(HERE / "mav_client.py"), str(port),
@@ -560,6 +630,11 @@ def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
     assert "param1: 99" in seen["set_bad_code"][0][0][1]
     for k in ("pause", "resume"):
         assert seen[k][0][-1] == ["ack", mav2.MAV_RESULT_ACCEPTED], seen[k]
+    assert seen["params"] == {"AIRSPEED_CRUISE": [12.5, 0, 3], "AIRSPEED_MAX": [15.0, 1, 3],
+                              "SYSID_THISMAV": [3.0, 2, 3]}
+    assert seen["param_set"] == 13.0
+    assert seen["autopilot_version"][0] == 3
+    assert seen["autopilot_version"][1] & mav2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     assert seen["after_garbage"]
     assert [o["action"] for o in got["runtime"]["orders"]] == ["pause", "resume"]
     bridge_log = (tmp_path / "run" / "bridge.log").read_text()

@@ -27,8 +27,21 @@ Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component
                                7 CRUISE                                          otherwise)
   DO_CHANGE_SPEED (178)        param2 [m/s]: the speed held in GUIDED or CRUISE  ACCEPTED
                                (AUTO flies the guidance's own speed)             (TEMP. REJ.)
+  REQUEST_AUTOPILOT_           param1 1: AUTOPILOT_VERSION (capabilities, the    ACCEPTED
+  CAPABILITIES (520)           software version, uid the system id)
+  REQUEST_MESSAGE (512)        param1 148: AUTOPILOT_VERSION likewise            ACCEPTED
+                                                                                 (UNSUPP.
+                                                                                 otherwise)
   any other                    none                                              UNSUPPORTED
   ===========================  ===============================================  =========
+
+* answers the parameter protocol (PARAM_REQUEST_LIST, PARAM_REQUEST_READ by name or index,
+  PARAM_SET) with PARAM_VALUE for the vehicle's parameters, ArduPlane's names
+  (:data:`PARAMS`): AIRSPEED_CRUISE [m/s], the speed a position target is flown at
+  (trim by default; settable within (0, AIRSPEED_MAX]); AIRSPEED_MAX [m/s], the airframe's
+  speed limit, and SYSID_THISMAV, read-only. A refused PARAM_SET is answered with the
+  value unchanged (as ArduPilot does) and a STATUSTEXT saying why; an unknown name with a
+  STATUSTEXT;
 
 * sends HEARTBEAT (ArduPlane, its mode) and SYS_STATUS at 1 Hz, ATTITUDE and
   LOCAL_POSITION_NED at 10 Hz, VFR_HUD at 4 Hz (sim time) on ``mavlink/<sysid>/up``, through
@@ -70,13 +83,28 @@ from world.core.uav import LON_MAX, LON_MIN, THETA0, U0, UAVParams
 
 Array = NDArray[np.float64]
 
-__all__ = ["RATES", "Autopilots"]
+__all__ = ["PARAMS", "RATES", "Autopilots"]
 
 #: telemetry periods [s sim]
 RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 0.1, "LOCAL_POSITION_NED": 0.1,
          "VFR_HUD": 0.25}
 
 _R = mav2
+
+#: the vehicle's parameters (ArduPlane's names) -> whether a ground station may set them
+PARAMS = {"AIRSPEED_CRUISE": True, "AIRSPEED_MAX": False, "SYSID_THISMAV": False}
+
+
+def _version() -> tuple[int, int, int]:
+    """This install's version (major, minor, patch), for AUTOPILOT_VERSION."""
+    from importlib import metadata
+
+    try:
+        parts = [int("".join(c for c in p if c.isdigit()) or 0)
+                 for p in metadata.version("bifurcating-swarm").split(".")[:3]]
+        return (*parts, 0, 0, 0)[:3]
+    except (metadata.PackageNotFoundError, ValueError):
+        return (0, 0, 0)
 
 
 @dataclass
@@ -86,6 +114,7 @@ class _Vehicle:
     override: object | None = None  # the ground station's SET_POSITION_TARGET_LOCAL_NED
     held: Array | None = None  # CRUISE (hold) / GUIDED: the setpoint row [vx, vy, vz, yaw] flown
     speed: float | None = None  # DO_CHANGE_SPEED [m/s]
+    cruise: float = U0  # AIRSPEED_CRUISE [m/s]: a position target's speed
     due: dict = field(default_factory=lambda: dict.fromkeys(RATES, 0.0))
     setpoints: int = 0
 
@@ -162,7 +191,7 @@ class Autopilots:
             kind = m.get_type()
             if kind == "SET_POSITION_TARGET_LOCAL_NED":
                 try:
-                    row, what = setpoint_guidance(m, pos, v.speed or U0)
+                    row, what = setpoint_guidance(m, pos, v.speed or v.cruise)
                 except MavlinkError as exc:
                     self.bad(f"mavlink/{me}", str(exc))
                     out.append(v.ep.statustext(f"setpoint refused: {exc}"[:50]))
@@ -172,9 +201,12 @@ class Autopilots:
                 v.mode, v.override, v.held = "guided", m, row
                 v.setpoints += 1
             elif kind == "COMMAND_LONG":
-                result = self._command(agent, v, m, vel)
+                result, more = self._command(agent, v, m, vel)
                 out.append(v.ep.command_ack(m.command, result, m.get_srcSystem(),
                                             m.get_srcComponent()))
+                out.extend(more)
+            elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+                out.extend(self._param(agent, v, m))
             elif kind == "SET_MODE":  # answered as DO_SET_MODE, as ArduPilot does
                 result = self._mode_by_number(agent, v, m.base_mode, m.custom_mode, vel)
                 out.append(v.ep.command_ack(_R.MAV_CMD_DO_SET_MODE, result,
@@ -194,22 +226,60 @@ class Autopilots:
             return _R.MAV_RESULT_DENIED
         return self._set_mode(agent, v, mode, vel)
 
-    def _command(self, agent: int, v: _Vehicle, m, vel: Array) -> int:
+    def _param(self, agent: int, v: _Vehicle, m) -> list[bytes]:
+        """The parameter protocol's answers (see the module docstring)."""
+        names = list(PARAMS)
+        values = {"AIRSPEED_CRUISE": v.cruise, "AIRSPEED_MAX": self.params.V_max,
+                  "SYSID_THISMAV": float(sysid(agent))}
+
+        def value(i: int) -> bytes:
+            return v.ep.param_value(names[i], values[names[i]], len(names), i)
+
+        kind = m.get_type()
+        if kind == "PARAM_REQUEST_LIST":
+            return [value(i) for i in range(len(names))]
+        name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else ""
+        if kind == "PARAM_REQUEST_READ" and m.param_index >= 0:
+            if m.param_index < len(names):
+                return [value(m.param_index)]
+            return [v.ep.statustext(f"no parameter index {m.param_index}")]
+        if name not in PARAMS:
+            return [v.ep.statustext(f"no parameter {name[:16]!r}")]
+        i = names.index(name)
+        if kind == "PARAM_REQUEST_READ":
+            return [value(i)]
+        x = float(m.param_value)
+        if not PARAMS[name]:
+            return [value(i), v.ep.statustext(f"{name} is read-only")]
+        if not (math.isfinite(x) and 0 < x <= self.params.V_max):
+            return [value(i), v.ep.statustext(f"{name} {x:g}: not in (0, "
+                                              f"{self.params.V_max:g}]")]
+        v.cruise = values[name] = x
+        self.log(f"UAV {sysid(agent)}: {name} = {x:g}")
+        return [value(i)]
+
+    def _command(self, agent: int, v: _Vehicle, m, vel: Array) -> tuple[int, list[bytes]]:
+        """A COMMAND_LONG's result and the frames that go with it (AUTOPILOT_VERSION)."""
         if m.command == _R.MAV_CMD_NAV_GUIDED_ENABLE:
-            return self._set_mode(agent, v, "formation" if m.param1 >= 0.5 else "hold", vel)
+            mode = "formation" if m.param1 >= 0.5 else "hold"
+            return self._set_mode(agent, v, mode, vel), []
         if m.command == _R.MAV_CMD_DO_SET_MODE:
-            return self._mode_by_number(agent, v, m.param1, m.param2, vel)
+            return self._mode_by_number(agent, v, m.param1, m.param2, vel), []
         if m.command == _R.MAV_CMD_DO_CHANGE_SPEED:
             if not (math.isfinite(m.param2) and 0 < m.param2 <= self.params.V_max):
-                return _R.MAV_RESULT_DENIED
+                return _R.MAV_RESULT_DENIED, []
             if v.mode == "formation":
-                return _R.MAV_RESULT_TEMPORARILY_REJECTED
+                return _R.MAV_RESULT_TEMPORARILY_REJECTED, []
             v.speed = float(m.param2)
             if v.held is not None:
                 yaw = float(v.held[3])
                 v.held = np.array([v.speed * math.cos(yaw), v.speed * math.sin(yaw), 0.0, yaw])
-            return _R.MAV_RESULT_ACCEPTED
-        return _R.MAV_RESULT_UNSUPPORTED
+            return _R.MAV_RESULT_ACCEPTED, []
+        if ((m.command == _R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and m.param1 == 1)
+                or (m.command == _R.MAV_CMD_REQUEST_MESSAGE
+                    and m.param1 == _R.MAVLINK_MSG_ID_AUTOPILOT_VERSION)):
+            return _R.MAV_RESULT_ACCEPTED, [v.ep.autopilot_version(sysid(agent), _version())]
+        return _R.MAV_RESULT_UNSUPPORTED, []
 
     def _set_mode(self, agent: int, v: _Vehicle, mode: str, vel: Array) -> int:
         if mode == v.mode:
@@ -238,7 +308,7 @@ class Autopilots:
         u = u.copy()
         for i, v in rows:
             if v.override is not None:  # a position target is re-aimed every tick
-                v.held, _ = setpoint_guidance(v.override, pos[i], v.speed or U0)
+                v.held, _ = setpoint_guidance(v.override, pos[i], v.speed or v.cruise)
             u[i] = from_setpoint(v.held[None, :])[0]
         return u
 
