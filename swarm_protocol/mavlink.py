@@ -63,6 +63,7 @@ __all__ = [
     "MavlinkError",
     "Retry",
     "agent_of",
+    "geodetic",
     "heartbeat_mode",
     "key_from_text",
     "mav2",
@@ -223,6 +224,29 @@ class Endpoint:
         return self.pack(self.mav.local_position_ned_encode(
             _ms(t), _f(pos[0]), _f(pos[1]), -_f(pos[2]), _f(vel[0]), _f(vel[1]), -_f(vel[2])))
 
+    def global_position(self, t: float, origin: Sequence[float], pos: Sequence[float],
+                        vel: Sequence[float], heading: float) -> bytes:
+        """GLOBAL_POSITION_INT: pos [m] and vel [m/s] of the local frame (x, y, h up) on
+        WGS-84 about ``origin`` (:func:`geodetic`; altitude above mean sea level, and above
+        the origin, home), heading [rad]."""
+        lat, lon, alt = geodetic(origin, pos)
+        hdg = round(math.degrees(heading) * 100) % 36000
+        return self.pack(self.mav.global_position_int_encode(
+            _ms(t), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+            round(_f(pos[2]) * 1000), round(_f(vel[0]) * 100), round(_f(vel[1]) * 100),
+            round(-_f(vel[2]) * 100), hdg))
+
+    def home_position(self, t: float, origin: Sequence[float]) -> bytes:
+        """HOME_POSITION: the local frame's origin (home), on WGS-84 and at (0, 0, 0)."""
+        return self.pack(self.mav.home_position_encode(
+            round(origin[0] * 1e7), round(origin[1] * 1e7), round(origin[2] * 1000),
+            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, round(1e6 * t)))
+
+    def extended_sys_state(self) -> bytes:
+        """EXTENDED_SYS_STATE: a fixed wing (no VTOL state), in the air."""
+        return self.pack(self.mav.extended_sys_state_encode(
+            _T.MAV_VTOL_STATE_UNDEFINED, _T.MAV_LANDED_STATE_IN_AIR))
+
     def vfr_hud(self, airspeed: float, groundspeed: float, heading: float, throttle: float,
                 alt: float, climb: float) -> bytes:
         """VFR_HUD: speeds [m/s], heading [rad] (sent as 0-359 deg), throttle [0-1] (sent
@@ -295,6 +319,23 @@ class Endpoint:
         if left > 0:
             bad.append(f"truncated frame ({left} bytes left over)")
         return good, bad
+
+
+#: WGS-84: semi-major axis [m] and first eccentricity squared
+_WGS84_A, _WGS84_E2 = 6378137.0, 6.69437999014e-3
+
+
+def geodetic(origin: Sequence[float], pos: Sequence[float]) -> tuple[float, float, float]:
+    """The local frame's pos [m] (x north, y east, h up) on WGS-84 about ``origin``
+    (latitude [deg], longitude [deg], altitude [m]): (latitude, longitude [deg], altitude
+    [m]), by the local tangent plane (the meridian and prime-vertical radii at the origin:
+    centimetres over a few kilometres)."""
+    lat0 = math.radians(origin[0])
+    w = 1.0 - _WGS84_E2 * math.sin(lat0) ** 2
+    m = _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5
+    n = _WGS84_A / math.sqrt(w)
+    return (origin[0] + math.degrees(pos[0] / m),
+            origin[1] + math.degrees(pos[1] / (n * math.cos(lat0))), origin[2] + pos[2])
 
 
 def _ms(t: float) -> int:

@@ -84,6 +84,9 @@ METHODS = ("dopri5", "sampled")
 #: approach (fig4_26) and a slow cluster settles 0.5 m off (table5_1), so the default is
 #: tighter, where every scenario keeps the thesis's energy claim
 DEFAULT_RTOL, DEFAULT_ATOL = 1e-6, 1e-9
+#: dynamics.origin's default [deg, deg, m]: ArduPilot SITL's home (CMAC, Canberra), where
+#: MAVProxy and QGroundControl users are used to seeing a simulated vehicle
+DEFAULT_ORIGIN = (-35.363261, 149.165230, 584.0)
 
 
 class ScenarioError(ValueError):
@@ -142,6 +145,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "u_c": (NUMBER, 0.0),  # [m/s] forward drift of the speed/heading guidance (5.18)
         "R_t": (NUMBER, None),  # [m] the target's circular orbit (hcw, relative_two_body)
         "mu_g": (NUMBER, None),  # [m^3/s^2] gravitational parameter; default Earth's (6.4)
+        # [deg, deg, m] the local frame's origin on WGS-84 (latitude, longitude, altitude
+        # above mean sea level): a UAV's GLOBAL_POSITION_INT and HOME_POSITION
+        "origin": (VEC3, DEFAULT_ORIGIN),
     },
     "steering": {  # plus the parameters of the kind (checked when the law is built)
         "kind": (str, REQUIRED),
@@ -444,6 +450,10 @@ def _check_values(fail, data: dict[str, Any]) -> None:
     dyn = data["dynamics"]
     if dyn["model"] in ("hcw", "relative_two_body") and not (dyn["R_t"] or 0) > 0:
         fail("dynamics.R_t", f"must be > 0 for dynamics.model = {quote(dyn['model'])}")
+    lat, lon, alt = dyn["origin"]
+    if not (-90.0 < lat < 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(alt)):
+        fail("dynamics.origin", f"[latitude, longitude, altitude] within (-90, 90), "
+             f"[-180, 180] deg and finite, got {list(dyn['origin'])!r}")
     if any(s < 0 for s in agents["spread"]):
         fail("agents.spread", f"must be >= 0, got {list(agents['spread'])!r}")
     integ = data["integration"]

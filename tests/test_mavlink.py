@@ -18,8 +18,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav2
 
+import scenarios
 from ground_station.bridge import Bridge, BridgeConfig, formation_line, parse_url
 from ground_station.station import Station
+from swarm.loader import load_scenario
 from swarm.up import free_endpoint, up_scenario
 from swarm_protocol.bus import Inbox, MemoryBus
 from swarm_protocol.keys import Keys
@@ -43,7 +45,7 @@ from swarm_protocol.messages import Command, DecodeError, decode, encode
 from swarm_protocol.setpoint import from_setpoint, through_wire, to_setpoint
 from swarm_protocol.validate import ParameterError
 from tests.runtime_util import batch_json, gs_auth, in_memory, rel_diff
-from world.autopilot import Autopilots
+from world.autopilot import RATES, Autopilots
 from world.core.uav import UAVParams
 
 HERE = Path(__file__).parent
@@ -314,8 +316,61 @@ def test_autopilot_version_on_either_request():
                     mav2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED):
             assert version.capabilities & cap
         assert not version.capabilities & mav2.MAV_PROTOCOL_CAPABILITY_FTP
-    (ack,) = _replies(ap, 2, [gcs.command_long(s, 1, mav2.MAV_CMD_REQUEST_MESSAGE, [242])])
-    assert ack.result == mav2.MAV_RESULT_UNSUPPORTED
+    (ack,) = _replies(ap, 2, [gcs.command_long(s, 1, mav2.MAV_CMD_REQUEST_MESSAGE, [147])])
+    assert ack.result == mav2.MAV_RESULT_UNSUPPORTED  # BATTERY_STATUS: no battery model
+
+
+def test_home_global_position_and_the_state_a_map_shows():
+    """The local frame on WGS-84 about dynamics.origin: HOME_POSITION (on request, by
+    GET_HOME_POSITION or REQUEST_MESSAGE(242), and every 5 s) is the origin; a UAV 1 km
+    north, 500 m east and 120 m up flying east at 12.5 m/s reports GLOBAL_POSITION_INT at
+    the latitude and longitude of the WGS-84 meridian and prime-vertical arcs at the origin
+    (1 km north is 0.0090133 deg at 35 deg S; to 1e-6 deg, 0.1 m),
+    altitude origin + 120 m, relative 120 m, velocity (0, 1250, 0) cm/s, heading 90 deg;
+    EXTENDED_SYS_STATE in the air; arming ACCEPTED, disarming DENIED in flight."""
+    origin = (-35.363261, 149.16523, 584.0)
+    ap = Autopilots(Keys(), UAVParams(), lambda s, r: None, lambda line: None, None, origin)
+    ap.add(0)
+    gcs = Endpoint(255, 190)
+    for req in (gcs.command_long(sysid(0), 1, mav2.MAV_CMD_GET_HOME_POSITION, []),
+                gcs.command_long(sysid(0), 1, mav2.MAV_CMD_REQUEST_MESSAGE, [242])):
+        ack, home = _replies(ap, 0, [req])
+        assert ack.result == mav2.MAV_RESULT_ACCEPTED and home.get_type() == "HOME_POSITION"
+        assert (home.latitude, home.longitude, home.altitude) == (-353632610, 1491652300,
+                                                                  584000)
+    x = np.zeros((1, 16))
+    x[0, :3] = [1000.0, 500.0, 120.0]
+    x[0, 11] = math.pi / 2  # heading east: the speed along +y
+    got: dict = {}
+    for k in range(60):
+        for _, frames in ap.telemetry(0.1 * k, x, np.array([0]), set(), 0.0):
+            for m in gcs.parse(frames)[0]:
+                got.setdefault(m.get_type(), []).append(m)
+    assert len(got["GLOBAL_POSITION_INT"]) == 24 and len(got["HOME_POSITION"]) == 2
+    assert len(got["EXTENDED_SYS_STATE"]) == 6
+    g = got["GLOBAL_POSITION_INT"][0]
+    lat = math.radians(origin[0])
+    e2, a = 6.69437999014e-3, 6378137.0
+    m_r = a * (1 - e2) / (1 - e2 * math.sin(lat) ** 2) ** 1.5
+    n_r = a / math.sqrt(1 - e2 * math.sin(lat) ** 2)
+    assert g.lat / 1e7 == pytest.approx(origin[0] + math.degrees(1000.0 / m_r), abs=1e-6)
+    assert g.lat / 1e7 - origin[0] == pytest.approx(0.0090133, abs=1e-6)
+    assert g.lon / 1e7 == pytest.approx(origin[1] + math.degrees(500.0 / (n_r * math.cos(lat))),
+                                        abs=1e-6)
+    assert (g.alt, g.relative_alt) == (704000, 120000)
+    assert (g.vx, g.vy, g.vz, g.hdg) == (0, 1250, 0, 9000)
+    assert got["EXTENDED_SYS_STATE"][0].landed_state == mav2.MAV_LANDED_STATE_IN_AIR
+    (arm,) = _replies(ap, 0, [gcs.command_long(sysid(0), 1, 400, [1])])
+    disarm, why = _replies(ap, 0, [gcs.command_long(sysid(0), 1, 400, [0])])
+    assert (arm.result, disarm.result) == (mav2.MAV_RESULT_ACCEPTED, mav2.MAV_RESULT_DENIED)
+    assert "disarm refused" in why.text
+
+
+def test_a_bad_geodetic_origin_is_named():
+    from swarm_protocol.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"dynamics.origin: \[latitude, longitude"):
+        load_scenario(scenarios.folder() / "table7_3_uav.toml", ["dynamics.origin=[95, 0, 0]"])
 
 
 def test_autopilot_with_signing_ignores_unsigned_commands():
@@ -329,13 +384,13 @@ def test_autopilot_with_signing_ignores_unsigned_commands():
     assert [a.result for a in acks] == [mav2.MAV_RESULT_ACCEPTED]
     frames = ap.telemetry(0.0, np.zeros((3, 16)), np.array([0, 1, 2]), set(), 0.0)
     msgs, errs = Endpoint(255, 190, key, signed_only=True).parse(frames[0][1])
-    assert not errs and {m.get_type() for m in msgs} == {
-        "HEARTBEAT", "SYS_STATUS", "ATTITUDE", "LOCAL_POSITION_NED", "VFR_HUD"}
+    assert not errs and {m.get_type() for m in msgs} == set(RATES)
 
 
 def test_telemetry_rates_and_fields_in_the_ned_frame():
-    """10 s of ticks at 10 Hz: HEARTBEAT and SYS_STATUS 1 Hz, ATTITUDE and
-    LOCAL_POSITION_NED 10 Hz, VFR_HUD 4 Hz; a UAV at h = 30 m flying +x (north) at trim
+    """10 s of ticks at 10 Hz: HEARTBEAT, SYS_STATUS and EXTENDED_SYS_STATE 1 Hz, ATTITUDE
+    and LOCAL_POSITION_NED 10 Hz, GLOBAL_POSITION_INT and VFR_HUD 4 Hz, HOME_POSITION every
+    5 s; a UAV at h = 30 m flying +x (north) at trim
     reports z = -30 m, vx = 12.5 m/s, heading 0 deg, a fixed wing."""
     ap, _, _ = _autopilots()
     x = np.zeros((3, 16))
@@ -355,8 +410,9 @@ def test_telemetry_rates_and_fields_in_the_ned_frame():
                     assert m.heading == 0 and m.alt == 30.0
     assert last is not None
     assert {k: v for k, v in counts.items() if k[0] == 0} == {
-        (0, "HEARTBEAT"): 10, (0, "SYS_STATUS"): 10, (0, "ATTITUDE"): 100,
-        (0, "LOCAL_POSITION_NED"): 100, (0, "VFR_HUD"): 40}
+        (0, "HEARTBEAT"): 10, (0, "SYS_STATUS"): 10, (0, "EXTENDED_SYS_STATE"): 10,
+        (0, "ATTITUDE"): 100, (0, "LOCAL_POSITION_NED"): 100, (0, "GLOBAL_POSITION_INT"): 40,
+        (0, "VFR_HUD"): 40, (0, "HOME_POSITION"): 2}
 
 
 # ---------------------------------------------------------------- the ground station
@@ -615,8 +671,9 @@ def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
     seen = json.loads(out.read_text())
     assert seen["three_uavs"] and seen["heartbeat_type"] == mav2.MAV_TYPE_FIXED_WING
     for s in ("1", "2", "3"):
-        assert {"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD",
-                "SYS_STATUS"} <= set(seen["systems"][s])
+        assert {"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "SYS_STATUS",
+                "GLOBAL_POSITION_INT", "HOME_POSITION", "EXTENDED_SYS_STATE"
+                } <= set(seen["systems"][s])
     vx, vy = seen["followed"]
     assert abs(vx) < 0.1 and abs(vy - 14.0) < 0.1
     assert seen["guided_heartbeat"] and seen["formation_heartbeat"]

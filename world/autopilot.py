@@ -43,9 +43,14 @@ Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component
   value unchanged (as ArduPilot does) and a STATUSTEXT saying why; an unknown name with a
   STATUSTEXT;
 
-* sends HEARTBEAT (ArduPlane, its mode) and SYS_STATUS at 1 Hz, ATTITUDE and
-  LOCAL_POSITION_NED at 10 Hz, VFR_HUD at 4 Hz (sim time) on ``mavlink/<sysid>/up``, through
-  the same command path back (lost or delayed as configured).
+* answers COMPONENT_ARM_DISARM (400): arm ACCEPTED (it is armed, flying), disarm DENIED
+  with a STATUSTEXT (in flight); GET_HOME_POSITION (410) and REQUEST_MESSAGE(242) with
+  HOME_POSITION;
+* sends HEARTBEAT (ArduPlane, its mode), SYS_STATUS and EXTENDED_SYS_STATE (in the air) at
+  1 Hz, ATTITUDE and LOCAL_POSITION_NED at 10 Hz, GLOBAL_POSITION_INT and VFR_HUD at 4 Hz,
+  HOME_POSITION every 5 s (sim time) on ``mavlink/<sysid>/up``, through the same command
+  path back (lost or delayed as configured); the global position is the local frame's on
+  WGS-84 about the scenario's ``dynamics.origin`` (home).
 
 A malformed or unsigned (when signing is on) frame is counted and dropped by the world's
 bad-message accounting, never acted on. In AUTO a vehicle whose companion computer asked
@@ -77,17 +82,20 @@ from swarm_protocol.mavlink import (
     sysid,
 )
 from swarm_protocol.messages import DecodeError
+from swarm_protocol.scenario import DEFAULT_ORIGIN
 from swarm_protocol.setpoint import from_setpoint
 from world.core.dynamics import uav_surfaces, uav_velocity
 from world.core.uav import LON_MAX, LON_MIN, THETA0, U0, UAVParams
 
 Array = NDArray[np.float64]
 
-__all__ = ["PARAMS", "RATES", "Autopilots"]
+__all__ = ["ORIGIN", "PARAMS", "RATES", "Autopilots"]
 
 #: telemetry periods [s sim]
-RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 0.1, "LOCAL_POSITION_NED": 0.1,
-         "VFR_HUD": 0.25}
+RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 0.1,
+         "LOCAL_POSITION_NED": 0.1, "GLOBAL_POSITION_INT": 0.25, "VFR_HUD": 0.25,
+         "HOME_POSITION": 5.0}
+ORIGIN = DEFAULT_ORIGIN  # dynamics.origin's default
 
 _R = mav2
 
@@ -124,9 +132,10 @@ class Autopilots:
     is the world's bad-message accounting."""
 
     def __init__(self, keys: Keys, params: UAVParams, bad: Callable[[str, str], None],
-                 log: Callable[[str], None], key: bytes | None = None):
+                 log: Callable[[str], None], key: bytes | None = None,
+                 origin: tuple[float, float, float] = ORIGIN):
         self.keys, self.params, self.bad, self.log = keys, params, bad, log
-        self.key = key
+        self.key, self.origin = key, tuple(float(v) for v in origin)
         self.vehicles: dict[int, _Vehicle] = {}
         self.rx = Endpoint(0, 0)  # parses the companion computers' frames (on board)
 
@@ -279,6 +288,14 @@ class Autopilots:
                 or (m.command == _R.MAV_CMD_REQUEST_MESSAGE
                     and m.param1 == _R.MAVLINK_MSG_ID_AUTOPILOT_VERSION)):
             return _R.MAV_RESULT_ACCEPTED, [v.ep.autopilot_version(sysid(agent), _version())]
+        if (m.command == _R.MAV_CMD_GET_HOME_POSITION
+                or (m.command == _R.MAV_CMD_REQUEST_MESSAGE
+                    and m.param1 == _R.MAVLINK_MSG_ID_HOME_POSITION)):
+            return _R.MAV_RESULT_ACCEPTED, [v.ep.home_position(0.0, self.origin)]
+        if m.command == _R.MAV_CMD_COMPONENT_ARM_DISARM:
+            if m.param1 == 1:
+                return _R.MAV_RESULT_ACCEPTED, []  # armed already: it is flying
+            return _R.MAV_RESULT_DENIED, [v.ep.statustext("in flight: disarm refused")]
         return _R.MAV_RESULT_UNSUPPORTED, []
 
     def _set_mode(self, agent: int, v: _Vehicle, mode: str, vel: Array) -> int:
@@ -334,6 +351,12 @@ class Autopilots:
                     frames.append(v.ep.heartbeat(self.mode(a, a in failsafe)))
                 elif k == "SYS_STATUS":
                     frames.append(v.ep.sys_status(a not in failsafe, drop_rate=drop_rate))
+                elif k == "EXTENDED_SYS_STATE":
+                    frames.append(v.ep.extended_sys_state())
+                elif k == "GLOBAL_POSITION_INT":
+                    frames.append(v.ep.global_position(t, self.origin, s[:3], vel[i], s[11]))
+                elif k == "HOME_POSITION":
+                    frames.append(v.ep.home_position(t, self.origin))
                 elif k == "ATTITUDE":
                     frames.append(v.ep.attitude(t, (s[10], THETA0 + s[6], s[11]),
                                                 (s[8], s[5], s[9])))

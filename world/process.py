@@ -133,7 +133,7 @@ class World:
         self.autopilots: Autopilots | None = None
         if self.model.name == "uav":
             self.autopilots = Autopilots(k, self.model_params, ctx.bad, self.log,
-                                         cfg.mavlink_key)
+                                         cfg.mavlink_key, sc["dynamics"]["origin"])
             bus.subscribe(k.mavlink("*", "down"), self.inbox)
         self.mavlink = MavlinkPath(ctx, self.net, self.autopilots)  # on the command path
         self.members = Membership(
