@@ -65,6 +65,7 @@ __all__ = [
     "agent_of",
     "geodetic",
     "heartbeat_mode",
+    "is_position_target",
     "key_from_text",
     "mav2",
     "setpoint_guidance",
@@ -343,6 +344,13 @@ def _ms(t: float) -> int:
     return round(1000.0 * t) & 0xFFFFFFFF
 
 
+def is_position_target(msg: Any) -> bool:
+    """Whether a SET_POSITION_TARGET_LOCAL_NED's type_mask asks for a position (no
+    velocity: :func:`setpoint_guidance` flies toward it) rather than a velocity."""
+    mask = msg.type_mask
+    return (mask & _VEL) == _VEL and (mask & _POS) != _POS
+
+
 def setpoint_guidance(msg: Any, pos: np.ndarray | None = None, cruise: float = 12.5
                       ) -> tuple[np.ndarray, str]:
     """A SET_POSITION_TARGET_LOCAL_NED as a fixed wing's setpoint row [vx, vy, vz, yaw]
@@ -361,7 +369,7 @@ def setpoint_guidance(msg: Any, pos: np.ndarray | None = None, cruise: float = 1
     if (mask & _ACC) != _ACC or mask & _T.POSITION_TARGET_TYPEMASK_FORCE_SET:
         raise MavlinkError(f"{name}: type_mask: {mask}: acceleration and force setpoints are "
                            "not supported by a fixed wing's speed and heading guidance")
-    use_vel, use_pos = (mask & _VEL) != _VEL, (mask & _POS) != _POS
+    use_vel, use_pos = (mask & _VEL) != _VEL, is_position_target(msg)
     use_yaw = not mask & _YAW
     fields = (["vx", "vy"] if use_vel else []) + (["x", "y"] if use_pos and not use_vel
                                                   else []) + (["yaw"] if use_yaw else [])

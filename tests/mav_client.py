@@ -54,7 +54,12 @@ def main(port: int, out_path: str) -> int:
     hb = next(m for m in log if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 2)
     seen["heartbeat_type"] = hb.type
     target = 2
-    # 1. override: east (NED y) at 14 m/s, heading 90 deg
+    # 1. override: east (NED y) at 14 m/s, heading 90 deg, standing (GUID_TIMEOUT 0: a
+    # velocity setpoint is not streamed here)
+    conn.mav.param_set_send(target, 1, b"GUID_TIMEOUT", 0.0, mav2.MAV_PARAM_TYPE_REAL32)
+    standing = recv(lambda m: m if m.get_type() == "PARAM_VALUE"
+                    and m.get_srcSystem() == target and m.param_id == "GUID_TIMEOUT" else None)
+    seen["standing"] = standing.param_value if standing else None
     t0 = None
     mask = (0b111 | 0b111000000 | mav2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
     for _ in range(3):

@@ -269,13 +269,15 @@ def test_the_parameter_protocol_as_a_ground_station_uses_it():
     gcs = Endpoint(255, 190)
     s = sysid(1)
     got = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_list_encode(s, 1))])
+    real = mav2.MAV_PARAM_TYPE_REAL32
     assert [(m.param_id, m.param_value, m.param_index, m.param_count, m.param_type)
-            for m in got] == [("AIRSPEED_CRUISE", 12.5, 0, 3, mav2.MAV_PARAM_TYPE_REAL32),
-                              ("AIRSPEED_MAX", 15.0, 1, 3, mav2.MAV_PARAM_TYPE_REAL32),
-                              ("SYSID_THISMAV", float(s), 2, 3, mav2.MAV_PARAM_TYPE_REAL32)]
+            for m in got] == [("AIRSPEED_CRUISE", 12.5, 0, 4, real),
+                              ("AIRSPEED_MAX", 15.0, 1, 4, real),
+                              ("GUID_TIMEOUT", 3.0, 2, 4, real),
+                              ("SYSID_THISMAV", float(s), 3, 4, real)]
     (by_name,) = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_read_encode(
         s, 1, b"AIRSPEED_MAX", -1))])
-    (by_index,) = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_read_encode(s, 1, b"", 2))])
+    (by_index,) = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_read_encode(s, 1, b"", 3))])
     assert (by_name.param_id, by_index.param_id) == ("AIRSPEED_MAX", "SYSID_THISMAV")
 
     def set_(name, value):
@@ -284,11 +286,12 @@ def test_the_parameter_protocol_as_a_ground_station_uses_it():
 
     (ok,) = set_(b"AIRSPEED_CRUISE", 14.0)
     assert (ok.param_id, ok.param_value) == ("AIRSPEED_CRUISE", 14.0)
-    for name, value, why in ((b"AIRSPEED_CRUISE", 99.0, "not in (0, 15]"),
-                             (b"AIRSPEED_CRUISE", float("nan"), "not in (0, 15]"),
-                             (b"AIRSPEED_MAX", 20.0, "read-only")):
+    for name, value, why, now in ((b"AIRSPEED_CRUISE", 99.0, "not in (0, 15]", 14.0),
+                                  (b"AIRSPEED_CRUISE", float("nan"), "not in (0, 15]", 14.0),
+                                  (b"GUID_TIMEOUT", -1.0, "not in [0, 60]", 3.0),
+                                  (b"AIRSPEED_MAX", 20.0, "read-only", 15.0)):
         same, text = set_(name, value)
-        assert same.param_value == (14.0 if name == b"AIRSPEED_CRUISE" else 15.0)
+        assert same.param_value == now
         assert text.get_type() == "STATUSTEXT" and why in text.text
     (text,) = set_(b"ARSPD_FBW_MAX", 20.0)
     assert "no parameter 'ARSPD_FBW_MAX'" in text.text
@@ -297,6 +300,36 @@ def test_the_parameter_protocol_as_a_ground_station_uses_it():
     u = ap.inputs(np.array([0, 1, 2]), np.zeros((3, 3)), np.zeros((3, 2)))
     assert u[1] == pytest.approx([14.0, math.pi / 2])
     assert any("AIRSPEED_CRUISE = 14" in line for line in log) and not bad
+
+
+def test_a_velocity_setpoint_times_out_back_to_auto_and_says_so():
+    """GUIDED on a velocity setpoint: after GUID_TIMEOUT (3 s) without a new one the
+    vehicle is back in AUTO (its formation guidance) with a STATUSTEXT; a fresh setpoint
+    restarts the clock; a position target stands; GUID_TIMEOUT 0 never times out (the
+    mutation "no expiry" fails the first part)."""
+    ap, bad, log = _autopilots()
+    gcs = Endpoint(255, 190)
+
+    def velocity(a, t):
+        ap.expire(t)
+        ap.on_down(a, gcs.setpoint(t, sysid(a), [0.0, 14.0, 0.0, math.pi / 2]), np.zeros(3),
+                   np.zeros(3))
+
+    velocity(0, 0.0)
+    velocity(0, 2.0)  # restarts the clock
+    assert ap.expire(4.9) == [] and ap.vehicles[0].mode == "guided"
+    ((a, frame),) = ap.expire(5.1)
+    (text,), _ = gcs.parse(frame)
+    assert a == 0 and ap.vehicles[0].mode == "formation"
+    assert text.text == "GUIDED: no setpoint for 3 s: AUTO"
+    ap.on_down(1, gcs.setpoint(5.1, sysid(1), [0, 0, 0, 0], POSITION_XY, pos=[0, 900, 0]),
+               np.zeros(3), np.zeros(3))
+    _replies(ap, 2, [gcs.pack(gcs.mav.param_set_encode(sysid(2), 1, b"GUID_TIMEOUT", 0.0,
+                                                       mav2.MAV_PARAM_TYPE_REAL32))])
+    velocity(2, 5.1)
+    assert ap.expire(100.0) == []
+    assert ap.vehicles[1].mode == "guided" and ap.vehicles[2].mode == "guided"
+    assert any("UAV 1: no setpoint for 3 s" in line for line in log) and not bad
 
 
 def test_autopilot_version_on_either_request():
@@ -687,8 +720,9 @@ def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
     assert "param1: 99" in seen["set_bad_code"][0][0][1]
     for k in ("pause", "resume"):
         assert seen[k][0][-1] == ["ack", mav2.MAV_RESULT_ACCEPTED], seen[k]
-    assert seen["params"] == {"AIRSPEED_CRUISE": [12.5, 0, 3], "AIRSPEED_MAX": [15.0, 1, 3],
-                              "SYSID_THISMAV": [3.0, 2, 3]}
+    assert seen["standing"] == 0.0
+    assert seen["params"] == {"AIRSPEED_CRUISE": [12.5, 0, 4], "AIRSPEED_MAX": [15.0, 1, 4],
+                              "GUID_TIMEOUT": [3.0, 2, 4], "SYSID_THISMAV": [3.0, 3, 4]}
     assert seen["param_set"] == 13.0
     assert seen["autopilot_version"][0] == 3
     assert seen["autopilot_version"][1] & mav2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT

@@ -36,13 +36,14 @@ Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component
   ===========================  ===============================================  =========
 
 * answers the parameter protocol (PARAM_REQUEST_LIST, PARAM_REQUEST_READ by name or index,
-  PARAM_SET) with PARAM_VALUE for the vehicle's parameters, ArduPlane's names
-  (:data:`PARAMS`): AIRSPEED_CRUISE [m/s], the speed a position target is flown at
-  (trim by default; settable within (0, AIRSPEED_MAX]); AIRSPEED_MAX [m/s], the airframe's
-  speed limit, and SYSID_THISMAV, read-only. A refused PARAM_SET is answered with the
-  value unchanged (as ArduPilot does) and a STATUSTEXT saying why; an unknown name with a
-  STATUSTEXT;
-
+  PARAM_SET) with PARAM_VALUE for the vehicle's parameters, ArduPilot's names
+  (:data:`PARAMS`): AIRSPEED_CRUISE [m/s], the speed a position target is flown at (trim by
+  default; settable within (0, AIRSPEED_MAX]); GUID_TIMEOUT [s], how long a velocity
+  setpoint stands (3 s by default, within [0, 60], 0: for ever): after it the vehicle goes
+  back to AUTO and says so in a STATUSTEXT (:meth:`Autopilots.expire`); AIRSPEED_MAX [m/s],
+  the airframe's speed limit, and SYSID_THISMAV, read-only. A refused PARAM_SET is answered
+  with the value unchanged (as ArduPilot does) and a STATUSTEXT saying why; an unknown name
+  with a STATUSTEXT;
 * answers COMPONENT_ARM_DISARM (400): arm ACCEPTED (it is armed, flying), disarm DENIED
   with a STATUSTEXT (in flight); GET_HOME_POSITION (410) and REQUEST_MESSAGE(242) with
   HOME_POSITION;
@@ -77,6 +78,7 @@ from swarm_protocol.mavlink import (
     VELOCITY_YAW,
     Endpoint,
     MavlinkError,
+    is_position_target,
     mav2,
     setpoint_guidance,
     sysid,
@@ -99,8 +101,12 @@ ORIGIN = DEFAULT_ORIGIN  # dynamics.origin's default
 
 _R = mav2
 
-#: the vehicle's parameters (ArduPlane's names) -> whether a ground station may set them
-PARAMS = {"AIRSPEED_CRUISE": True, "AIRSPEED_MAX": False, "SYSID_THISMAV": False}
+#: the vehicle's parameters (ArduPilot's names) -> whether a ground station may set them
+PARAMS = {"AIRSPEED_CRUISE": True, "AIRSPEED_MAX": False, "GUID_TIMEOUT": True,
+          "SYSID_THISMAV": False}
+#: [s sim] GUID_TIMEOUT's default and its largest value: a velocity setpoint older than it
+#: gives the vehicle back to its formation guidance (0: never)
+GUIDED_TIMEOUT, GUIDED_TIMEOUT_MAX = 3.0, 60.0
 
 
 def _version() -> tuple[int, int, int]:
@@ -123,6 +129,8 @@ class _Vehicle:
     held: Array | None = None  # CRUISE (hold) / GUIDED: the setpoint row [vx, vy, vz, yaw] flown
     speed: float | None = None  # DO_CHANGE_SPEED [m/s]
     cruise: float = U0  # AIRSPEED_CRUISE [m/s]: a position target's speed
+    timeout: float = GUIDED_TIMEOUT  # GUID_TIMEOUT [s sim]
+    since: float = 0.0  # [s sim] when the last setpoint came
     due: dict = field(default_factory=lambda: dict.fromkeys(RATES, 0.0))
     setpoints: int = 0
 
@@ -136,6 +144,7 @@ class Autopilots:
                  origin: tuple[float, float, float] = ORIGIN):
         self.keys, self.params, self.bad, self.log = keys, params, bad, log
         self.key, self.origin = key, tuple(float(v) for v in origin)
+        self.t = 0.0  # [s sim] now, as expire() was last told
         self.vehicles: dict[int, _Vehicle] = {}
         self.rx = Endpoint(0, 0)  # parses the companion computers' frames (on board)
 
@@ -209,6 +218,7 @@ class Autopilots:
                     self.log(f"UAV {me}: GUIDED, {what} (the ground station's setpoint)")
                 v.mode, v.override, v.held = "guided", m, row
                 v.setpoints += 1
+                v.since = self.t
             elif kind == "COMMAND_LONG":
                 result, more = self._command(agent, v, m, vel)
                 out.append(v.ep.command_ack(m.command, result, m.get_srcSystem(),
@@ -239,7 +249,9 @@ class Autopilots:
         """The parameter protocol's answers (see the module docstring)."""
         names = list(PARAMS)
         values = {"AIRSPEED_CRUISE": v.cruise, "AIRSPEED_MAX": self.params.V_max,
-                  "SYSID_THISMAV": float(sysid(agent))}
+                  "GUID_TIMEOUT": v.timeout, "SYSID_THISMAV": float(sysid(agent))}
+        limits = {"AIRSPEED_CRUISE": (0.0, self.params.V_max, "("),
+                  "GUID_TIMEOUT": (0.0, GUIDED_TIMEOUT_MAX, "[")}
 
         def value(i: int) -> bytes:
             return v.ep.param_value(names[i], values[names[i]], len(names), i)
@@ -260,10 +272,15 @@ class Autopilots:
         x = float(m.param_value)
         if not PARAMS[name]:
             return [value(i), v.ep.statustext(f"{name} is read-only")]
-        if not (math.isfinite(x) and 0 < x <= self.params.V_max):
-            return [value(i), v.ep.statustext(f"{name} {x:g}: not in (0, "
-                                              f"{self.params.V_max:g}]")]
-        v.cruise = values[name] = x
+        lo, hi, bracket = limits[name]
+        if not (math.isfinite(x) and (lo < x if bracket == "(" else lo <= x) and x <= hi):
+            return [value(i), v.ep.statustext(f"{name} {x:g}: not in {bracket}{lo:g}, "
+                                              f"{hi:g}]")]
+        values[name] = x
+        if name == "AIRSPEED_CRUISE":
+            v.cruise = x
+        else:
+            v.timeout = x
         self.log(f"UAV {sysid(agent)}: {name} = {x:g}")
         return [value(i)]
 
@@ -314,6 +331,23 @@ class Autopilots:
         return _R.MAV_RESULT_ACCEPTED
 
     # ---------------------------------------------------------------- each tick
+
+    def expire(self, t: float) -> list[tuple[int, bytes]]:
+        """Sim time is t [s]: a vehicle in GUIDED on a velocity setpoint older than its
+        GUID_TIMEOUT goes back to its formation guidance (AUTO), saying so in a
+        STATUSTEXT (a position target stands until changed, as ArduPilot's); returns
+        (agent, STATUSTEXT) for each."""
+        self.t = t
+        out = []
+        for a, v in self.vehicles.items():
+            if (v.mode == "guided" and v.override is not None and v.timeout > 0
+                    and not is_position_target(v.override)
+                    and t - v.since > v.timeout + 1e-9):
+                self.log(f"UAV {sysid(a)}: no setpoint for {v.timeout:g} s")
+                self._set_mode(a, v, "formation", np.zeros(3))
+                out.append((a, v.ep.statustext(f"GUIDED: no setpoint for {v.timeout:g} s: "
+                                               "AUTO")))
+        return out
 
     def inputs(self, ids: NDArray[np.int64], pos: Array, u: Array) -> Array:
         """u (N, 2) with the rows of vehicles in GUIDED or CRUISE replaced by the ground

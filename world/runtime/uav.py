@@ -50,7 +50,7 @@ class MavlinkPath:
         sense link's loss so far) back over the command path."""
         ap = self.autopilots
         row = {int(a): i for i, a in enumerate(ids.tolist())}
-        replies: list[tuple[int, bytes]] = []
+        replies: list[tuple[int, bytes]] = ap.expire(t)
         for a, payload in self.down.due(t + 1e-9):
             if a in row:
                 frames = ap.on_down(a, payload, pos[row[a]], vel[row[a]])
