@@ -67,7 +67,9 @@ __all__ = [
     "heartbeat_mode",
     "is_position_target",
     "key_from_text",
+    "local",
     "mav2",
+    "position_target",
     "setpoint_guidance",
     "sysid",
 ]
@@ -276,6 +278,9 @@ class Endpoint:
         return self.pack(self.mav.command_ack_encode(command, result, progress, 0, target,
                                                      component))
 
+    def mission_ack(self, target: int, component: int, result: int) -> bytes:
+        return self.pack(self.mav.mission_ack_encode(target, component, result))
+
     def statustext(self, text: str, severity: int = _T.MAV_SEVERITY_WARNING) -> bytes:
         return self.pack(self.mav.statustext_encode(severity, text[:50].encode()))
 
@@ -337,6 +342,25 @@ def geodetic(origin: Sequence[float], pos: Sequence[float]) -> tuple[float, floa
     n = _WGS84_A / math.sqrt(w)
     return (origin[0] + math.degrees(pos[0] / m),
             origin[1] + math.degrees(pos[1] / (n * math.cos(lat0))), origin[2] + pos[2])
+
+
+def local(origin: Sequence[float], lat: float, lon: float) -> tuple[float, float]:
+    """:func:`geodetic`'s inverse on the plane: a latitude and longitude [deg] about
+    ``origin`` -> the local frame's (x north, y east) [m]."""
+    lat0 = math.radians(origin[0])
+    w = 1.0 - _WGS84_E2 * math.sin(lat0) ** 2
+    m = _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5
+    n = _WGS84_A / math.sqrt(w)
+    return (math.radians(lat - origin[0]) * m,
+            math.radians(lon - origin[1]) * n * math.cos(lat0))
+
+
+def position_target(target: int, x: float, y: float) -> Any:
+    """A SET_POSITION_TARGET_LOCAL_NED message (not packed): fly toward (x north, y east)
+    [m], as :func:`setpoint_guidance` reads it."""
+    return mav2.MAVLink_set_position_target_local_ned_message(
+        0, target, AUTOPILOT, _T.MAV_FRAME_LOCAL_NED, POSITION_XY, float(x), float(y), 0.0,
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def _ms(t: float) -> int:

@@ -332,6 +332,36 @@ def test_a_velocity_setpoint_times_out_back_to_auto_and_says_so():
     assert any("UAV 1: no setpoint for 3 s" in line for line in log) and not bad
 
 
+def test_a_guided_fly_to_as_ardupilot_takes_it():
+    """COMMAND_INT DO_REPOSITION and MISSION_ITEM_INT with current = 2 (what MAVProxy's
+    `guided` sends): GUIDED toward the point, whose local position is the geodesy's
+    inverse (1e-6 m); COMMAND_ACK / MISSION_ACK ACCEPTED; a mission item that is not a
+    guided waypoint UNSUPPORTED and counted bad."""
+    from swarm_protocol.mavlink import geodetic, local
+
+    ap, bad, _ = _autopilots()
+    gcs = Endpoint(255, 190)
+    lat, lon, _ = geodetic(ap.origin, (400.0, -300.0, 0.0))
+    assert local(ap.origin, lat, lon) == pytest.approx((400.0, -300.0), abs=1e-6)
+    frame = mav2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    (ack,) = _replies(ap, 0, [gcs.pack(gcs.mav.command_int_encode(
+        sysid(0), 1, frame, mav2.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, 0,
+        round(lat * 1e7), round(lon * 1e7), 100.0))])
+    assert ack.result == mav2.MAV_RESULT_ACCEPTED and ap.vehicles[0].mode == "guided"
+    (ack,) = _replies(ap, 1, [gcs.pack(gcs.mav.mission_item_int_encode(
+        sysid(1), 1, 0, frame, mav2.MAV_CMD_NAV_WAYPOINT, 2, 0, 0, 0, 0, 0,
+        round(lat * 1e7), round(lon * 1e7), 100.0))])
+    assert ack.type == mav2.MAV_MISSION_ACCEPTED and ap.vehicles[1].mode == "guided"
+    u = ap.inputs(np.array([0, 1, 2]), np.zeros((3, 3)), np.zeros((3, 2)))
+    bearing = math.atan2(-300.0, 400.0)  # to 1e-4 rad: the 1e-7 deg (1 cm) of degE7
+    assert u[0] == pytest.approx([12.5, bearing], abs=1e-4)
+    assert u[1] == pytest.approx([12.5, bearing], abs=1e-4)
+    (ack,) = _replies(ap, 2, [gcs.pack(gcs.mav.mission_item_int_encode(
+        sysid(2), 1, 0, frame, mav2.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 0, 0, 0, 0, 100.0))])
+    assert ack.type == mav2.MAV_MISSION_UNSUPPORTED and ap.vehicles[2].mode == "formation"
+    assert len(bad) == 1 and "no mission is stored here" in bad[0][1]
+
+
 def test_autopilot_version_on_either_request():
     """MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and MAV_CMD_REQUEST_MESSAGE(148): ACCEPTED,
     then AUTOPILOT_VERSION (MAVLink 2, float parameters, local targets; uid the system id);

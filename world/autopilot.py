@@ -79,7 +79,9 @@ from swarm_protocol.mavlink import (
     Endpoint,
     MavlinkError,
     is_position_target,
+    local,
     mav2,
+    position_target,
     setpoint_guidance,
     sysid,
 )
@@ -226,6 +228,20 @@ class Autopilots:
                 out.extend(more)
             elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
                 out.extend(self._param(agent, v, m))
+            elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+                ok = m.current == 2 and m.command == _R.MAV_CMD_NAV_WAYPOINT
+                scale = 1e-7 if kind == "MISSION_ITEM_INT" else 1.0
+                result = self._fly_to(agent, v, m, m.x * scale, m.y * scale, pos, ok)
+                out.append(v.ep.mission_ack(m.get_srcSystem(), m.get_srcComponent(),
+                                            _R.MAV_MISSION_ACCEPTED if result
+                                            else _R.MAV_MISSION_UNSUPPORTED))
+            elif kind == "COMMAND_INT":  # DO_REPOSITION: MAVProxy's `guided LAT LON ALT`
+                ok = m.command == _R.MAV_CMD_DO_REPOSITION
+                result = self._fly_to(agent, v, m, m.x * 1e-7, m.y * 1e-7, pos, ok)
+                out.append(v.ep.command_ack(
+                    m.command, _R.MAV_RESULT_ACCEPTED if result else (
+                        _R.MAV_RESULT_DENIED if ok else _R.MAV_RESULT_UNSUPPORTED),
+                    m.get_srcSystem(), m.get_srcComponent()))
             elif kind == "SET_MODE":  # answered as DO_SET_MODE, as ArduPilot does
                 result = self._mode_by_number(agent, v, m.base_mode, m.custom_mode, vel)
                 out.append(v.ep.command_ack(_R.MAV_CMD_DO_SET_MODE, result,
@@ -244,6 +260,31 @@ class Autopilots:
                      + ", ".join(f"{MODE_NAME[m]} {n}" for n, m in MODES.items()) + ")")
             return _R.MAV_RESULT_DENIED
         return self._set_mode(agent, v, mode, vel)
+
+    def _fly_to(self, agent: int, v: _Vehicle, m, lat: float, lon: float, pos: Array,
+                ok: bool) -> bool:
+        """ArduPilot's guided "fly to" (MAVProxy's ``guided LAT LON ALT``: COMMAND_INT
+        DO_REPOSITION, or a MISSION_ITEM(_INT) with current = 2, NAV_WAYPOINT): GUIDED toward
+        (lat, lon) [deg] in a global frame, the altitude held (the airframe's guidance is
+        speed and heading); whether it was taken (``ok``: the message is one of those)."""
+        me = sysid(agent)
+        global_frames = (_R.MAV_FRAME_GLOBAL, _R.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                         _R.MAV_FRAME_GLOBAL_INT, _R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+        if not (ok and m.frame in global_frames and math.isfinite(lat)
+                and math.isfinite(lon) and abs(lat) < 90 and abs(lon) <= 180):
+            self.bad(f"mavlink/{me}", f"{m.get_type()}: command {m.command}, frame {m.frame}"
+                     f", ({lat:g}, {lon:g}): a guided fly-to is DO_REPOSITION or a mission "
+                     "item with current 2 (NAV_WAYPOINT) in a global frame; no mission is "
+                     "stored here")
+            return False
+        x, y = local(self.origin, lat, lon)
+        target = position_target(me, x, y)
+        row, what = setpoint_guidance(target, pos, v.speed or v.cruise)
+        self.log(f"UAV {me}: GUIDED, {what} (fly to {lat:.7f}, {lon:.7f})")
+        v.mode, v.override, v.held = "guided", target, row
+        v.setpoints += 1
+        v.since = self.t
+        return True
 
     def _param(self, agent: int, v: _Vehicle, m) -> list[bytes]:
         """The parameter protocol's answers (see the module docstring)."""
