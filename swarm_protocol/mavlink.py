@@ -331,28 +331,29 @@ class Endpoint:
 _WGS84_A, _WGS84_E2 = 6378137.0, 6.69437999014e-3
 
 
+def _radii(lat_deg: float) -> tuple[float, float]:
+    """[m] per radian north and per radian east at latitude ``lat_deg`` on WGS-84: the
+    meridian radius, and the prime-vertical radius times the latitude's cosine."""
+    lat = math.radians(lat_deg)
+    w = 1.0 - _WGS84_E2 * math.sin(lat) ** 2
+    return _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5, _WGS84_A / math.sqrt(w) * math.cos(lat)
+
+
 def geodetic(origin: Sequence[float], pos: Sequence[float]) -> tuple[float, float, float]:
     """The local frame's pos [m] (x north, y east, h up) on WGS-84 about ``origin``
     (latitude [deg], longitude [deg], altitude [m]): (latitude, longitude [deg], altitude
     [m]), by the local tangent plane (the meridian and prime-vertical radii at the origin:
     centimetres over a few kilometres)."""
-    lat0 = math.radians(origin[0])
-    w = 1.0 - _WGS84_E2 * math.sin(lat0) ** 2
-    m = _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5
-    n = _WGS84_A / math.sqrt(w)
-    return (origin[0] + math.degrees(pos[0] / m),
-            origin[1] + math.degrees(pos[1] / (n * math.cos(lat0))), origin[2] + pos[2])
+    north, east = _radii(origin[0])
+    return (origin[0] + math.degrees(pos[0] / north),
+            origin[1] + math.degrees(pos[1] / east), origin[2] + pos[2])
 
 
 def local(origin: Sequence[float], lat: float, lon: float) -> tuple[float, float]:
     """:func:`geodetic`'s inverse on the plane: a latitude and longitude [deg] about
     ``origin`` -> the local frame's (x north, y east) [m]."""
-    lat0 = math.radians(origin[0])
-    w = 1.0 - _WGS84_E2 * math.sin(lat0) ** 2
-    m = _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5
-    n = _WGS84_A / math.sqrt(w)
-    return (math.radians(lat - origin[0]) * m,
-            math.radians(lon - origin[1]) * n * math.cos(lat0))
+    north, east = _radii(origin[0])
+    return math.radians(lat - origin[0]) * north, math.radians(lon - origin[1]) * east
 
 
 def position_target(target: int, x: float, y: float) -> Any:

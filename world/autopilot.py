@@ -93,13 +93,12 @@ from world.core.uav import LON_MAX, LON_MIN, THETA0, U0, UAVParams
 
 Array = NDArray[np.float64]
 
-__all__ = ["ORIGIN", "PARAMS", "RATES", "Autopilots"]
+__all__ = ["PARAMS", "RATES", "Autopilots"]
 
 #: telemetry periods [s sim]
 RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 0.1,
          "LOCAL_POSITION_NED": 0.1, "GLOBAL_POSITION_INT": 0.25, "VFR_HUD": 0.25,
          "HOME_POSITION": 5.0}
-ORIGIN = DEFAULT_ORIGIN  # dynamics.origin's default
 
 _R = mav2
 
@@ -143,7 +142,7 @@ class Autopilots:
 
     def __init__(self, keys: Keys, params: UAVParams, bad: Callable[[str, str], None],
                  log: Callable[[str], None], key: bytes | None = None,
-                 origin: tuple[float, float, float] = ORIGIN):
+                 origin: tuple[float, float, float] = DEFAULT_ORIGIN):
         self.keys, self.params, self.bad, self.log = keys, params, bad, log
         self.key, self.origin = key, tuple(float(v) for v in origin)
         self.t = 0.0  # [s sim] now, as expire() was last told
@@ -218,9 +217,7 @@ class Autopilots:
                     continue
                 if v.mode != "guided" or v.setpoints == 0:
                     self.log(f"UAV {me}: GUIDED, {what} (the ground station's setpoint)")
-                v.mode, v.override, v.held = "guided", m, row
-                v.setpoints += 1
-                v.since = self.t
+                self._guide(v, m, row)
             elif kind == "COMMAND_LONG":
                 result, more = self._command(agent, v, m, vel)
                 out.append(v.ep.command_ack(m.command, result, m.get_srcSystem(),
@@ -281,10 +278,15 @@ class Autopilots:
         target = position_target(me, x, y)
         row, what = setpoint_guidance(target, pos, v.speed or v.cruise)
         self.log(f"UAV {me}: GUIDED, {what} (fly to {lat:.7f}, {lon:.7f})")
+        self._guide(v, target, row)
+        return True
+
+    def _guide(self, v: _Vehicle, target, row: Array) -> None:
+        """GUIDED on a SET_POSITION_TARGET_LOCAL_NED (the ground station's, or one made from
+        a fly-to), flying ``row`` now; its GUID_TIMEOUT clock restarts."""
         v.mode, v.override, v.held = "guided", target, row
         v.setpoints += 1
         v.since = self.t
-        return True
 
     def _param(self, agent: int, v: _Vehicle, m) -> list[bytes]:
         """The parameter protocol's answers (see the module docstring)."""
