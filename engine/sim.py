@@ -235,6 +235,12 @@ class CommandSource(Protocol):
         """The commands in force from t, between two control ticks."""
         ...
 
+    def held(self, u: Array) -> Array:
+        """The input the vehicles integrate under the commands u (N, n_input): u itself, or
+        with the vehicles' own references added (a UAV autopilot's pitch reference theta_d
+        as a third column, world.autopilot)."""
+        ...
+
     def interrupted(self, t: float) -> bool:
         """Whether the segment must end at control tick t (the membership changed)."""
         ...
@@ -258,6 +264,9 @@ class LawSource:
         return None
 
     def changed(self, t: float, u: Array) -> Array:
+        return u
+
+    def held(self, u: Array) -> Array:
         return u
 
     def interrupted(self, t: float) -> bool:
@@ -431,7 +440,7 @@ def simulate(
         tc = src.next_change(t, t0 + stop * h)
         if tc is not None:
             stop = min(stop, max(step + 1, math.ceil((tc - t0) / h - 1e-9)))
-        x = cfg.model.hold(t, x, u, vector, h, stop - step)
+        x = cfg.model.hold(t, x, src.held(u), vector, h, stop - step)
         if not np.isfinite(x).all():
             raise Diverged(t0 + stop * h, cfg)
         if progress is not None and stop // 100 != step // 100:

@@ -89,14 +89,18 @@ class UavLink:
                              f"; its HEARTBEAT did not report {mode.upper()} within "
                              f"{self.deadline:g} s")
             return out
-        if "velocity" in p.args:
+        up = p.args.get("up")
+        if "velocity" in p.args:  # vz = -climb (0: the altitude held)
             vx, vy = p.args["velocity"]
             yaw = p.args["yaw"]
-            frame = self.tx.setpoint(st.t, sysid(a), [vx, vy, 0.0, yaw or 0.0],
+            frame = self.tx.setpoint(st.t, sysid(a), [vx, vy, -(up or 0.0), yaw or 0.0],
                                       VELOCITY if yaw is None else VELOCITY_YAW)
-        else:
+        else:  # z = -h, or ignored (the altitude held)
             x, y = p.args["position"]
-            frame = self.tx.setpoint(st.t, sysid(a), [0.0] * 4, POSITION_XY, (x, y, 0.0))
+            mask = (POSITION_XY if up is None
+                    else POSITION_XY & ~mav2.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+            frame = self.tx.setpoint(st.t, sysid(a), [0.0] * 4, mask,
+                                     (x, y, 0.0 if up is None else -up))
         sent = self.clock()
         end = sent + self.deadline
         copies = 0

@@ -51,6 +51,7 @@ __all__ = [
     "COMPANION",
     "GCS_COMP",
     "GCS_SYSID",
+    "GLOBAL_FRAMES",
     "MODES",
     "MODE_NAME",
     "MODE_NUMBER",
@@ -65,13 +66,16 @@ __all__ = [
     "agent_of",
     "geodetic",
     "heartbeat_mode",
+    "height",
     "is_position_target",
     "key_from_text",
     "local",
+    "local_target",
     "mav2",
     "position_target",
     "setpoint_guidance",
     "sysid",
+    "vertical",
 ]
 
 GCS_SYSID, GCS_COMP = 255, mav2.MAV_COMP_ID_MISSIONPLANNER
@@ -356,12 +360,76 @@ def local(origin: Sequence[float], lat: float, lon: float) -> tuple[float, float
     return math.radians(lat - origin[0]) * north, math.radians(lon - origin[1]) * east
 
 
-def position_target(target: int, x: float, y: float) -> Any:
+def position_target(target: int, x: float, y: float, h: float | None = None) -> Any:
     """A SET_POSITION_TARGET_LOCAL_NED message (not packed): fly toward (x north, y east)
-    [m], as :func:`setpoint_guidance` reads it."""
+    [m], as :func:`setpoint_guidance` reads it, at height h [m up] (None: the altitude
+    held)."""
+    mask = POSITION_XY if h is None else POSITION_XY & ~_T.POSITION_TARGET_TYPEMASK_Z_IGNORE
     return mav2.MAVLink_set_position_target_local_ned_message(
-        0, target, AUTOPILOT, _T.MAV_FRAME_LOCAL_NED, POSITION_XY, float(x), float(y), 0.0,
-        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        0, target, AUTOPILOT, _T.MAV_FRAME_LOCAL_NED, mask, float(x), float(y),
+        0.0 if h is None else -float(h), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+#: the global frames a position may come in -> whether its altitude is above mean sea level
+#: (else above home; there is no terrain model: the ground is flat at home's altitude)
+GLOBAL_FRAMES = {_T.MAV_FRAME_GLOBAL: True, _T.MAV_FRAME_GLOBAL_INT: True,
+                 _T.MAV_FRAME_GLOBAL_RELATIVE_ALT: False,
+                 _T.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: False,
+                 _T.MAV_FRAME_GLOBAL_TERRAIN_ALT: False,
+                 _T.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: False}
+
+
+def height(origin: Sequence[float], frame: int, alt: float) -> float | None:
+    """An altitude [m] in a global frame of :data:`GLOBAL_FRAMES` -> the local frame's
+    height h [m up] above ``origin`` (lat, lon [deg], alt [m AMSL]); None if it is NaN
+    (MAVLink's "keep the present altitude")."""
+    if math.isnan(alt):
+        return None
+    return float(alt) - float(origin[2]) if GLOBAL_FRAMES[frame] else float(alt)
+
+
+def local_target(msg: Any, origin: Sequence[float]) -> Any:
+    """A SET_POSITION_TARGET_GLOBAL_INT as the SET_POSITION_TARGET_LOCAL_NED it means
+    about ``origin`` (the same type mask, velocity and yaw; lat_int, lon_int [1e-7 deg] ->
+    x, y [m]; alt -> z = -h); MavlinkError naming the field if its frame is not global or a
+    coordinate is out of range."""
+    name = "SET_POSITION_TARGET_GLOBAL_INT"
+    if msg.coordinate_frame not in GLOBAL_FRAMES:
+        raise MavlinkError(f"{name}: coordinate_frame: {msg.coordinate_frame}; a global "
+                           f"frame ({', '.join(map(str, sorted(GLOBAL_FRAMES)))}) expected")
+    x = y = z = 0.0
+    if (msg.type_mask & _POS) != _POS:
+        lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
+        if not (abs(lat) < 90 and abs(lon) <= 180):
+            raise MavlinkError(f"{name}: lat_int, lon_int: ({msg.lat_int}, {msg.lon_int}) "
+                               "is not on the globe")
+        x, y = local(origin, lat, lon)
+    if not msg.type_mask & _T.POSITION_TARGET_TYPEMASK_Z_IGNORE:
+        h = height(origin, msg.coordinate_frame, float(msg.alt))
+        if h is None or not math.isfinite(h):
+            raise MavlinkError(f"{name}: alt: {msg.alt} is not finite")
+        z = -h
+    return mav2.MAVLink_set_position_target_local_ned_message(
+        msg.time_boot_ms, msg.target_system, msg.target_component, _T.MAV_FRAME_LOCAL_NED,
+        msg.type_mask, x, y, z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz, msg.yaw,
+        msg.yaw_rate)
+
+
+def vertical(msg: Any) -> tuple[str, float]:
+    """A SET_POSITION_TARGET_LOCAL_NED's vertical part, as the fixed wing flies it:
+    ("altitude", h [m up], NED z = -h) for a position target with z; ("climb", rate [m/s
+    up], -vz) for a velocity setpoint with vz; ("hold", 0.0) when the type mask ignores
+    the vertical (the altitude held). MavlinkError if the value is not finite."""
+    mask = msg.type_mask
+    if is_position_target(msg) and not mask & _T.POSITION_TARGET_TYPEMASK_Z_IGNORE:
+        kind, field, value = "altitude", "z", -float(msg.z)
+    elif not is_position_target(msg) and not mask & _T.POSITION_TARGET_TYPEMASK_VZ_IGNORE:
+        kind, field, value = "climb", "vz", -float(msg.vz)
+    else:
+        return "hold", 0.0
+    if not math.isfinite(value):
+        raise MavlinkError(f"{msg.get_type()}: {field}: {getattr(msg, field)} is not finite")
+    return kind, value
 
 
 def _ms(t: float) -> int:

@@ -52,6 +52,9 @@ RING_TABLES = stages(RING)[0].tables
     ("obstacle add 1,2", "is not X,Y,Z"), ("obstacle remove 0", "there are 0"),
     ("status now", "takes no arguments"), ("pause --force", "--force applies"),
     ("help sett", "no such command"), ("", "empty command"),
+    ("setpoint 1 x=1 y=2 climb=1", "climb: a position takes h="),
+    ("setpoint 1 vx=1 vy=0 h=30", "h: a velocity takes climb="),
+    ("setpoint 1 x=1 y=2 hh=3", "hh: unknown"), ("setpoint 1 x=1 y=2 h=nan", "NaN"),
 ])
 def test_a_bad_command_is_one_line_naming_the_word_at_fault(line, word):
     with pytest.raises(CommandError) as exc:
@@ -60,6 +63,11 @@ def test_a_bad_command_is_one_line_naming_the_word_at_fault(line, word):
 
 
 def test_commands_become_schedule_changes_with_units():
+    assert parse("setpoint 2 x=100 y=50 h=40").args == {
+        "id": 2, "yaw": None, "up": 40.0, "position": [100.0, 50.0]}
+    assert parse("setpoint 2 vx=0 vy=13 yaw=90deg climb=1").args == {
+        "id": 2, "yaw": pytest.approx(math.pi / 2), "up": 1.0, "velocity": [0.0, 13.0]}
+    assert parse("setpoint 2 x=100 y=50").args["up"] is None  # the altitude held
     assert parse("set mu=5 r=3.5 at=+1s", RING_TABLES).change == {
         "steering": {"mu": 5.0, "r": 3.5}}
     p = parse("set repulsion.Cr=2 sigma=1 at=40 --force", RING_TABLES)

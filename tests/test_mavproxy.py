@@ -4,8 +4,8 @@ MAVProxy listens in its own process (`mavproxy.py --master=udpin:...`, commands 
 standard input as a user types them). It detects the three vehicles, shows the formation
 flight as AUTO, switches UAV 2 to GUIDED by name (`mode GUIDED`), fetches its parameters,
 and sends it a guided position (`guided LAT LON ALT`, which MAVProxy sends as COMMAND_INT
-DO_REPOSITION); the world's final state has UAV 2 at that point (circling it) while the
-others flew on in formation guidance.
+DO_REPOSITION, the altitude above home); the world's final state has UAV 2 at that point
+(circling it) at that altitude while the others flew on in formation guidance.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from swarm_protocol.scenario import DEFAULT_ORIGIN
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 TARGET = (1500.0, -800.0)  # [m] (x north, y east) of the origin: where UAV 2 is sent
+ALTITUDE = 60.0  # [m] above home (the UAVs start at 0)
 
 
 def _udp_port() -> int:
@@ -84,7 +85,7 @@ def test_mavproxy_names_the_uavs_switches_one_to_guided_and_flies_it_there(tmp_p
             said["picked"] = mp.wait_for("Set vehicle 2")
             mp.send("mode GUIDED")
             said["guided"] = mp.wait_for("DO_SET_MODE: ACCEPTED", 30.0)
-            mp.send(f"guided {lat:.7f} {lon:.7f} 100")
+            mp.send(f"guided {lat:.7f} {lon:.7f} {ALTITUDE:g}")
             said["sent"] = mp.wait_for("Guided (", 30.0)
             mp.send("param fetch")
             said["params"] = mp.wait_for("Received 4 parameters", 60.0)
@@ -109,3 +110,5 @@ def test_mavproxy_names_the_uavs_switches_one_to_guided_and_flies_it_there(tmp_p
     assert d < 250.0, (d, pos.tolist())  # there, turning about the point at its turn radius
     others = [math.hypot(*(pos[ids.index(a), :2] - np.asarray(TARGET))) for a in (0, 2)]
     assert min(others) > 1000.0, others  # the others flew on in AUTO
+    h = pos[ids.index(1), 2]
+    assert h == pytest.approx(ALTITUDE, abs=2.0), pos.tolist()  # climbed there

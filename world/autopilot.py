@@ -9,12 +9,14 @@ Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component
   velocity and yaw, inside the agent's command) and flies it in mode AUTO (formation);
 * takes frames from the ground station on ``mavlink/<sysid>/down`` through that vehicle's
   command path (the world injects its latency and loss, as for formations):
-  a SET_POSITION_TARGET_LOCAL_NED overrides the guidance (mode GUIDED: a velocity, or a
-  position to fly toward at trim speed); SET_MODE (the custom-mode flag and ArduPlane's
-  mode number, as pymavlink and MAVProxy send a mode by name) is answered as ArduPilot
-  answers it, with a COMMAND_ACK for DO_SET_MODE; COMMAND_LONG follows the MAVLink command
-  protocol, every copy (a retry has a higher ``confirmation``) answered with a COMMAND_ACK,
-  its effect idempotent:
+  a SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT overrides the guidance (mode GUIDED: a
+  velocity, or a position to fly toward at AIRSPEED_CRUISE; its altitude, or a velocity's
+  climb rate -vz, flown by the altitude loop of :data:`K_H` within the airframe's climb
+  limit :data:`CLIMB_MAX`; a type mask ignoring both holds the altitude); SET_MODE (the
+  custom-mode flag and ArduPlane's mode number, as pymavlink and MAVProxy send a mode by
+  name) is answered as ArduPilot answers it, with a COMMAND_ACK for DO_SET_MODE;
+  COMMAND_LONG follows the MAVLink command protocol, every copy (a retry has a higher
+  ``confirmation``) answered with a COMMAND_ACK, its effect idempotent:
 
   ===========================  ===============================================  =========
   command                      effect                                           result
@@ -27,6 +29,9 @@ Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component
                                7 CRUISE                                          otherwise)
   DO_CHANGE_SPEED (178)        param2 [m/s]: the speed held in GUIDED or CRUISE  ACCEPTED
                                (AUTO flies the guidance's own speed)             (TEMP. REJ.)
+  DO_CHANGE_ALTITUDE (186)     param1 [m] in the global frame param2: the        ACCEPTED
+                               altitude held in GUIDED or CRUISE                 (TEMP. REJ.
+                                                                                 in AUTO)
   REQUEST_AUTOPILOT_           param1 1: AUTOPILOT_VERSION (capabilities, the    ACCEPTED
   CAPABILITIES (520)           software version, uid the system id)
   REQUEST_MESSAGE (512)        param1 148: AUTOPILOT_VERSION likewise            ACCEPTED
@@ -72,18 +77,22 @@ from swarm_protocol.keys import Keys
 from swarm_protocol.mavlink import (
     AUTOPILOT,
     COMPANION,
+    GLOBAL_FRAMES,
     MODE_NAME,
     MODES,
     SETTABLE,
     VELOCITY_YAW,
     Endpoint,
     MavlinkError,
+    height,
     is_position_target,
     local,
+    local_target,
     mav2,
     position_target,
     setpoint_guidance,
     sysid,
+    vertical,
 )
 from swarm_protocol.messages import DecodeError
 from swarm_protocol.scenario import DEFAULT_ORIGIN
@@ -108,6 +117,12 @@ PARAMS = {"AIRSPEED_CRUISE": True, "AIRSPEED_MAX": False, "GUID_TIMEOUT": True,
 #: [s sim] GUID_TIMEOUT's default and its largest value: a velocity setpoint older than it
 #: gives the vehicle back to its formation guidance (0: never)
 GUIDED_TIMEOUT, GUIDED_TIMEOUT_MAX = 3.0, 60.0
+#: the altitude loop of GUIDED and CRUISE (AUTO flies the thesis's level flight, theta_d =
+#: 0): the pitch reference theta_d = climb / u0 + K_H (h_ref - h) [rad] (h' = u0 theta in
+#: steady flight, Eq. 7.1's position row), within +-PITCH_MAX, so the climb or sink rate is
+#: at most CLIMB_MAX [m/s]; K_H [rad/m] settles a 30 m step in about 30 s without overshoot
+K_H, PITCH_MAX = 0.01, 0.1
+CLIMB_MAX = U0 * PITCH_MAX
 
 
 def _version() -> tuple[int, int, int]:
@@ -132,6 +147,9 @@ class _Vehicle:
     cruise: float = U0  # AIRSPEED_CRUISE [m/s]: a position target's speed
     timeout: float = GUIDED_TIMEOUT  # GUID_TIMEOUT [s sim]
     since: float = 0.0  # [s sim] when the last setpoint came
+    alt: float | None = None  # [m up] the altitude target at alt_t (None: the present one)
+    climb: float = 0.0  # [m/s up] the altitude target's rate (a velocity setpoint's -vz)
+    alt_t: float = 0.0  # [s sim]
     due: dict = field(default_factory=lambda: dict.fromkeys(RATES, 0.0))
     setpoints: int = 0
 
@@ -146,6 +164,9 @@ class Autopilots:
         self.keys, self.params, self.bad, self.log = keys, params, bad, log
         self.key, self.origin = key, tuple(float(v) for v in origin)
         self.t = 0.0  # [s sim] now, as expire() was last told
+        #: the pitch references theta_d (N,) [rad] of the rows inputs() was last given,
+        #: None: all 0 (see :meth:`inputs`)
+        self.pitch: Array | None = None
         self.vehicles: dict[int, _Vehicle] = {}
         self.rx = Endpoint(0, 0)  # parses the companion computers' frames (on board)
 
@@ -208,16 +229,19 @@ class Autopilots:
                          f"{m.target_system} on system {me}'s key")
                 continue
             kind = m.get_type()
-            if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
                 try:
+                    if kind == "SET_POSITION_TARGET_GLOBAL_INT":
+                        m = local_target(m, self.origin)
                     row, what = setpoint_guidance(m, pos, v.speed or v.cruise)
+                    up = vertical(m)
                 except MavlinkError as exc:
                     self.bad(f"mavlink/{me}", str(exc))
                     out.append(v.ep.statustext(f"setpoint refused: {exc}"[:50]))
                     continue
                 if v.mode != "guided" or v.setpoints == 0:
                     self.log(f"UAV {me}: GUIDED, {what} (the ground station's setpoint)")
-                self._guide(v, m, row)
+                self._guide(v, m, row, up, pos[2])
             elif kind == "COMMAND_LONG":
                 result, more = self._command(agent, v, m, vel)
                 out.append(v.ep.command_ack(m.command, result, m.get_srcSystem(),
@@ -262,31 +286,43 @@ class Autopilots:
                 ok: bool) -> bool:
         """ArduPilot's guided "fly to" (MAVProxy's ``guided LAT LON ALT``: COMMAND_INT
         DO_REPOSITION, or a MISSION_ITEM(_INT) with current = 2, NAV_WAYPOINT): GUIDED toward
-        (lat, lon) [deg] in a global frame, the altitude held (the airframe's guidance is
-        speed and heading); whether it was taken (``ok``: the message is one of those)."""
+        (lat, lon) [deg] at the altitude z [m] in the message's global frame (NaN: the
+        altitude held); whether it was taken (``ok``: the message is one of those)."""
         me = sysid(agent)
-        global_frames = (_R.MAV_FRAME_GLOBAL, _R.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                         _R.MAV_FRAME_GLOBAL_INT, _R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-        if not (ok and m.frame in global_frames and math.isfinite(lat)
-                and math.isfinite(lon) and abs(lat) < 90 and abs(lon) <= 180):
+        if not (ok and m.frame in GLOBAL_FRAMES and math.isfinite(lat)
+                and math.isfinite(lon) and abs(lat) < 90 and abs(lon) <= 180
+                and not math.isinf(m.z)):
             self.bad(f"mavlink/{me}", f"{m.get_type()}: command {m.command}, frame {m.frame}"
                      f", ({lat:g}, {lon:g}): a guided fly-to is DO_REPOSITION or a mission "
                      "item with current 2 (NAV_WAYPOINT) in a global frame; no mission is "
                      "stored here")
             return False
         x, y = local(self.origin, lat, lon)
-        target = position_target(me, x, y)
+        target = position_target(me, x, y, height(self.origin, m.frame, m.z))
         row, what = setpoint_guidance(target, pos, v.speed or v.cruise)
-        self.log(f"UAV {me}: GUIDED, {what} (fly to {lat:.7f}, {lon:.7f})")
-        self._guide(v, target, row)
+        self.log(f"UAV {me}: GUIDED, {what} (fly to {lat:.7f}, {lon:.7f}, {m.z:g} m)")
+        self._guide(v, target, row, vertical(target), pos[2])
         return True
 
-    def _guide(self, v: _Vehicle, target, row: Array) -> None:
+    def _guide(self, v: _Vehicle, target, row: Array, up: tuple[str, float], h: float
+               ) -> None:
         """GUIDED on a SET_POSITION_TARGET_LOCAL_NED (the ground station's, or one made from
-        a fly-to), flying ``row`` now; its GUID_TIMEOUT clock restarts."""
+        a fly-to), flying ``row`` now, its vertical part ``up`` (:func:`vertical`) from the
+        height h [m]; its GUID_TIMEOUT clock restarts."""
+        kind, value = up
+        if kind == "altitude":
+            v.alt, v.climb = value, 0.0
+        elif kind == "climb":
+            v.alt, v.climb = h, float(np.clip(value, -CLIMB_MAX, CLIMB_MAX))
+        else:  # the altitude held: the target in force, or the present height
+            v.alt, v.climb = self._reference(v, h), 0.0
         v.mode, v.override, v.held = "guided", target, row
         v.setpoints += 1
-        v.since = self.t
+        v.since = v.alt_t = self.t
+
+    def _reference(self, v: _Vehicle, h: float) -> float:
+        """The altitude target h_ref [m up] now (a climb's ramp from alt_t), or h."""
+        return h if v.alt is None else v.alt + v.climb * (self.t - v.alt_t)
 
     def _param(self, agent: int, v: _Vehicle, m) -> list[bytes]:
         """The parameter protocol's answers (see the module docstring)."""
@@ -344,6 +380,14 @@ class Autopilots:
                 yaw = float(v.held[3])
                 v.held = np.array([v.speed * math.cos(yaw), v.speed * math.sin(yaw), 0.0, yaw])
             return _R.MAV_RESULT_ACCEPTED, []
+        if m.command == _R.MAV_CMD_DO_CHANGE_ALTITUDE:
+            frame = round(m.param2) if math.isfinite(m.param2) else -1
+            if frame not in GLOBAL_FRAMES or not math.isfinite(m.param1):
+                return _R.MAV_RESULT_DENIED, []
+            if v.mode == "formation":
+                return _R.MAV_RESULT_TEMPORARILY_REJECTED, []
+            v.alt, v.climb, v.alt_t = height(self.origin, frame, m.param1), 0.0, self.t
+            return _R.MAV_RESULT_ACCEPTED, []
         if ((m.command == _R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and m.param1 == 1)
                 or (m.command == _R.MAV_CMD_REQUEST_MESSAGE
                     and m.param1 == _R.MAVLINK_MSG_ID_AUTOPILOT_VERSION)):
@@ -362,8 +406,10 @@ class Autopilots:
         if mode == v.mode:
             return _R.MAV_RESULT_ACCEPTED  # a retry, or already so: nothing changes
         if mode == "formation":
-            v.override, v.held, v.speed = None, None, None
+            v.override, v.held, v.speed, v.alt, v.climb = None, None, None, None, 0.0
         elif mode == "hold" or v.held is None:  # GUIDED without a setpoint holds as well
+            if v.alt is not None:  # the altitude target in force, frozen
+                v.alt, v.climb, v.alt_t = self._reference(v, 0.0), 0.0, self.t
             yaw = math.atan2(vel[1], vel[0])
             speed = v.speed or math.hypot(vel[0], vel[1])
             v.held = np.array([speed * math.cos(yaw), speed * math.sin(yaw), 0.0, yaw])
@@ -394,16 +440,23 @@ class Autopilots:
 
     def inputs(self, ids: NDArray[np.int64], pos: Array, u: Array) -> Array:
         """u (N, 2) with the rows of vehicles in GUIDED or CRUISE replaced by the ground
-        station's setpoint (a position target re-aimed from pos (N, 3))."""
+        station's setpoint (a position target re-aimed from pos (N, 3)); :attr:`pitch` set
+        to their altitude loop's pitch references (N,) [rad] (see K_H), 0 in AUTO, or None
+        when every vehicle flies AUTO (level flight, the thesis's)."""
         rows = [(i, self.vehicles[a]) for i, a in enumerate(ids.tolist())
                 if a in self.vehicles and self.vehicles[a].mode != "formation"]
+        self.pitch = None
         if not rows:
             return u
-        u = u.copy()
+        u, self.pitch = u.copy(), np.zeros(u.shape[0])
         for i, v in rows:
             if v.override is not None:  # a position target is re-aimed every tick
                 v.held, _ = setpoint_guidance(v.override, pos[i], v.speed or v.cruise)
             u[i] = from_setpoint(v.held[None, :])[0]
+            if v.alt is None:  # CRUISE, or GUIDED without a setpoint: the present height
+                v.alt, v.climb, v.alt_t = float(pos[i, 2]), 0.0, self.t
+            error = self._reference(v, 0.0) - pos[i, 2]
+            self.pitch[i] = np.clip(v.climb / U0 + K_H * error, -PITCH_MAX, PITCH_MAX)
         return u
 
     def telemetry(self, t: float, x: Array, ids: NDArray[np.int64], failsafe: set[int],

@@ -9,7 +9,7 @@
     obstacle add X,Y,Z C=2 L=1 [at=]         a Gaussian obstacle (Eq. 5.23); remove N|all
     net latency=100ms jitter=20ms loss=0.2 [agent=ID] [path=sense|command|all]
     kill ID [ID ...]    add N    pause    resume
-    setpoint ID vx=5 vy=0 [yaw=90deg] | setpoint ID x=100 y=50   a UAV's guidance overridden
+    setpoint ID vx=5 vy=0 [yaw=90deg] [climb=1] | ID x=100 y=50 [h=40]   a UAV's guidance
     guidance ID [on|off]                     a UAV back to formation guidance (off: hold)
     mission run FILE    analyze [params]    history    help [COMMAND]    quit
 
@@ -71,9 +71,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("restart [down=1s]", "stop the router and start it again after down= wall "
                "seconds (swarm up): every client reconnects"),
     "add": ("N", "start N new agent processes that join the swarm"),
-    "setpoint": ("ID vx=M/S vy=M/S [yaw=DEG] | ID x=M y=M",
+    "setpoint": ("ID vx=M/S vy=M/S [yaw=DEG] [climb=M/S] | ID x=M y=M [h=M]",
                  "a UAV flies this velocity (or toward this point) instead of its guidance "
-                 "(MAVLink SET_POSITION_TARGET_LOCAL_NED, x north, y east)"),
+                 "(MAVLink SET_POSITION_TARGET_LOCAL_NED, x north, y east), climbing at "
+                 "climb= or to the height h= above home (else holding its altitude)"),
     "guidance": ("ID [on|off]", "a UAV back to formation guidance (on), or holding its "
                  "speed and heading (off): MAVLink COMMAND_LONG, acknowledged"),
     "pause": ("", "hold sim time"),
@@ -426,15 +427,18 @@ def _id(what: str, w: str) -> int:
 
 
 def _setpoint(text: str, rest: list[str]) -> Parsed:
-    """``setpoint ID vx= vy= [yaw=]`` (m/s, deg; x north, y east) or ``setpoint ID x= y=``
-    [m]: args ``id``, ``velocity`` (vx, vy) or ``position`` (x, y), ``yaw`` [rad] or None."""
+    """``setpoint ID vx= vy= [yaw=] [climb=]`` (m/s, deg; x north, y east, climb up) or
+    ``setpoint ID x= y= [h=]`` [m, h up]: args ``id``, ``velocity`` (vx, vy) or ``position``
+    (x, y), ``yaw`` [rad] or None, ``up`` (climb [m/s] or h [m]) or None (altitude held)."""
     if not rest:
-        raise CommandError("setpoint: give the UAV's agent id, then vx= vy= [yaw=] or x= y=")
+        raise CommandError("setpoint: give the UAV's agent id, then vx= vy= [yaw=] [climb=] "
+                           "or x= y= [h=]")
     a = _id("setpoint", rest[0])
     got: dict[str, float] = {}
+    keys = ("vx", "vy", "yaw", "climb", "x", "y", "h")
     for k, v in _pairs(rest[1:], "setpoint"):
-        if k not in ("vx", "vy", "yaw", "x", "y"):
-            raise CommandError(f"setpoint: {k}: unknown{_close(k, ('vx', 'vy', 'yaw', 'x', 'y'))}")
+        if k not in keys:
+            raise CommandError(f"setpoint: {k}: unknown{_close(k, keys)}")
         if k in got:
             raise CommandError(f"setpoint: {k}: given twice")
         got[k] = number(k, v)
@@ -449,7 +453,12 @@ def _setpoint(text: str, rest: list[str]) -> Parsed:
             raise CommandError(f"setpoint: {k}: missing (give {' and '.join(need)})")
     if pos and "yaw" in got:
         raise CommandError("setpoint: yaw: a position target flies its own bearing")
-    args: dict[str, Any] = {"id": a, "yaw": math.radians(got["yaw"]) if "yaw" in got else None}
+    wrong = "climb" if pos and "climb" in got else "h" if not pos and "h" in got else None
+    if wrong:
+        raise CommandError(f"setpoint: {wrong}: a {'position' if pos else 'velocity'} takes "
+                           f"{'h= (the height to fly at)' if pos else 'climb= (a rate)'}")
+    args: dict[str, Any] = {"id": a, "yaw": math.radians(got["yaw"]) if "yaw" in got else None,
+                            "up": got.get("h" if pos else "climb")}
     if vel:
         args["velocity"] = [got["vx"], got["vy"]]
     else:

@@ -11,7 +11,8 @@
  *                                 dynamics._UAV_BLOCKS (world.core.uav.VECTOR_LAYOUT's)
  *
  * x (N, n_state), u (N, n_input), out: C-contiguous float64 buffers; p the model's parameter
- * vector (Params.vector()). Plain IEEE double arithmetic (-ffp-contract=off, no fast-math):
+ * vector (Params.vector()); the UAV's u may also be (N, 3), its third column the autopilot's
+ * pitch reference theta_d [rad] (two columns: theta_d = 0, level flight). Plain IEEE double arithmetic (-ffp-contract=off, no fast-math):
  * the hold does, element by element, what world.core.integrate.rk4_step does with rhs().
  */
 #define PY_SSIZE_T_CLEAN
@@ -81,7 +82,8 @@ static void uav_ground_velocity(const double *xi, double u0, double o[3])
     o[2] = u0 * xi[6] - xi[4];
 }
 
-static void rhs_row(int kind, const double *xi, const double *ui, const double *p, double *o)
+static void rhs_row(int kind, const double *xi, const double *ui, int k, const double *p,
+                    double *o)
 {
     switch (kind) {
     case POINT_MASS: /* Eqs. 3.1-3.2 */
@@ -164,7 +166,7 @@ static void rhs_row(int kind, const double *xi, const double *ui, const double *
             o[12] = o[13] = 0.0;
         } else {
             o[12] = xi[3] - (fmin(ui[0], p[OFF[VMAX]]) - u0);
-            o[13] = xi[6];
+            o[13] = xi[6] - (k > 2 ? ui[2] : 0.0); /* theta_d: 0 (level), or the third input */
         }
         if (held_lat) {
             o[14] = o[15] = 0.0;
@@ -180,7 +182,7 @@ static void rhs_all(int kind, const Dims *D, const double *x, const double *u, c
                     double *out)
 {
     for (Py_ssize_t i = 0; i < D->n; i++)
-        rhs_row(kind, x + i * D->m, u + i * D->k, p, out + i * D->m);
+        rhs_row(kind, x + i * D->m, u + i * D->k, (int)D->k, p, out + i * D->m);
 }
 
 /* ---------------------------------------------------------------------------------- */
@@ -213,7 +215,8 @@ static int dims(int kind, Py_buffer *x, Py_buffer *u, Py_buffer *out, Dims *D)
         return 0;
     }
     if (x->ndim != 2 || x->shape[1] != N_STATE[kind] || u->ndim != 2
-        || u->shape[0] != x->shape[0] || u->shape[1] != N_INPUT[kind]
+        || u->shape[0] != x->shape[0]
+        || (u->shape[1] != N_INPUT[kind] && !(kind == UAV && u->shape[1] == 3))
         || out->ndim != 2 || out->shape[0] != x->shape[0] || out->shape[1] != x->shape[1]) {
         PyErr_SetString(PyExc_ValueError, "x, u and out do not match the model's shapes");
         return 0;

@@ -191,8 +191,10 @@ _DOCS = {
     Sun at +D_S, the Earth at -D_E, rotating at w (Libration.vector).""",
     UAV: """A fixed-wing UAV under its autopilot (Eqs. 7.1-7.12, :mod:`world.core.uav`):
     state (16,) [x y h | u w q theta | v p r phi psi | int e_u e_theta e_phi e_psi],
-    guidance u = (V_d [m/s], psi_d [rad]); p = UAVParams.vector(). The servo's integrators
-    of a group hold while its surfaces are at a limit (anti-windup).""",
+    guidance u = (V_d [m/s], psi_d [rad]), theta_d = 0 (level flight, the thesis's), or u
+    (N, 3) with the autopilot's pitch reference theta_d [rad] as its third column (the
+    world's GUIDED and CRUISE altitude loop, world.autopilot); p = UAVParams.vector(). The
+    servo's integrators of a group hold while its surfaces are at a limit (anti-windup).""",
 }
 
 

@@ -102,6 +102,13 @@ class BusSource:
         self.p.ctx.t = t
         return self.p.commands.apply(t, u, self.live["ids"], self.pos, self.cfg.u_max)
 
+    def held(self, u: Array) -> Array:
+        """u with the UAV autopilots' pitch references as a third column while one flies
+        an altitude of its own (GUIDED, CRUISE: world.autopilot.Autopilots.inputs)."""
+        ap = self.p.mavlink.autopilots
+        pitch = None if ap is None else ap.pitch
+        return u if pitch is None else np.column_stack([u, pitch])
+
     def interrupted(self, t: float) -> bool:
         p, m = self.p, self.p.members
         p.ctx.t = t
