@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import struct
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -127,6 +128,14 @@ _SENSORS = (_T.MAV_SYS_STATUS_SENSOR_3D_GYRO | _T.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | _T.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
             | _T.MAV_SYS_STATUS_SENSOR_YAW_POSITION | _T.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
             | _T.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | _T.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+
+
+#: MAVLink FTP (FILE_TRANSFER_PROTOCOL's payload): the opcodes answered with an ACK
+#: (TerminateSession 1, ResetSessions 2), those naming a path (ListDirectory 3, OpenFileRO
+#: 4, CreateFile 6, RemoveFile 8, CreateDirectory 9, RemoveDirectory 10, OpenFileWO 11,
+#: Rename 13, CalcFileCRC32 14), ACK 128, NAK 129, errors FileNotFound 10, UnknownCommand 7
+_FTP_ACK, _FTP_PATH = {1, 2}, {3, 4, 6, 8, 9, 10, 11, 13, 14}
+_FTP_OP_ACK, _FTP_OP_NAK, _FTP_ERR_NOT_FOUND, _FTP_ERR_UNKNOWN = 128, 129, 10, 7
 
 
 class MavlinkError(ValueError):
@@ -265,10 +274,12 @@ class Endpoint:
 
     def sys_status(self, healthy: bool, load: float = 0.1, drop_rate: float = 0.0) -> bytes:
         """SYS_STATUS: the sensors, their health, load [0-1] and the link's drop rate
-        [0-1] (sent in units of 0.1 % and 0.01 %); no battery model (-1)."""
+        [0-1] (sent in units of 0.1 % and 0.01 %); no battery model (-1). The geofence is
+        present and healthy but not enabled, as on an ArduPlane with FENCE_ENABLE 0."""
+        fence = _T.MAV_SYS_STATUS_GEOFENCE
         health = _SENSORS if healthy else _SENSORS & ~_T.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
         return self.pack(self.mav.sys_status_encode(
-            _SENSORS, _SENSORS, health, int(1000 * load), 65535, -1, -1,
+            _SENSORS | fence, _SENSORS, health | fence, int(1000 * load), 65535, -1, -1,
             round(10000 * min(max(drop_rate, 0.0), 1.0)), 0, 0, 0, 0, 0))
 
     def command_long(self, target: int, component: int, command: int,
@@ -285,6 +296,25 @@ class Endpoint:
     def mission_ack(self, target: int, component: int, result: int) -> bytes:
         return self.pack(self.mav.mission_ack_encode(target, component, result))
 
+    def ftp_reply(self, request: Any) -> bytes:
+        """The answer of a vehicle without a file system to a MAVLink FTP request (a
+        FILE_TRANSFER_PROTOCOL from a ground station): ACK for TerminateSession and
+        ResetSessions, NAK FileNotFound for anything that opens or lists a path, NAK
+        UnknownCommand otherwise, so a GCS that tries FTP first (MAVProxy's parameter
+        download) falls back at once. The payload is the FTP header: seq (the request's
+        + 1), session, opcode, size, req_opcode, burst_complete, padding, offset, data."""
+        seq, session, op = struct.unpack_from("<HBB", bytes(request.payload))
+        if op in _FTP_ACK:
+            opcode, data = _FTP_OP_ACK, b""
+        else:
+            opcode = _FTP_OP_NAK
+            data = bytes([_FTP_ERR_NOT_FOUND if op in _FTP_PATH else _FTP_ERR_UNKNOWN])
+        header = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, opcode, len(data), op,
+                             0, 0, 0)
+        payload = (header + data).ljust(251, b"\0")
+        return self.pack(self.mav.file_transfer_protocol_encode(
+            0, request.get_srcSystem(), request.get_srcComponent(), list(payload)))
+
     def statustext(self, text: str, severity: int = _T.MAV_SEVERITY_WARNING) -> bytes:
         return self.pack(self.mav.statustext_encode(severity, text[:50].encode()))
 
@@ -300,7 +330,9 @@ class Endpoint:
         ArduPilot encodes it: one byte each, then the release type, here development), and
         ``uid`` (the system id)."""
         caps = (_T.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | _T.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | _T.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+                | _T.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | _T.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | _T.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
         major, minor, patch = (min(max(int(x), 0), 255) for x in version)
         sw = (major << 24) | (minor << 16) | (patch << 8) | _T.FIRMWARE_VERSION_TYPE_DEV
         return self.pack(self.mav.autopilot_version_encode(

@@ -302,6 +302,36 @@ def test_the_parameter_protocol_as_a_ground_station_uses_it():
     assert any("AIRSPEED_CRUISE = 14" in line for line in log) and not bad
 
 
+def test_mavlink_ftp_is_answered_as_a_vehicle_without_files_and_the_fence_is_healthy():
+    """A FILE_TRANSFER_PROTOCOL OpenFileRO (MAVProxy's parameter download by FTP) gets a NAK
+    FileNotFound with the request's seq + 1 and opcode, TerminateSession an ACK, an unknown
+    opcode a NAK UnknownCommand (a GCS falls back at once instead of timing out);
+    SYS_STATUS reports the geofence present and healthy, not enabled (MAVProxy says "fence
+    breach" for a fence that is not healthy)."""
+    import struct
+
+    ap, bad, _ = _autopilots()
+    gcs = Endpoint(255, 190)
+
+    def ftp(op, seq):
+        head = struct.pack("<HBBBBBBI", seq, 7, op, 0, 0, 0, 0, 0)
+        (r,) = _replies(ap, 1, [gcs.pack(gcs.mav.file_transfer_protocol_encode(
+            0, sysid(1), 1, list(head.ljust(251, b"\0"))))])
+        assert (r.get_type(), r.target_system, r.target_component) == (
+            "FILE_TRANSFER_PROTOCOL", 255, 190)
+        return struct.unpack_from("<HBBBBBBIB", bytes(r.payload))
+
+    assert ftp(4, 41)[:6] + ftp(4, 41)[-1:] == (42, 7, 129, 1, 4, 0, 10)  # OpenFileRO: NAK
+    assert ftp(1, 5)[:6] == (6, 7, 128, 0, 1, 0)  # TerminateSession: ACK
+    assert ftp(99, 0xFFFF)[:6] + ftp(99, 0xFFFF)[-1:] == (0, 7, 129, 1, 99, 0, 7)
+    (status,), _ = gcs.parse(Endpoint(sysid(1), 1).sys_status(True))
+    fence = mav2.MAV_SYS_STATUS_GEOFENCE
+    assert status.onboard_control_sensors_present & fence
+    assert status.onboard_control_sensors_health & fence
+    assert not status.onboard_control_sensors_enabled & fence
+    assert not bad
+
+
 def test_a_velocity_setpoint_times_out_back_to_auto_and_says_so():
     """GUIDED on a velocity setpoint: after GUID_TIMEOUT (3 s) without a new one the
     vehicle is back in AUTO (its formation guidance) with a STATUSTEXT; a fresh setpoint

@@ -101,6 +101,7 @@ def test_mavproxy_names_the_uavs_switches_one_to_guided_and_flies_it_there(tmp_p
     out = "\n".join(mp.lines)
     assert said == {"three": True, "auto": True, "picked": True, "guided": True,
                     "sent": True, "params": True}, out[-3000:]
+    assert "FTP: request timed out" not in out and "fence breach" not in out, out[-3000:]
     world_log = (tmp_path / "run" / "world.log").read_text()
     assert "UAV 2: FORMATION -> GUIDED (GUIDED)" in world_log
     assert "UAV 2: GUIDED, toward" in world_log and "fly to" in world_log

@@ -49,6 +49,9 @@ Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component
   the airframe's speed limit, and SYSID_THISMAV, read-only. A refused PARAM_SET is answered
   with the value unchanged (as ArduPilot does) and a STATUSTEXT saying why; an unknown name
   with a STATUSTEXT;
+* answers MAVLink FTP (FILE_TRANSFER_PROTOCOL) as a vehicle without files
+  (:meth:`~swarm_protocol.mavlink.Endpoint.ftp_reply`: a path is not found), so a ground
+  station trying FTP first falls back to the parameter protocol at once;
 * answers COMPONENT_ARM_DISARM (400): arm ACCEPTED (it is armed, flying), disarm DENIED
   with a STATUSTEXT (in flight); GET_HOME_POSITION (410) and REQUEST_MESSAGE(242) with
   HOME_POSITION;
@@ -263,6 +266,8 @@ class Autopilots:
                     m.command, _R.MAV_RESULT_ACCEPTED if result else (
                         _R.MAV_RESULT_DENIED if ok else _R.MAV_RESULT_UNSUPPORTED),
                     m.get_srcSystem(), m.get_srcComponent()))
+            elif kind == "FILE_TRANSFER_PROTOCOL" and len(m.payload) >= 4:  # no files here
+                out.append(v.ep.ftp_reply(m))
             elif kind == "SET_MODE":  # answered as DO_SET_MODE, as ArduPilot does
                 result = self._mode_by_number(agent, v, m.base_mode, m.custom_mode, vel)
                 out.append(v.ep.command_ack(_R.MAV_CMD_DO_SET_MODE, result,
