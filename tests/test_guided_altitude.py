@@ -40,13 +40,13 @@ def _down(ap, a, frame, x):
     return Endpoint(255, 190).parse(b"".join(ap.on_down(a, frame, pos, vel)))[0]
 
 
-def _fly(ap, x, t0, seconds, autopilots=True):
+def _fly(ap, x, t0, seconds, autopilots=True, auto_speed=12.5):
     """x flown for ``seconds`` [s sim] from t0 as the world flies it: at each 0.1 s control
     tick the autopilots' setpoints and pitch references (``autopilots`` False: their pitch
     dropped, the mutation), then ten 10 ms RK4 steps; the heights and climb rates (ticks,
     N) and the pitch references flown."""
     ids = np.arange(x.shape[0])
-    guidance = np.tile([12.5, 0.0], (x.shape[0], 1))  # AUTO's: level, straight on
+    guidance = np.tile([auto_speed, 0.0], (x.shape[0], 1))  # AUTO's: level, straight on
     h, climb, pitch = [], [], []
     for k in range(round(seconds / 0.1)):
         t = t0 + 0.1 * k
@@ -164,3 +164,76 @@ def test_every_way_a_ground_station_gives_an_altitude_lands_on_the_same_target()
         assert text.get_type() == "STATUSTEXT" and "setpoint refused" in text.text
         assert word in bad[-1][1], bad[-1]
     assert ap.vehicles[1].alt == pytest.approx(40.0, abs=0.01)  # the refused moved nothing
+
+
+def _dive_test(ap, x):
+    """UAV 1 flying AUTO at V_max (15 m/s) is sent 60 m down and toward a point at
+    AIRSPEED_CRUISE 11 m/s (its slowest), UAV 2 set to CRUISE then DO_CHANGE_SPEED 11,
+    UAV 3 flying on in AUTO: 240 s of flight; the largest pitch, the speeds reached and the
+    heights."""
+    gcs = Endpoint(255, 190)
+    _down(ap, 0, gcs.pack(gcs.mav.param_set_encode(sysid(0), 1, b"AIRSPEED_CRUISE", 11.0,
+                                                   mav2.MAV_PARAM_TYPE_REAL32)), x)
+    _down(ap, 0, gcs.setpoint(0.0, sysid(0), [0, 0, 0, 0], POSITION_XY & ~_Z_FREE,
+                              pos=[3000.0, 0.0, 60.0]), x)
+    for cmd, p in ((mav2.MAV_CMD_NAV_GUIDED_ENABLE, [0.0]),
+                   (mav2.MAV_CMD_DO_CHANGE_SPEED, [0.0, 11.0])):
+        (ack,) = _down(ap, 1, gcs.command_long(sysid(1), 1, cmd, p), x)
+        assert ack.result == mav2.MAV_RESULT_ACCEPTED, (cmd, ack)
+    end, h, _, _ = _fly(ap, x, 0.0, 240.0, auto_speed=15.0)
+    speed = np.hypot(*uav_velocity(end)[:, :2].T)
+    return np.abs(end[:, 6]).max(), speed, h
+
+
+def test_guided_and_cruise_stay_within_the_airframe_from_its_fastest_to_its_slowest():
+    """From AUTO at 15 m/s (V_max), GUIDED toward a point 60 m below at 11 m/s (AIRSPEED_MIN)
+    and CRUISE slowed to 11 m/s: both end at 11 m/s to 0.1, level within 0.05 rad, UAV 1
+    60 m down to 1 m (the altitude loop's integral takes the level pitch off trim speed).
+    The protection's control: with the speed demand unslewed and the sink pitch at
+    -PITCH_MAX (ACCEL_MAX and PITCH_MIN opened), the same flight saturates the thrust
+    and the servo dives (both beyond 30 m/s): the limits keep the airframe flying."""
+    import world.autopilot as autopilot
+
+    fast = UAV.make_state(np.array([[0.0, 0.0, 0.0], [0.0, 300.0, 0.0], [0.0, 600.0, 0.0]]),
+                          np.tile([15.0, 0.0, 0.0], (3, 1)))
+    for k in range(300):  # AUTO at 15 m/s, settled
+        fast = UAV.hold(0.1 * k, fast, np.tile([15.0, 0.0], (3, 1)), PARAMS.vector(), 0.01, 10)
+    fast[:, 2] = 0.0
+    ap, bad, _ = _autopilots()
+    pitch, speed, h = _dive_test(ap, fast)
+    assert pitch < 0.05 and speed == pytest.approx([11.0, 11.0, 15.0], abs=0.1), (pitch, speed)
+    assert h[-1, 0] == pytest.approx(-60.0, abs=1.0) and not bad
+    opened = {"ACCEL_MAX": 1e9, "PITCH_MIN": -PITCH_MAX}
+    saved = {k: getattr(autopilot, k) for k in opened}
+    try:
+        for k, value in opened.items():
+            setattr(autopilot, k, value)
+        pitch, speed, _ = _dive_test(_autopilots()[0], fast)
+    finally:
+        for k, value in saved.items():
+            setattr(autopilot, k, value)
+    assert speed[:2].min() > 30.0, (pitch, speed)
+
+
+def test_a_uav_without_a_command_yet_flies_trim_on_its_heading_not_the_zero_command():
+    """A realtime start: until its companion computer's first command the world's rows
+    for a UAV hold zeros, which for a fixed wing is a speed demand of 0 m/s (its servo
+    saturates and dives: seen from 12.5 m/s to 42 m/s in a realtime run of Table 7.3). The
+    command path flies it at trim speed on its heading, as in failsafe, uncounted; a UAV
+    with a command, or one in GUIDED, keeps its row. The mutation (no such rows) fails the
+    first assertion."""
+    from world.runtime.commands import Commands
+    from world.runtime.stats import Stats
+
+    ap, _, _ = _autopilots()
+    stats = Stats()
+    c = Commands(None, None, None, None, stats, None, ap, vehicle=UAV, model_params=PARAMS,
+                 n_input=2, period=0.1, command_timeout=0.5)
+    x = _start()
+    x[:, 11] = [0.3, -0.2, 1.0]  # their headings
+    c.cmd_at[1] = 0.0  # UAV 2 has its command
+    ap.vehicles[2].mode = "guided"  # UAV 3 is the ground station's
+    u = np.array([[0.0, 0.0], [12.0, 0.1], [14.0, 0.5]])
+    out = c.fly_failsafe(0.0, x, u, np.arange(3), {}, math.inf)
+    np.testing.assert_array_equal(out, [[12.5, 0.3], [12.0, 0.1], [14.0, 0.5]])
+    assert stats.failsafe == 0

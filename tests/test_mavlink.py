@@ -184,14 +184,20 @@ def test_autopilot_refuses_a_frame_not_its_companions_velocity_yaw_setpoint():
 def test_autopilot_command_protocol_every_copy_acked_effect_once():
     """COMMAND_LONG: ACCEPTED, a retry (confirmation 1) ACCEPTED again with no second
     mode change; DO_SET_MODE without the custom-mode flag DENIED; an unknown command
-    UNSUPPORTED; a setpoint puts the vehicle in GUIDED and its row in the inputs."""
+    UNSUPPORTED; a setpoint puts the vehicle in GUIDED and its row in the inputs: the
+    heading at once, the speed slewed from the 12.5 m/s flown at ACCEL_MAX (0.05 m/s^2)."""
     ap, bad, log = _autopilots()
     gcs = Endpoint(255, 190)
     sp = gcs.setpoint(0.0, sysid(2), [0.0, 14.0, 0.0, math.pi / 2])
-    ap.on_down(2, sp, np.zeros(3), np.zeros(3))
+    ap.on_down(2, sp, np.zeros(3), np.array([12.5, 0.0, 0.0]))
     assert ap.vehicles[2].mode == "guided"
-    u = ap.inputs(np.array([0, 1, 2]), np.zeros((3, 3)), np.full((3, 2), 7.0))
-    assert u[2] == pytest.approx([14.0, math.pi / 2]) and u[0].tolist() == [7.0, 7.0]
+    speeds = []
+    for t in (0.0, 2.0):
+        ap.expire(t)
+        u = ap.inputs(np.array([0, 1, 2]), np.zeros((3, 3)), np.full((3, 2), 7.0))
+        speeds.append(u[2, 0])
+        assert u[2, 1] == pytest.approx(math.pi / 2) and u[0].tolist() == [7.0, 7.0]
+    assert speeds == pytest.approx([12.5, 12.6])
     acks = _acks(ap, 2, [gcs.command_long(sysid(2), 1, 92, [1], c) for c in (0, 1)])
     assert [a.result for a in acks] == [mav2.MAV_RESULT_ACCEPTED] * 2
     assert all(a.target_system == 255 and a.command == 92 for a in acks)
@@ -271,13 +277,16 @@ def test_the_parameter_protocol_as_a_ground_station_uses_it():
     got = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_list_encode(s, 1))])
     real = mav2.MAV_PARAM_TYPE_REAL32
     assert [(m.param_id, m.param_value, m.param_index, m.param_count, m.param_type)
-            for m in got] == [("AIRSPEED_CRUISE", 12.5, 0, 4, real),
-                              ("AIRSPEED_MAX", 15.0, 1, 4, real),
-                              ("GUID_TIMEOUT", 3.0, 2, 4, real),
-                              ("SYSID_THISMAV", float(s), 3, 4, real)]
+            for m in got] == [("AIRSPEED_CRUISE", 12.5, 0, 7, real),
+                              ("AIRSPEED_MAX", 15.0, 1, 7, real),
+                              ("AIRSPEED_MIN", 11.0, 2, 7, real),
+                              ("GUID_TIMEOUT", 3.0, 3, 7, real),
+                              ("SYSID_THISMAV", float(s), 4, 7, real),
+                              ("TECS_CLMB_MAX", 1.25, 5, 7, real),
+                              ("TECS_SINK_MAX", 0.375, 6, 7, real)]
     (by_name,) = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_read_encode(
         s, 1, b"AIRSPEED_MAX", -1))])
-    (by_index,) = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_read_encode(s, 1, b"", 3))])
+    (by_index,) = _replies(ap, 1, [gcs.pack(gcs.mav.param_request_read_encode(s, 1, b"", 4))])
     assert (by_name.param_id, by_index.param_id) == ("AIRSPEED_MAX", "SYSID_THISMAV")
 
     def set_(name, value):
@@ -286,8 +295,9 @@ def test_the_parameter_protocol_as_a_ground_station_uses_it():
 
     (ok,) = set_(b"AIRSPEED_CRUISE", 14.0)
     assert (ok.param_id, ok.param_value) == ("AIRSPEED_CRUISE", 14.0)
-    for name, value, why, now in ((b"AIRSPEED_CRUISE", 99.0, "not in (0, 15]", 14.0),
-                                  (b"AIRSPEED_CRUISE", float("nan"), "not in (0, 15]", 14.0),
+    for name, value, why, now in ((b"AIRSPEED_CRUISE", 99.0, "not in [11, 15]", 14.0),
+                                  (b"AIRSPEED_CRUISE", 5.0, "not in [11, 15]", 14.0),
+                                  (b"AIRSPEED_CRUISE", float("nan"), "not in [11, 15]", 14.0),
                                   (b"GUID_TIMEOUT", -1.0, "not in [0, 60]", 3.0),
                                   (b"AIRSPEED_MAX", 20.0, "read-only", 15.0)):
         same, text = set_(name, value)
@@ -296,7 +306,8 @@ def test_the_parameter_protocol_as_a_ground_station_uses_it():
     (text,) = set_(b"ARSPD_FBW_MAX", 20.0)
     assert "no parameter 'ARSPD_FBW_MAX'" in text.text
     ap.on_down(1, gcs.setpoint(0.0, s, [0, 0, 0, 0], POSITION_XY, pos=[0.0, 500.0, 0.0]),
-               np.zeros(3), np.zeros(3))
+               np.zeros(3), np.array([12.5, 0.0, 0.0]))
+    ap.expire(30.0)  # the speed demand slews from the 12.5 m/s flown, at 0.05 m/s^2
     u = ap.inputs(np.array([0, 1, 2]), np.zeros((3, 3)), np.zeros((3, 2)))
     assert u[1] == pytest.approx([14.0, math.pi / 2])
     assert any("AIRSPEED_CRUISE = 14" in line for line in log) and not bad
@@ -781,8 +792,10 @@ def test_an_independent_mavlink_client_watches_and_flies_the_uavs(tmp_path):
     for k in ("pause", "resume"):
         assert seen[k][0][-1] == ["ack", mav2.MAV_RESULT_ACCEPTED], seen[k]
     assert seen["standing"] == 0.0
-    assert seen["params"] == {"AIRSPEED_CRUISE": [12.5, 0, 4], "AIRSPEED_MAX": [15.0, 1, 4],
-                              "GUID_TIMEOUT": [3.0, 2, 4], "SYSID_THISMAV": [3.0, 3, 4]}
+    assert seen["params"] == {"AIRSPEED_CRUISE": [12.5, 0, 7], "AIRSPEED_MAX": [15.0, 1, 7],
+                              "AIRSPEED_MIN": [11.0, 2, 7], "GUID_TIMEOUT": [3.0, 3, 7],
+                              "SYSID_THISMAV": [3.0, 4, 7], "TECS_CLMB_MAX": [1.25, 5, 7],
+                              "TECS_SINK_MAX": [0.375, 6, 7]}
     assert seen["param_set"] == 13.0
     assert seen["autopilot_version"][0] == 3
     assert seen["autopilot_version"][1] & mav2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT

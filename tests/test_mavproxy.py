@@ -88,7 +88,7 @@ def test_mavproxy_names_the_uavs_switches_one_to_guided_and_flies_it_there(tmp_p
             mp.send(f"guided {lat:.7f} {lon:.7f} {ALTITUDE:g}")
             said["sent"] = mp.wait_for("Guided (", 30.0)
             mp.send("param fetch")
-            said["params"] = mp.wait_for("Received 4 parameters", 60.0)
+            said["params"] = mp.wait_for("Received 7 parameters", 60.0)
 
         threading.Thread(target=go, daemon=True).start()
 

@@ -27,8 +27,9 @@ Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component
   DO_SET_MODE (176)            param1 with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,    ACCEPTED
                                param2 ArduPlane's mode: 10 AUTO, 15 GUIDED,      (DENIED
                                7 CRUISE                                          otherwise)
-  DO_CHANGE_SPEED (178)        param2 [m/s]: the speed held in GUIDED or CRUISE  ACCEPTED
-                               (AUTO flies the guidance's own speed)             (TEMP. REJ.)
+  DO_CHANGE_SPEED (178)        param2 [m/s] within [AIRSPEED_MIN, AIRSPEED_MAX]: ACCEPTED
+                               the speed held in GUIDED or CRUISE (AUTO flies    (TEMP. REJ.)
+                               the guidance's own speed)
   DO_CHANGE_ALTITUDE (186)     param1 [m] in the global frame param2: the        ACCEPTED
                                altitude held in GUIDED or CRUISE                 (TEMP. REJ.
                                                                                  in AUTO)
@@ -43,10 +44,12 @@ Each UAV of a ``uav`` swarm has an autopilot, system ``agent id + 1``, component
 * answers the parameter protocol (PARAM_REQUEST_LIST, PARAM_REQUEST_READ by name or index,
   PARAM_SET) with PARAM_VALUE for the vehicle's parameters, ArduPilot's names
   (:data:`PARAMS`): AIRSPEED_CRUISE [m/s], the speed a position target is flown at (trim by
-  default; settable within (0, AIRSPEED_MAX]); GUID_TIMEOUT [s], how long a velocity
-  setpoint stands (3 s by default, within [0, 60], 0: for ever): after it the vehicle goes
-  back to AUTO and says so in a STATUSTEXT (:meth:`Autopilots.expire`); AIRSPEED_MAX [m/s],
-  the airframe's speed limit, and SYSID_THISMAV, read-only. A refused PARAM_SET is answered
+  default; settable within [AIRSPEED_MIN, AIRSPEED_MAX]); GUID_TIMEOUT [s], how long a
+  velocity setpoint stands (3 s by default, within [0, 60], 0: for ever): after it the
+  vehicle goes back to AUTO and says so in a STATUSTEXT (:meth:`Autopilots.expire`); and,
+  read-only, the airframe's limits AIRSPEED_MAX, AIRSPEED_MIN [m/s] (a slower setpoint is
+  flown at AIRSPEED_MIN), TECS_CLMB_MAX, TECS_SINK_MAX [m/s] (:data:`K_H`), and
+  SYSID_THISMAV. A refused PARAM_SET is answered
   with the value unchanged (as ArduPilot does) and a STATUSTEXT saying why; an unknown name
   with a STATUSTEXT;
 * answers MAVLink FTP (FILE_TRANSFER_PROTOCOL) as a vehicle without files
@@ -115,17 +118,28 @@ RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITU
 _R = mav2
 
 #: the vehicle's parameters (ArduPilot's names) -> whether a ground station may set them
-PARAMS = {"AIRSPEED_CRUISE": True, "AIRSPEED_MAX": False, "GUID_TIMEOUT": True,
-          "SYSID_THISMAV": False}
+PARAMS = {"AIRSPEED_CRUISE": True, "AIRSPEED_MAX": False, "AIRSPEED_MIN": False,
+          "GUID_TIMEOUT": True, "SYSID_THISMAV": False, "TECS_CLMB_MAX": False,
+          "TECS_SINK_MAX": False}
 #: [s sim] GUID_TIMEOUT's default and its largest value: a velocity setpoint older than it
 #: gives the vehicle back to its formation guidance (0: never)
 GUIDED_TIMEOUT, GUIDED_TIMEOUT_MAX = 3.0, 60.0
-#: the altitude loop of GUIDED and CRUISE (AUTO flies the thesis's level flight, theta_d =
-#: 0): the pitch reference theta_d = climb / u0 + K_H (h_ref - h) [rad] (h' = u0 theta in
-#: steady flight, Eq. 7.1's position row), within +-PITCH_MAX, so the climb or sink rate is
-#: at most CLIMB_MAX [m/s]; K_H [rad/m] settles a 30 m step in about 30 s without overshoot
-K_H, PITCH_MAX = 0.01, 0.1
-CLIMB_MAX = U0 * PITCH_MAX
+#: The altitude loop of GUIDED and CRUISE (AUTO flies the thesis's level flight, theta_d =
+#: 0): the pitch reference theta_d = climb / u0 + K_H e + K_I int(e), e = h_ref - h [m]
+#: (h' = u0 theta in steady flight at trim, Eq. 7.1's position row; the integral, within
+#: +-I_MAX [rad], taken within I_BAND [m] of the target while the pitch is not limited,
+#: takes the level pitch off trim speed), within [PITCH_MIN, PITCH_MAX]: at trim speed the
+#: climb rate is at most CLIMB_MAX and the sink rate SINK_MAX [m/s]. K_H [rad/m] settles a
+#: 30 m step in about 30 s with under 0.5 m of overshoot.
+#: The airframe's limits, found by flying the model (Eqs. 7.1-7.12 with Section 7.4's
+#: saturation) from and to every speed in [AIRSPEED_MIN, V_max] at every pitch reference
+#: within the limits: beyond them the thrust saturates (it cannot slow the aircraft, or
+#: hold a steeper glide, fast enough) and the servo's loop, saturated, diverges into a
+#: dive. So does a speed demand falling faster than ACCEL_MAX [m/s^2]: GUIDED and CRUISE
+#: slew their speed demand at it, from the speed flown when they take over.
+K_H, K_I, I_MAX, I_BAND, PITCH_MIN, PITCH_MAX = 0.01, 0.0002, 0.05, 5.0, -0.03, 0.1
+CLIMB_MAX, SINK_MAX = U0 * PITCH_MAX, -U0 * PITCH_MIN
+AIRSPEED_MIN, ACCEL_MAX = 11.0, 0.05
 
 
 def _version() -> tuple[int, int, int]:
@@ -148,6 +162,9 @@ class _Vehicle:
     held: Array | None = None  # CRUISE (hold) / GUIDED: the setpoint row [vx, vy, vz, yaw] flown
     speed: float | None = None  # DO_CHANGE_SPEED [m/s]
     cruise: float = U0  # AIRSPEED_CRUISE [m/s]: a position target's speed
+    demand: float = U0  # [m/s] the speed flown in GUIDED and CRUISE, slewed (ACCEL_MAX)
+    demand_t: float = 0.0  # [s sim] when it was
+    alt_int: float = 0.0  # [m s] the altitude error's integral
     timeout: float = GUIDED_TIMEOUT  # GUID_TIMEOUT [s sim]
     since: float = 0.0  # [s sim] when the last setpoint came
     alt: float | None = None  # [m up] the altitude target at alt_t (None: the present one)
@@ -244,7 +261,7 @@ class Autopilots:
                     continue
                 if v.mode != "guided" or v.setpoints == 0:
                     self.log(f"UAV {me}: GUIDED, {what} (the ground station's setpoint)")
-                self._guide(v, m, row, up, pos[2])
+                self._guide(v, m, row, up, pos, vel)
             elif kind == "COMMAND_LONG":
                 result, more = self._command(agent, v, m, vel)
                 out.append(v.ep.command_ack(m.command, result, m.get_srcSystem(),
@@ -255,13 +272,13 @@ class Autopilots:
             elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
                 ok = m.current == 2 and m.command == _R.MAV_CMD_NAV_WAYPOINT
                 scale = 1e-7 if kind == "MISSION_ITEM_INT" else 1.0
-                result = self._fly_to(agent, v, m, m.x * scale, m.y * scale, pos, ok)
+                result = self._fly_to(agent, v, m, m.x * scale, m.y * scale, pos, vel, ok)
                 out.append(v.ep.mission_ack(m.get_srcSystem(), m.get_srcComponent(),
                                             _R.MAV_MISSION_ACCEPTED if result
                                             else _R.MAV_MISSION_UNSUPPORTED))
             elif kind == "COMMAND_INT":  # DO_REPOSITION: MAVProxy's `guided LAT LON ALT`
                 ok = m.command == _R.MAV_CMD_DO_REPOSITION
-                result = self._fly_to(agent, v, m, m.x * 1e-7, m.y * 1e-7, pos, ok)
+                result = self._fly_to(agent, v, m, m.x * 1e-7, m.y * 1e-7, pos, vel, ok)
                 out.append(v.ep.command_ack(
                     m.command, _R.MAV_RESULT_ACCEPTED if result else (
                         _R.MAV_RESULT_DENIED if ok else _R.MAV_RESULT_UNSUPPORTED),
@@ -288,7 +305,7 @@ class Autopilots:
         return self._set_mode(agent, v, mode, vel)
 
     def _fly_to(self, agent: int, v: _Vehicle, m, lat: float, lon: float, pos: Array,
-                ok: bool) -> bool:
+                vel: Array, ok: bool) -> bool:
         """ArduPilot's guided "fly to" (MAVProxy's ``guided LAT LON ALT``: COMMAND_INT
         DO_REPOSITION, or a MISSION_ITEM(_INT) with current = 2, NAV_WAYPOINT): GUIDED toward
         (lat, lon) [deg] at the altitude z [m] in the message's global frame (NaN: the
@@ -306,24 +323,33 @@ class Autopilots:
         target = position_target(me, x, y, height(self.origin, m.frame, m.z))
         row, what = setpoint_guidance(target, pos, v.speed or v.cruise)
         self.log(f"UAV {me}: GUIDED, {what} (fly to {lat:.7f}, {lon:.7f}, {m.z:g} m)")
-        self._guide(v, target, row, vertical(target), pos[2])
+        self._guide(v, target, row, vertical(target), pos, vel)
         return True
 
-    def _guide(self, v: _Vehicle, target, row: Array, up: tuple[str, float], h: float
-               ) -> None:
+    def _guide(self, v: _Vehicle, target, row: Array, up: tuple[str, float], pos: Array,
+               vel: Array) -> None:
         """GUIDED on a SET_POSITION_TARGET_LOCAL_NED (the ground station's, or one made from
-        a fly-to), flying ``row`` now, its vertical part ``up`` (:func:`vertical`) from the
-        height h [m]; its GUID_TIMEOUT clock restarts."""
-        kind, value = up
+        a fly-to), flying ``row`` now, its vertical part ``up`` (:func:`vertical`), from the
+        position pos (3,) [m] and velocity vel (3,) [m/s]; its GUID_TIMEOUT clock
+        restarts."""
+        self._leave_auto(v, vel)
+        kind, value, h = *up, float(pos[2])
         if kind == "altitude":
             v.alt, v.climb = value, 0.0
         elif kind == "climb":
-            v.alt, v.climb = h, float(np.clip(value, -CLIMB_MAX, CLIMB_MAX))
+            v.alt, v.climb = h, float(np.clip(value, -SINK_MAX, CLIMB_MAX))
         else:  # the altitude held: the target in force, or the present height
             v.alt, v.climb = self._reference(v, h), 0.0
         v.mode, v.override, v.held = "guided", target, row
         v.setpoints += 1
         v.since = v.alt_t = self.t
+
+    def _leave_auto(self, v: _Vehicle, vel: Array) -> None:
+        """Out of AUTO (to GUIDED or CRUISE): the speed demand starts at the speed flown
+        (ground speed: there is no wind), whence it slews (ACCEL_MAX)."""
+        if v.mode == "formation":
+            speed = min(max(math.hypot(vel[0], vel[1]), AIRSPEED_MIN), self.params.V_max)
+            v.demand, v.demand_t, v.alt_int = speed, self.t, 0.0
 
     def _reference(self, v: _Vehicle, h: float) -> float:
         """The altitude target h_ref [m up] now (a climb's ramp from alt_t), or h."""
@@ -333,8 +359,10 @@ class Autopilots:
         """The parameter protocol's answers (see the module docstring)."""
         names = list(PARAMS)
         values = {"AIRSPEED_CRUISE": v.cruise, "AIRSPEED_MAX": self.params.V_max,
-                  "GUID_TIMEOUT": v.timeout, "SYSID_THISMAV": float(sysid(agent))}
-        limits = {"AIRSPEED_CRUISE": (0.0, self.params.V_max, "("),
+                  "AIRSPEED_MIN": AIRSPEED_MIN, "GUID_TIMEOUT": v.timeout,
+                  "SYSID_THISMAV": float(sysid(agent)), "TECS_CLMB_MAX": CLIMB_MAX,
+                  "TECS_SINK_MAX": SINK_MAX}
+        limits = {"AIRSPEED_CRUISE": (AIRSPEED_MIN, self.params.V_max, "["),
                   "GUID_TIMEOUT": (0.0, GUIDED_TIMEOUT_MAX, "[")}
 
         def value(i: int) -> bytes:
@@ -376,7 +404,7 @@ class Autopilots:
         if m.command == _R.MAV_CMD_DO_SET_MODE:
             return self._mode_by_number(agent, v, m.param1, m.param2, vel), []
         if m.command == _R.MAV_CMD_DO_CHANGE_SPEED:
-            if not (math.isfinite(m.param2) and 0 < m.param2 <= self.params.V_max):
+            if not (math.isfinite(m.param2) and AIRSPEED_MIN <= m.param2 <= self.params.V_max):
                 return _R.MAV_RESULT_DENIED, []
             if v.mode == "formation":
                 return _R.MAV_RESULT_TEMPORARILY_REJECTED, []
@@ -413,6 +441,7 @@ class Autopilots:
         if mode == "formation":
             v.override, v.held, v.speed, v.alt, v.climb = None, None, None, None, 0.0
         elif mode == "hold" or v.held is None:  # GUIDED without a setpoint holds as well
+            self._leave_auto(v, vel)
             if v.alt is not None:  # the altitude target in force, frozen
                 v.alt, v.climb, v.alt_t = self._reference(v, 0.0), 0.0, self.t
             yaw = math.atan2(vel[1], vel[0])
@@ -460,8 +489,14 @@ class Autopilots:
             u[i] = from_setpoint(v.held[None, :])[0]
             if v.alt is None:  # CRUISE, or GUIDED without a setpoint: the present height
                 v.alt, v.climb, v.alt_t = float(pos[i, 2]), 0.0, self.t
-            error = self._reference(v, 0.0) - pos[i, 2]
-            self.pitch[i] = np.clip(v.climb / U0 + K_H * error, -PITCH_MAX, PITCH_MAX)
+            error, dt = self._reference(v, 0.0) - pos[i, 2], max(self.t - v.demand_t, 0.0)
+            pitch = v.climb / U0 + K_H * error + K_I * v.alt_int
+            if PITCH_MIN < pitch < PITCH_MAX and abs(error) < I_BAND:  # near, not limited
+                v.alt_int = min(max(v.alt_int + error * dt, -I_MAX / K_I), I_MAX / K_I)
+            self.pitch[i] = min(max(pitch, PITCH_MIN), PITCH_MAX)
+            wanted = min(max(u[i, 0], AIRSPEED_MIN), self.params.V_max)
+            v.demand += min(max(wanted - v.demand, -ACCEL_MAX * dt), ACCEL_MAX * dt)
+            v.demand_t, u[i, 0] = self.t, v.demand
         return u
 
     def telemetry(self, t: float, x: Array, ids: NDArray[np.int64], failsafe: set[int],

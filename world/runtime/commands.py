@@ -178,11 +178,18 @@ class Commands:
     def fly_failsafe(self, t: float, x: Array, u: Array, ids: NDArray[np.int64],
                      diverged: dict, u_max: float) -> Array:
         """u (N, m) with the failsafe input (world.core.dynamics.failsafe_input, saturated
-        to u_max) in the rows of :meth:`failsafe_rows`; counted."""
+        to u_max) in the rows of :meth:`failsafe_rows`, counted; and, uncounted, in the rows
+        of UAVs in AUTO that have had no command yet (a realtime start): the zero command
+        is no speed at all for a fixed wing, so until its first it flies trim speed on its
+        heading, as it does in failsafe."""
         fs = self.failsafe_rows(t, ids, diverged)
+        self.stats.failsafe += len(fs)
+        ap = self.autopilots
+        if ap is not None:
+            fs += [i for i, a in enumerate(ids.tolist()) if a not in self.cmd_at
+                   and i not in fs and ap.mode(a, True) == "failsafe"]
         if not fs:
             return u
-        self.stats.failsafe += len(fs)
         u = u.copy()
         u[fs] = failsafe_input(self.vehicle, x[fs], self.model_params)
         return actuator_limit(u, u_max)
