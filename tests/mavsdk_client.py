@@ -26,7 +26,8 @@ from mavsdk.plugins.telemetry import Telemetry
 TIMEOUT = 60.0  # [s wall] for each wait
 #: the offboard setpoint: north, east, down [m/s], yaw [deg]
 SETPOINT = (0.0, 13.0, -1.0, 90.0)
-GUID_TIMEOUT = 10.0  # [s sim] set on the vehicle: above the setpoints' period in sim time
+GUID_TIMEOUT = 30.0  # [s sim] set on the vehicle: above the setpoints' period in sim time
+#: (0.5 s wall: 10 s sim at the test's --speed 20)
 
 
 def say(**kw) -> None:

@@ -26,7 +26,7 @@ from swarm_protocol.mavlink import geodetic
 from swarm_protocol.scenario import DEFAULT_ORIGIN
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
-TARGET = (1500.0, -800.0)  # [m] (x north, y east) of the origin: where UAV 2 is sent
+TARGET = (1200.0, -700.0)  # [m] (x north, y east) of the origin: where UAV 2 is sent
 ALTITUDE = 60.0  # [m] above home (the UAVs start at 0)
 
 
@@ -93,7 +93,7 @@ def test_mavproxy_names_the_uavs_switches_one_to_guided_and_flies_it_there(tmp_p
         threading.Thread(target=go, daemon=True).start()
 
     try:
-        got = up_scenario("table7_3_uav", ["t_end=900.0", "schedule=[]"], tmp_path / "run",
+        got = up_scenario("table7_3_uav", ["t_end=600.0", "schedule=[]"], tmp_path / "run",
                           connect=free_endpoint(), mavlink=f"udpout:127.0.0.1:{port}",
                           clock="realtime", speed=20.0, on_start=fly)
     finally:

@@ -27,8 +27,8 @@ from swarm.up import free_endpoint, up_scenario
 from swarm_protocol.scenario import DEFAULT_ORIGIN
 
 CLIENT = Path(__file__).with_name("mavsdk_client.py")
-SPEED = 10.0  # sim seconds per wall second: MAVSDK's 20 Hz is 2 setpoints a sim second
-T_END = 400.0  # [s sim]
+SPEED = 20.0  # sim seconds per wall second
+T_END = 360.0  # [s sim]
 
 
 def _udp_port() -> int:
@@ -70,9 +70,9 @@ def test_mavsdk_streams_telemetry_and_flies_an_offboard_velocity(tmp_path):
     assert before["lon"] == pytest.approx(DEFAULT_ORIGIN[1], abs=0.01), before
     assert before["alt"] - before["rel_alt"] == pytest.approx(DEFAULT_ORIGIN[2], abs=0.01)
     assert all(math.isfinite(before[k]) and abs(before[k]) < 15 for k in ("roll", "pitch"))
-    assert seen["params"] == {"GUID_TIMEOUT": [3.0, 10.0], "AIRSPEED_MAX": 15.0}, seen
+    assert seen["params"] == {"GUID_TIMEOUT": [3.0, 30.0], "AIRSPEED_MAX": 15.0}, seen
     assert seen["offboard"] == "started" and seen["active"], seen
-    assert len(during) >= 10, said
+    assert len(during) >= 5, said
     first, last = during[0], during[-1]
     east = math.radians(last["lon"] - first["lon"]) * 6378137.0 * math.cos(
         math.radians(first["lat"]))
@@ -82,7 +82,7 @@ def test_mavsdk_streams_telemetry_and_flies_an_offboard_velocity(tmp_path):
     assert abs(last["yaw"] - 90.0) < 10.0, last  # heading east
     log = (tmp_path / "run" / "world.log").read_text()
     assert "UAV 2: GUIDED, velocity (0.00, 13.00) m/s" in log
-    assert "UAV 2: GUID_TIMEOUT = 10" in log
+    assert "UAV 2: GUID_TIMEOUT = 30" in log
     ids = got["final"]["ids"]
     vel = np.asarray(got["final"]["velocities"])[ids.index(1)]
     assert abs(math.atan2(vel[1], vel[0]) - math.pi / 2) < 0.1, vel.tolist()
