@@ -21,6 +21,7 @@ from swarm_protocol.mavlink import (
     GCS_COMP,
     GCS_SYSID,
     POSITION_XY,
+    POSITION_XYZ,
     VELOCITY,
     VELOCITY_YAW,
     Endpoint,
@@ -97,9 +98,8 @@ class UavLink:
                                       VELOCITY if yaw is None else VELOCITY_YAW)
         else:  # z = -h, or ignored (the altitude held)
             x, y = p.args["position"]
-            mask = (POSITION_XY if up is None
-                    else POSITION_XY & ~mav2.POSITION_TARGET_TYPEMASK_Z_IGNORE)
-            frame = self.tx.setpoint(st.t, sysid(a), [0.0] * 4, mask,
+            frame = self.tx.setpoint(st.t, sysid(a), [0.0] * 4,
+                                     POSITION_XY if up is None else POSITION_XYZ,
                                      (x, y, 0.0 if up is None else -up))
         sent = self.clock()
         end = sent + self.deadline

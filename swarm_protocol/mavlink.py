@@ -57,6 +57,7 @@ __all__ = [
     "MODE_NAME",
     "MODE_NUMBER",
     "POSITION_XY",
+    "POSITION_XYZ",
     "SETTABLE",
     "SWARM_SYSID",
     "VELOCITY",
@@ -99,6 +100,8 @@ POSITION_XY = (_T.POSITION_TARGET_TYPEMASK_Z_IGNORE | _T.POSITION_TARGET_TYPEMAS
                | _T.POSITION_TARGET_TYPEMASK_AX_IGNORE | _T.POSITION_TARGET_TYPEMASK_AY_IGNORE
                | _T.POSITION_TARGET_TYPEMASK_AZ_IGNORE | _T.POSITION_TARGET_TYPEMASK_YAW_IGNORE
                | _T.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+#: a position target with its height (z)
+POSITION_XYZ = POSITION_XY & ~_T.POSITION_TARGET_TYPEMASK_Z_IGNORE
 _POS = (_T.POSITION_TARGET_TYPEMASK_X_IGNORE | _T.POSITION_TARGET_TYPEMASK_Y_IGNORE)
 _VEL = (_T.POSITION_TARGET_TYPEMASK_VX_IGNORE | _T.POSITION_TARGET_TYPEMASK_VY_IGNORE)
 _ACC = (_T.POSITION_TARGET_TYPEMASK_AX_IGNORE | _T.POSITION_TARGET_TYPEMASK_AY_IGNORE
@@ -396,9 +399,9 @@ def position_target(target: int, x: float, y: float, h: float | None = None) -> 
     """A SET_POSITION_TARGET_LOCAL_NED message (not packed): fly toward (x north, y east)
     [m], as :func:`setpoint_guidance` reads it, at height h [m up] (None: the altitude
     held)."""
-    mask = POSITION_XY if h is None else POSITION_XY & ~_T.POSITION_TARGET_TYPEMASK_Z_IGNORE
     return mav2.MAVLink_set_position_target_local_ned_message(
-        0, target, AUTOPILOT, _T.MAV_FRAME_LOCAL_NED, mask, float(x), float(y),
+        0, target, AUTOPILOT, _T.MAV_FRAME_LOCAL_NED,
+        POSITION_XY if h is None else POSITION_XYZ, float(x), float(y),
         0.0 if h is None else -float(h), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 

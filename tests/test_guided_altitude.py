@@ -15,14 +15,13 @@ import pytest
 from pymavlink.dialects.v20 import common as mav2
 
 from swarm_protocol.keys import Keys
-from swarm_protocol.mavlink import POSITION_XY, VELOCITY, Endpoint, geodetic, sysid
+from swarm_protocol.mavlink import POSITION_XY, POSITION_XYZ, VELOCITY, Endpoint, geodetic, sysid
 from world.autopilot import CLIMB_MAX, PITCH_MAX, Autopilots
 from world.core.dynamics import MODELS, uav_velocity
 from world.core.uav import UAVParams
 
 UAV = MODELS["uav"]
 PARAMS = UAVParams()
-_Z_FREE = mav2.POSITION_TARGET_TYPEMASK_Z_IGNORE
 _VZ_FREE = mav2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
 
 
@@ -78,7 +77,7 @@ def test_an_altitude_target_is_flown_within_the_climb_limit_and_auto_stays_level
     x = _start()
     lat, lon, _ = geodetic(ap.origin, (3000.0, 0.0, 0.0))
     _down(ap, 0, gcs.pack(gcs.mav.set_position_target_global_int_encode(
-        0, sysid(0), 1, mav2.MAV_FRAME_GLOBAL_INT, POSITION_XY & ~_Z_FREE,
+        0, sysid(0), 1, mav2.MAV_FRAME_GLOBAL_INT, POSITION_XYZ,
         round(lat * 1e7), round(lon * 1e7), ap.origin[2] + 30.0, 0, 0, 0, 0, 0, 0, 0, 0)), x)
     _down(ap, 1, gcs.pack(gcs.mav.param_set_encode(sysid(1), 1, b"GUID_TIMEOUT", 0.0,
                                                    mav2.MAV_PARAM_TYPE_REAL32)), x)
@@ -96,7 +95,7 @@ def test_an_altitude_target_is_flown_within_the_climb_limit_and_auto_stays_level
     assert not bad
     ap2, _, _ = _autopilots()  # the mutation: as if the world dropped the pitch column
     _down(ap2, 0, gcs.pack(gcs.mav.set_position_target_global_int_encode(
-        0, sysid(0), 1, mav2.MAV_FRAME_GLOBAL_INT, POSITION_XY & ~_Z_FREE,
+        0, sysid(0), 1, mav2.MAV_FRAME_GLOBAL_INT, POSITION_XYZ,
         round(lat * 1e7), round(lon * 1e7), ap.origin[2] + 30.0, 0, 0, 0, 0, 0, 0, 0, 0)), x)
     _, h_off, _, _ = _fly(ap2, x, 0.0, 60.0, autopilots=False)
     assert abs(h_off[-1, 0]) < 1.0  # the probe reaches its target only through the loop
@@ -113,7 +112,7 @@ def test_every_way_a_ground_station_gives_an_altitude_lands_on_the_same_target()
     x = _start()
     lat, lon, _ = geodetic(ap.origin, (2000.0, 100.0, 0.0))
     la, lo = round(lat * 1e7), round(lon * 1e7)
-    pos_z = POSITION_XY & ~_Z_FREE
+    pos_z = POSITION_XYZ
     frames = [
         gcs.setpoint(0.0, sysid(0), [0, 0, 0, 0], pos_z, pos=[2000.0, 100.0, -40.0]),
         gcs.pack(gcs.mav.set_position_target_global_int_encode(
@@ -174,7 +173,7 @@ def _dive_test(ap, x):
     gcs = Endpoint(255, 190)
     _down(ap, 0, gcs.pack(gcs.mav.param_set_encode(sysid(0), 1, b"AIRSPEED_CRUISE", 11.0,
                                                    mav2.MAV_PARAM_TYPE_REAL32)), x)
-    _down(ap, 0, gcs.setpoint(0.0, sysid(0), [0, 0, 0, 0], POSITION_XY & ~_Z_FREE,
+    _down(ap, 0, gcs.setpoint(0.0, sysid(0), [0, 0, 0, 0], POSITION_XYZ,
                               pos=[3000.0, 0.0, 60.0]), x)
     for cmd, p in ((mav2.MAV_CMD_NAV_GUIDED_ENABLE, [0.0]),
                    (mav2.MAV_CMD_DO_CHANGE_SPEED, [0.0, 11.0])):

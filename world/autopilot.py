@@ -348,8 +348,12 @@ class Autopilots:
         """Out of AUTO (to GUIDED or CRUISE): the speed demand starts at the speed flown
         (ground speed: there is no wind), whence it slews (ACCEL_MAX)."""
         if v.mode == "formation":
-            speed = min(max(math.hypot(vel[0], vel[1]), AIRSPEED_MIN), self.params.V_max)
-            v.demand, v.demand_t, v.alt_int = speed, self.t, 0.0
+            v.demand, v.demand_t = self._airspeed(math.hypot(vel[0], vel[1])), self.t
+            v.alt_int = 0.0
+
+    def _airspeed(self, speed: float) -> float:
+        """speed [m/s] within the airframe's [AIRSPEED_MIN, AIRSPEED_MAX]."""
+        return min(max(speed, AIRSPEED_MIN), self.params.V_max)
 
     def _reference(self, v: _Vehicle, h: float) -> float:
         """The altitude target h_ref [m up] now (a climb's ramp from alt_t), or h."""
@@ -404,7 +408,7 @@ class Autopilots:
         if m.command == _R.MAV_CMD_DO_SET_MODE:
             return self._mode_by_number(agent, v, m.param1, m.param2, vel), []
         if m.command == _R.MAV_CMD_DO_CHANGE_SPEED:
-            if not (math.isfinite(m.param2) and AIRSPEED_MIN <= m.param2 <= self.params.V_max):
+            if not (math.isfinite(m.param2) and self._airspeed(m.param2) == m.param2):
                 return _R.MAV_RESULT_DENIED, []
             if v.mode == "formation":
                 return _R.MAV_RESULT_TEMPORARILY_REJECTED, []
@@ -494,8 +498,8 @@ class Autopilots:
             if PITCH_MIN < pitch < PITCH_MAX and abs(error) < I_BAND:  # near, not limited
                 v.alt_int = min(max(v.alt_int + error * dt, -I_MAX / K_I), I_MAX / K_I)
             self.pitch[i] = min(max(pitch, PITCH_MIN), PITCH_MAX)
-            wanted = min(max(u[i, 0], AIRSPEED_MIN), self.params.V_max)
-            v.demand += min(max(wanted - v.demand, -ACCEL_MAX * dt), ACCEL_MAX * dt)
+            step = self._airspeed(u[i, 0]) - v.demand
+            v.demand += min(max(step, -ACCEL_MAX * dt), ACCEL_MAX * dt)
             v.demand_t, u[i, 0] = self.t, v.demand
         return u
 
